@@ -1,0 +1,4 @@
+# A point in time: seconds and nanoseconds since the clock's epoch.
+
+int32 sec
+uint32 nanosec

@@ -1,0 +1,1076 @@
+//! Reading flight logs, complete or cut short.
+//!
+//! A complete file is read through its summary: channels and statistics come from the summary
+//! section, messages chunk by chunk through the chunk index. A file without a readable summary
+//! (the writer crashed or was killed, or the end of the file is damaged) is read front to back:
+//! every chunk that is whole and passes its CRC gives its messages, a damaged chunk is reported
+//! and skipped, and reading stops where the file stops making sense. Only one chunk is in memory
+//! at a time.
+
+use std::collections::{BTreeMap, VecDeque};
+use std::fs::File;
+use std::io::{BufReader, Read, Seek, SeekFrom};
+use std::path::{Path, PathBuf};
+
+use mcap::records::{Record, op};
+use serde::de::DeserializeOwned;
+
+use crate::messages::{
+    self, CblEstimate, CompressedImage, ControlCommand, FlightMessage, StageTiming, TruthState,
+};
+use crate::metadata::FlightMetadata;
+use crate::{Error, Result};
+
+/// Records longer than this are taken as corruption, not data.
+const MAX_RECORD_BYTES: u64 = 1 << 32;
+
+/// How much of a file could be read.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Integrity {
+    /// Data section, summary and footer are all there.
+    Complete,
+    /// The data section ends properly but the summary could not be read; nothing is lost.
+    SummaryMissing {
+        /// Why the summary was not used.
+        reason: String,
+    },
+    /// The file stops (or stops making sense) at `offset`; what came after is lost.
+    Truncated {
+        /// First byte that could not be read.
+        offset: u64,
+        /// What was found there.
+        reason: String,
+    },
+}
+
+impl Integrity {
+    /// True for a complete, indexed file.
+    pub fn is_complete(&self) -> bool {
+        matches!(self, Integrity::Complete)
+    }
+}
+
+/// Something wrong at a place in the file that reading went past.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Problem {
+    /// Byte offset of the record concerned.
+    pub offset: u64,
+    /// What is wrong and what was lost.
+    pub what: String,
+}
+
+/// A channel (topic) of the file with its schema.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct ChannelInfo {
+    /// Channel id in this file.
+    pub id: u16,
+    /// Topic name.
+    pub topic: String,
+    /// Message encoding, `cdr` for ours.
+    pub message_encoding: String,
+    /// Channel metadata.
+    pub metadata: BTreeMap<String, String>,
+    /// Schema id in this file (0: no schema).
+    pub schema_id: u16,
+    /// Schema name, e.g. `cbl_msgs/msg/CblEstimate`.
+    pub schema_name: String,
+    /// Schema encoding, `ros2msg` for ours.
+    pub schema_encoding: String,
+    /// Schema text.
+    pub schema_data: Vec<u8>,
+}
+
+/// One message as stored.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct RawMessage {
+    /// Channel id.
+    pub channel_id: u16,
+    /// MCAP sequence number (the frame number for per-frame topics).
+    pub sequence: u32,
+    /// Log time, flight-clock nanoseconds.
+    pub log_time_ns: u64,
+    /// Publish time, flight-clock nanoseconds.
+    pub publish_time_ns: u64,
+    /// CDR bytes.
+    pub data: Vec<u8>,
+    /// Offset of the record (chunk) it was read from.
+    pub record_offset: u64,
+}
+
+/// A decoded message with its MCAP times.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Stamped<M> {
+    /// Log time, flight-clock nanoseconds.
+    pub log_time_ns: u64,
+    /// MCAP sequence number.
+    pub sequence: u32,
+    /// The message.
+    pub message: M,
+}
+
+/// Every topic's message for one camera frame, joined on `frame_seq`.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct FrameRow {
+    /// The frame number.
+    pub frame_seq: u64,
+    /// The camera frame, when images were asked for (joined on its MCAP sequence number).
+    pub image: Option<Stamped<CompressedImage>>,
+    /// The estimate, when the frame was processed.
+    pub estimate: Option<Stamped<CblEstimate>>,
+    /// The decision taken on it.
+    pub command: Option<Stamped<ControlCommand>>,
+    /// Its stage timings.
+    pub timing: Option<Stamped<StageTiming>>,
+    /// Ground truth, when it exists.
+    pub truth: Option<Stamped<TruthState>>,
+}
+
+/// Per-topic figures of a whole pass over the file.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct TopicSummary {
+    /// The channel.
+    pub channel: ChannelInfo,
+    /// Messages read.
+    pub message_count: u64,
+    /// First and last log time, when there were messages.
+    pub log_time_range_ns: Option<(u64, u64)>,
+    /// Smallest, total and largest message size in bytes.
+    pub bytes_min: u64,
+    /// Sum of message sizes.
+    pub bytes_total: u64,
+    /// Largest message size.
+    pub bytes_max: u64,
+}
+
+#[derive(Debug, Clone)]
+enum Plan {
+    /// Chunk record offsets from the summary's chunk index, in file order, with the channels
+    /// each holds (empty: unknown).
+    Indexed(Vec<(u64, Vec<u16>)>),
+    /// Walk the data section from the first record.
+    Linear,
+}
+
+/// An open flight log.
+#[derive(Debug, Clone)]
+pub struct FlightLog {
+    path: PathBuf,
+    file_len: u64,
+    channels: BTreeMap<u16, ChannelInfo>,
+    metadata: Vec<(String, BTreeMap<String, String>)>,
+    integrity: Integrity,
+    problems: Vec<Problem>,
+    counts: BTreeMap<u16, u64>,
+    chunk_count: u64,
+    compression: Vec<String>,
+    plan: Plan,
+}
+
+fn io_error(path: &Path) -> impl Fn(std::io::Error) -> Error + '_ {
+    move |source| Error::Io {
+        path: path.to_path_buf(),
+        source,
+    }
+}
+
+fn printable_prefix(bytes: &[u8]) -> String {
+    let text: String = bytes
+        .iter()
+        .map(|&b| match b {
+            0x20..=0x7e => b as char,
+            _ => '.',
+        })
+        .collect();
+    format!("{:02x?} \"{text}\"", bytes)
+}
+
+impl FlightLog {
+    /// Opens a flight log: through its summary when it has a good one, otherwise by reading it
+    /// front to back. Fails only when nothing can be read (not a file, empty, not MCAP).
+    pub fn open(path: &Path) -> Result<Self> {
+        Self::open_inner(path, false)
+    }
+
+    /// Opens a flight log ignoring any summary: every record of the data section is read.
+    /// This is what recovery uses, since a summary says nothing of a damaged chunk.
+    pub fn open_linear(path: &Path) -> Result<Self> {
+        Self::open_inner(path, true)
+    }
+
+    fn open_inner(path: &Path, force_linear: bool) -> Result<Self> {
+        let meta = std::fs::metadata(path).map_err(io_error(path))?;
+        if meta.is_dir() {
+            return Err(Error::IsDirectory {
+                path: path.to_path_buf(),
+            });
+        }
+        let file_len = meta.len();
+        if file_len == 0 {
+            return Err(Error::Empty {
+                path: path.to_path_buf(),
+            });
+        }
+        let mut file = File::open(path).map_err(io_error(path))?;
+        let mut magic = [0u8; 8];
+        let got = read_up_to(&mut file, &mut magic).map_err(io_error(path))?;
+        if magic[..got] != mcap::MAGIC[..got] {
+            return Err(Error::NotMcap {
+                path: path.to_path_buf(),
+                found: printable_prefix(&magic[..got]),
+            });
+        }
+        if got < mcap::MAGIC.len() {
+            return Err(Error::Unreadable {
+                path: path.to_path_buf(),
+                reason: format!("MCAP file cut inside its magic ({file_len} bytes): no data"),
+            });
+        }
+
+        let summary_result = if force_linear {
+            Err("summary not used".to_string())
+        } else {
+            read_summary(&mut file, file_len)
+        };
+        match summary_result {
+            Ok(summary) => Self::from_summary(path, file, file_len, summary),
+            Err(summary_problem) => Self::scan(path, file_len, summary_problem),
+        }
+    }
+
+    fn from_summary(
+        path: &Path,
+        mut file: File,
+        file_len: u64,
+        summary: mcap::Summary,
+    ) -> Result<Self> {
+        let mut channels = BTreeMap::new();
+        for (id, channel) in &summary.channels {
+            let schema = channel.schema.as_deref();
+            channels.insert(
+                *id,
+                ChannelInfo {
+                    id: *id,
+                    topic: channel.topic.clone(),
+                    message_encoding: channel.message_encoding.clone(),
+                    metadata: channel.metadata.clone(),
+                    schema_id: schema.map(|s| s.id).unwrap_or(0),
+                    schema_name: schema.map(|s| s.name.clone()).unwrap_or_default(),
+                    schema_encoding: schema.map(|s| s.encoding.clone()).unwrap_or_default(),
+                    schema_data: schema.map(|s| s.data.to_vec()).unwrap_or_default(),
+                },
+            );
+        }
+        let mut problems = Vec::new();
+        let mut metadata = Vec::new();
+        let mut indexes = summary.metadata_indexes.clone();
+        indexes.sort_by_key(|m| m.offset);
+        for index in &indexes {
+            match read_record_at(&mut file, index.offset, file_len) {
+                Ok((op::METADATA, body)) => match mcap::parse_record(op::METADATA, &body) {
+                    Ok(Record::Metadata(m)) => metadata.push((m.name, m.metadata)),
+                    _ => problems.push(Problem {
+                        offset: index.offset,
+                        what: format!("metadata record {:?} does not parse", index.name),
+                    }),
+                },
+                Ok((opcode, _)) => problems.push(Problem {
+                    offset: index.offset,
+                    what: format!(
+                        "metadata index {:?} points at a record of opcode {opcode:#04x}",
+                        index.name
+                    ),
+                }),
+                Err(what) => problems.push(Problem {
+                    offset: index.offset,
+                    what,
+                }),
+            }
+        }
+        let stats = summary.stats.clone().unwrap_or_default();
+        let mut chunks: Vec<_> = summary
+            .chunk_indexes
+            .iter()
+            .map(|c| {
+                (
+                    c.chunk_start_offset,
+                    c.message_index_offsets.keys().copied().collect::<Vec<_>>(),
+                    c.compression.clone(),
+                )
+            })
+            .collect();
+        chunks.sort_by_key(|c| c.0);
+        let mut compression: Vec<String> = chunks.iter().map(|c| c.2.clone()).collect();
+        compression.sort();
+        compression.dedup();
+        Ok(Self {
+            path: path.to_path_buf(),
+            file_len,
+            channels,
+            metadata,
+            integrity: Integrity::Complete,
+            problems,
+            counts: stats.channel_message_counts.into_iter().collect(),
+            chunk_count: chunks.len() as u64,
+            compression,
+            plan: Plan::Indexed(chunks.into_iter().map(|c| (c.0, c.1)).collect()),
+        })
+    }
+
+    fn scan(path: &Path, file_len: u64, summary_problem: String) -> Result<Self> {
+        let mut log = Self {
+            path: path.to_path_buf(),
+            file_len,
+            channels: BTreeMap::new(),
+            metadata: Vec::new(),
+            integrity: Integrity::Complete,
+            problems: Vec::new(),
+            counts: BTreeMap::new(),
+            chunk_count: 0,
+            compression: Vec::new(),
+            plan: Plan::Linear,
+        };
+        let mut schemas: BTreeMap<u16, (String, String, Vec<u8>)> = BTreeMap::new();
+        let mut integrity = None;
+        for event in LinearWalk::new(path, file_len)? {
+            match event {
+                WalkEvent::Schema { id, name, encoding, data } => {
+                    schemas.insert(id, (name, encoding, data));
+                }
+                WalkEvent::Channel(channel) => {
+                    let (name, encoding, data) =
+                        schemas.get(&channel.schema_id).cloned().unwrap_or_default();
+                    log.channels.insert(
+                        channel.id,
+                        ChannelInfo {
+                            id: channel.id,
+                            topic: channel.topic,
+                            message_encoding: channel.message_encoding,
+                            metadata: channel.metadata,
+                            schema_id: channel.schema_id,
+                            schema_name: name,
+                            schema_encoding: encoding,
+                            schema_data: data,
+                        },
+                    );
+                }
+                WalkEvent::Message(message) => {
+                    *log.counts.entry(message.channel_id).or_default() += 1;
+                }
+                WalkEvent::Chunk { compression } => {
+                    log.chunk_count += 1;
+                    if !log.compression.contains(&compression) {
+                        log.compression.push(compression);
+                    }
+                }
+                WalkEvent::Metadata { name, map } => log.metadata.push((name, map)),
+                WalkEvent::Problem(problem) => log.problems.push(problem),
+                WalkEvent::End(end) => integrity = Some(end),
+            }
+        }
+        log.compression.sort();
+        log.integrity = match integrity {
+            Some(Integrity::Complete) | None => Integrity::SummaryMissing {
+                reason: summary_problem,
+            },
+            Some(other) => other,
+        };
+        if log.channels.is_empty() && log.counts.is_empty() && log.metadata.is_empty() {
+            let reason = match &log.integrity {
+                Integrity::Truncated { offset, reason } => {
+                    format!("no complete record could be read (byte {offset}: {reason})")
+                }
+                _ => "MCAP file without channels, messages or metadata".to_string(),
+            };
+            return Err(Error::Unreadable {
+                path: path.to_path_buf(),
+                reason,
+            });
+        }
+        Ok(log)
+    }
+
+    /// The file's path.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// The file's size in bytes.
+    pub fn file_len(&self) -> u64 {
+        self.file_len
+    }
+
+    /// How much of the file could be read.
+    pub fn integrity(&self) -> &Integrity {
+        &self.integrity
+    }
+
+    /// Damage found while opening (corrupt chunks, unreadable metadata).
+    pub fn problems(&self) -> &[Problem] {
+        &self.problems
+    }
+
+    /// Whether channels and messages are read through the summary's index.
+    pub fn is_indexed(&self) -> bool {
+        matches!(self.plan, Plan::Indexed(_))
+    }
+
+    /// Channels by id.
+    pub fn channels(&self) -> &BTreeMap<u16, ChannelInfo> {
+        &self.channels
+    }
+
+    /// The channel of `topic`, if any.
+    pub fn channel_by_topic(&self, topic: &str) -> Option<&ChannelInfo> {
+        self.channels.values().find(|c| c.topic == topic)
+    }
+
+    /// Messages per channel id: from the statistics record of a complete file, counted while
+    /// opening otherwise.
+    pub fn message_counts(&self) -> &BTreeMap<u16, u64> {
+        &self.counts
+    }
+
+    /// Total messages (see [`FlightLog::message_counts`]).
+    pub fn message_count(&self) -> u64 {
+        self.counts.values().sum()
+    }
+
+    /// Number of chunks (readable chunks for a file without summary).
+    pub fn chunk_count(&self) -> u64 {
+        self.chunk_count
+    }
+
+    /// Chunk compression formats used (`""` is uncompressed).
+    pub fn compression(&self) -> &[String] {
+        &self.compression
+    }
+
+    /// Metadata records in file order.
+    pub fn metadata_records(&self) -> &[(String, BTreeMap<String, String>)] {
+        &self.metadata
+    }
+
+    /// The typed view of the `cbl.*` metadata records.
+    pub fn metadata(&self) -> FlightMetadata {
+        FlightMetadata::from_records(&self.metadata)
+    }
+
+    /// Every message on `topics` (all when `None`), in file order. A damaged chunk yields one
+    /// `Err` naming its offset, and reading goes on after it.
+    pub fn messages(&self, topics: Option<&[&str]>) -> Result<Messages> {
+        let wanted = topics.map(|topics| {
+            self.channels
+                .values()
+                .filter(|c| topics.contains(&c.topic.as_str()))
+                .map(|c| c.id)
+                .collect::<Vec<_>>()
+        });
+        let source = match &self.plan {
+            Plan::Linear => Source::Linear(LinearWalk::new(&self.path, self.file_len)?),
+            Plan::Indexed(chunks) => {
+                let chunks = chunks
+                    .iter()
+                    .filter(|(_, ids)| match &wanted {
+                        Some(wanted) => ids.is_empty() || ids.iter().any(|id| wanted.contains(id)),
+                        None => true,
+                    })
+                    .map(|(offset, _)| *offset)
+                    .collect();
+                let file = File::open(&self.path).map_err(io_error(&self.path))?;
+                Source::Indexed {
+                    file,
+                    chunks,
+                    next: 0,
+                    file_len: self.file_len,
+                }
+            }
+        };
+        Ok(Messages {
+            source,
+            wanted,
+            pending: VecDeque::new(),
+            path: self.path.clone(),
+        })
+    }
+
+    /// Every message of type `M` on its topic, decoded. Errors if the topic holds another type.
+    pub fn read<M: FlightMessage>(&self) -> Result<impl Iterator<Item = Result<Stamped<M>>> + use<M>> {
+        let channel = self.channel_by_topic(M::TOPIC);
+        if let Some(channel) = channel
+            && channel.schema_name != M::TYPE_NAME
+        {
+            return Err(Error::Unreadable {
+                path: self.path.clone(),
+                reason: format!(
+                    "topic {} holds {:?}, not {}",
+                    M::TOPIC,
+                    channel.schema_name,
+                    M::TYPE_NAME
+                ),
+            });
+        }
+        let path = self.path.clone();
+        let messages = self.messages(Some(&[M::TOPIC]))?;
+        Ok(messages.map(move |raw| {
+            let raw = raw?;
+            decode_stamped::<M>(&raw, &path)
+        }))
+    }
+
+    /// One pass over every message: per-topic counts, times and sizes, plus every problem met.
+    /// `inspect` sees each message on the way (e.g. to look into images).
+    pub fn survey(
+        &self,
+        mut inspect: impl FnMut(&ChannelInfo, &RawMessage),
+    ) -> Result<(Vec<TopicSummary>, Vec<Problem>)> {
+        let mut topics: BTreeMap<u16, TopicSummary> = self
+            .channels
+            .values()
+            .map(|c| {
+                (
+                    c.id,
+                    TopicSummary {
+                        channel: c.clone(),
+                        message_count: 0,
+                        log_time_range_ns: None,
+                        bytes_min: 0,
+                        bytes_total: 0,
+                        bytes_max: 0,
+                    },
+                )
+            })
+            .collect();
+        let mut problems = self.problems.clone();
+        for item in self.messages(None)? {
+            let message = match item {
+                Ok(message) => message,
+                Err(Error::At { offset, what, .. }) => {
+                    if !problems.iter().any(|p| p.offset == offset) {
+                        problems.push(Problem { offset, what });
+                    }
+                    continue;
+                }
+                Err(other) => return Err(other),
+            };
+            let Some(topic) = topics.get_mut(&message.channel_id) else {
+                problems.push(Problem {
+                    offset: message.record_offset,
+                    what: format!("message on unknown channel {}", message.channel_id),
+                });
+                continue;
+            };
+            inspect(&topic.channel, &message);
+            let size = message.data.len() as u64;
+            topic.bytes_min = if topic.message_count == 0 {
+                size
+            } else {
+                topic.bytes_min.min(size)
+            };
+            topic.bytes_max = topic.bytes_max.max(size);
+            topic.bytes_total += size;
+            topic.message_count += 1;
+            let t = message.log_time_ns;
+            topic.log_time_range_ns = Some(match topic.log_time_range_ns {
+                None => (t, t),
+                Some((a, b)) => (a.min(t), b.max(t)),
+            });
+        }
+        problems.sort_by_key(|p| p.offset);
+        Ok((topics.into_values().collect(), problems))
+    }
+
+    /// Every frame with its messages, joined on `frame_seq` (images on their MCAP sequence
+    /// number), in frame order. Images are decoded only when `with_images`. Problems met on the
+    /// way are returned beside the rows.
+    pub fn frames(&self, with_images: bool) -> Result<(Vec<FrameRow>, Vec<Problem>)> {
+        let mut rows: BTreeMap<u64, FrameRow> = BTreeMap::new();
+        let mut problems = Vec::new();
+        let topic_of: BTreeMap<u16, &str> = self
+            .channels
+            .values()
+            .map(|c| (c.id, c.topic.as_str()))
+            .collect();
+        let mut topics = vec![
+            messages::TOPIC_ESTIMATE,
+            messages::TOPIC_COMMAND,
+            messages::TOPIC_TIMING,
+            messages::TOPIC_TRUTH,
+        ];
+        if with_images {
+            topics.push(messages::TOPIC_IMAGE);
+        }
+        fn row(rows: &mut BTreeMap<u64, FrameRow>, frame_seq: u64) -> &mut FrameRow {
+            rows.entry(frame_seq).or_insert_with(|| FrameRow {
+                frame_seq,
+                ..FrameRow::default()
+            })
+        }
+        for item in self.messages(Some(&topics))? {
+            let raw = match item {
+                Ok(raw) => raw,
+                Err(Error::At { offset, what, .. }) => {
+                    problems.push(Problem { offset, what });
+                    continue;
+                }
+                Err(other) => return Err(other),
+            };
+            let result = (|| -> Result<()> {
+                match topic_of.get(&raw.channel_id).copied() {
+                    Some(messages::TOPIC_ESTIMATE) => {
+                        let m = decode_stamped::<CblEstimate>(&raw, &self.path)?;
+                        let seq = m.message.frame_seq;
+                        row(&mut rows, seq).estimate = Some(m);
+                    }
+                    Some(messages::TOPIC_COMMAND) => {
+                        let m = decode_stamped::<ControlCommand>(&raw, &self.path)?;
+                        let seq = m.message.frame_seq;
+                        row(&mut rows, seq).command = Some(m);
+                    }
+                    Some(messages::TOPIC_TIMING) => {
+                        let m = decode_stamped::<StageTiming>(&raw, &self.path)?;
+                        let seq = m.message.frame_seq;
+                        row(&mut rows, seq).timing = Some(m);
+                    }
+                    Some(messages::TOPIC_TRUTH) => {
+                        let m = decode_stamped::<TruthState>(&raw, &self.path)?;
+                        let seq = m.message.frame_seq;
+                        row(&mut rows, seq).truth = Some(m);
+                    }
+                    Some(messages::TOPIC_IMAGE) => {
+                        let m = decode_stamped::<CompressedImage>(&raw, &self.path)?;
+                        let seq = u64::from(m.sequence);
+                        row(&mut rows, seq).image = Some(m);
+                    }
+                    _ => {}
+                }
+                Ok(())
+            })();
+            if let Err(e) = result {
+                problems.push(Problem {
+                    offset: raw.record_offset,
+                    what: e.to_string(),
+                });
+            }
+        }
+        Ok((rows.into_values().collect(), problems))
+    }
+}
+
+fn decode_stamped<M: DeserializeOwned>(raw: &RawMessage, path: &Path) -> Result<Stamped<M>> {
+    let message = messages::decode::<M>(&raw.data).map_err(|e| Error::At {
+        path: path.to_path_buf(),
+        offset: raw.record_offset,
+        what: format!("message {} (log time {} ns): {e}", raw.sequence, raw.log_time_ns),
+    })?;
+    Ok(Stamped {
+        log_time_ns: raw.log_time_ns,
+        sequence: raw.sequence,
+        message,
+    })
+}
+
+/// Iterator over the messages of a [`FlightLog`].
+pub struct Messages {
+    source: Source,
+    wanted: Option<Vec<u16>>,
+    pending: VecDeque<RawMessage>,
+    path: PathBuf,
+}
+
+enum Source {
+    Linear(LinearWalk),
+    Indexed {
+        file: File,
+        chunks: Vec<u64>,
+        next: usize,
+        file_len: u64,
+    },
+}
+
+impl Messages {
+    fn wants(&self, channel_id: u16) -> bool {
+        self.wanted
+            .as_ref()
+            .is_none_or(|wanted| wanted.contains(&channel_id))
+    }
+}
+
+impl Iterator for Messages {
+    type Item = Result<RawMessage>;
+
+    fn next(&mut self) -> Option<Self::Item> {
+        loop {
+            if let Some(message) = self.pending.pop_front() {
+                return Some(Ok(message));
+            }
+            match &mut self.source {
+                Source::Linear(walk) => match walk.next()? {
+                    WalkEvent::Message(message) => {
+                        if self.wants(message.channel_id) {
+                            return Some(Ok(message));
+                        }
+                    }
+                    WalkEvent::Problem(problem) => {
+                        return Some(Err(Error::At {
+                            path: self.path.clone(),
+                            offset: problem.offset,
+                            what: problem.what,
+                        }));
+                    }
+                    _ => {}
+                },
+                Source::Indexed {
+                    file,
+                    chunks,
+                    next,
+                    file_len,
+                } => {
+                    let offset = *chunks.get(*next)?;
+                    *next += 1;
+                    let items = read_record_at(file, offset, *file_len).and_then(|(opcode, body)| {
+                        if opcode != op::CHUNK {
+                            return Err(format!(
+                                "chunk index points at a record of opcode {opcode:#04x}"
+                            ));
+                        }
+                        decode_chunk(&body, offset)
+                    });
+                    match items {
+                        Ok(items) => {
+                            for item in items {
+                                if let WalkEvent::Message(message) = item
+                                    && self.wanted.as_ref().is_none_or(|w| w.contains(&message.channel_id))
+                                {
+                                    self.pending.push_back(message);
+                                }
+                            }
+                        }
+                        Err(what) => {
+                            return Some(Err(Error::At {
+                                path: self.path.clone(),
+                                offset,
+                                what,
+                            }));
+                        }
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// Reads `buf.len()` bytes or up to the end of the file.
+fn read_up_to(reader: &mut impl Read, buf: &mut [u8]) -> std::io::Result<usize> {
+    let mut filled = 0;
+    while filled < buf.len() {
+        match reader.read(&mut buf[filled..]) {
+            Ok(0) => break,
+            Ok(n) => filled += n,
+            Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
+            Err(e) => return Err(e),
+        }
+    }
+    Ok(filled)
+}
+
+/// Reads the summary section through the footer; any failure is a reason, not an error.
+fn read_summary(file: &mut File, file_len: u64) -> Result<mcap::Summary, String> {
+    use mcap::sans_io::summary_reader::{SummaryReadEvent, SummaryReader, SummaryReaderOptions};
+    let mut reader = SummaryReader::new_with_options(
+        SummaryReaderOptions::default()
+            .with_file_size(file_len)
+            .with_record_length_limit(MAX_RECORD_BYTES as usize),
+    );
+    while let Some(event) = reader.next_event() {
+        match event.map_err(|e| format!("summary unreadable: {e}"))? {
+            SummaryReadEvent::ReadRequest(need) => {
+                let buf = reader.insert(need);
+                let n = read_up_to(file, buf).map_err(|e| e.to_string())?;
+                reader.notify_read(n);
+            }
+            SummaryReadEvent::SeekRequest(to) => {
+                let pos = file.seek(to).map_err(|e| e.to_string())?;
+                reader.notify_seeked(pos);
+            }
+        }
+    }
+    let summary = reader
+        .finish()
+        .ok_or_else(|| "the footer says the file has no summary".to_string())?;
+    for chunk in &summary.chunk_indexes {
+        if chunk.chunk_start_offset.saturating_add(chunk.chunk_length) > file_len {
+            return Err(format!(
+                "chunk index points past the end of the file (byte {})",
+                chunk.chunk_start_offset
+            ));
+        }
+    }
+    let messages = summary.stats.as_ref().map(|s| s.message_count).unwrap_or(0);
+    if summary.chunk_indexes.is_empty() && messages > 0 {
+        return Err("summary has no chunk index".to_string());
+    }
+    Ok(summary)
+}
+
+/// Reads the whole record at `offset`: (opcode, body).
+fn read_record_at(file: &mut File, offset: u64, file_len: u64) -> Result<(u8, Vec<u8>), String> {
+    file.seek(SeekFrom::Start(offset)).map_err(|e| e.to_string())?;
+    match read_record(file, offset, file_len) {
+        Framed::Record { opcode, body } => Ok((opcode, body)),
+        Framed::End => Err("record expected, end of file found".to_string()),
+        Framed::Cut { reason, .. } | Framed::Failed { reason, .. } => Err(reason),
+    }
+}
+
+enum Framed {
+    Record { opcode: u8, body: Vec<u8> },
+    /// Clean end of file at a record boundary.
+    End,
+    /// The record at `offset` does not fit in the file, or its header is garbage.
+    Cut { offset: u64, reason: String },
+    /// Reading failed.
+    Failed { offset: u64, reason: String },
+}
+
+fn opcode_name(opcode: u8) -> String {
+    let name = match opcode {
+        op::HEADER => "header",
+        op::FOOTER => "footer",
+        op::SCHEMA => "schema",
+        op::CHANNEL => "channel",
+        op::MESSAGE => "message",
+        op::CHUNK => "chunk",
+        op::MESSAGE_INDEX => "message index",
+        op::CHUNK_INDEX => "chunk index",
+        op::ATTACHMENT => "attachment",
+        op::ATTACHMENT_INDEX => "attachment index",
+        op::STATISTICS => "statistics",
+        op::METADATA => "metadata",
+        op::METADATA_INDEX => "metadata index",
+        op::SUMMARY_OFFSET => "summary offset",
+        op::DATA_END => "data end",
+        0x80.. => "private",
+        _ => return format!("unknown opcode {opcode:#04x}"),
+    };
+    name.to_string()
+}
+
+/// Reads one record from the reader's position, which is `offset` in a file of `file_len`.
+fn read_record(reader: &mut impl Read, offset: u64, file_len: u64) -> Framed {
+    let remaining = file_len.saturating_sub(offset);
+    if remaining == 0 {
+        return Framed::End;
+    }
+    let mut head = [0u8; 9];
+    match read_up_to(reader, &mut head) {
+        Ok(9) => {}
+        Ok(n) => {
+            return Framed::Cut {
+                offset,
+                reason: format!("record header cut after {n} of 9 bytes"),
+            };
+        }
+        Err(e) => {
+            return Framed::Failed {
+                offset,
+                reason: e.to_string(),
+            };
+        }
+    }
+    let opcode = head[0];
+    let len = u64::from_le_bytes(head[1..9].try_into().unwrap_or([0; 8]));
+    if opcode == 0 || (0x10..0x80).contains(&opcode) {
+        return Framed::Cut {
+            offset,
+            reason: format!("{} where a record should start: corrupt data", opcode_name(opcode)),
+        };
+    }
+    let available = remaining - 9;
+    if len > available {
+        return Framed::Cut {
+            offset,
+            reason: format!(
+                "{} record of {len} bytes cut after {available} bytes",
+                opcode_name(opcode)
+            ),
+        };
+    }
+    if len > MAX_RECORD_BYTES {
+        return Framed::Cut {
+            offset,
+            reason: format!("{} record claims {len} bytes: corrupt length", opcode_name(opcode)),
+        };
+    }
+    let mut body = vec![0u8; len as usize];
+    match read_up_to(reader, &mut body) {
+        Ok(n) if n as u64 == len => Framed::Record { opcode, body },
+        Ok(n) => Framed::Cut {
+            offset,
+            reason: format!("{} record of {len} bytes cut after {n}", opcode_name(opcode)),
+        },
+        Err(e) => Framed::Failed {
+            offset,
+            reason: e.to_string(),
+        },
+    }
+}
+
+/// What walking the data section finds, in file order.
+enum WalkEvent {
+    Schema {
+        id: u16,
+        name: String,
+        encoding: String,
+        data: Vec<u8>,
+    },
+    Channel(mcap::records::Channel),
+    Message(RawMessage),
+    Chunk {
+        compression: String,
+    },
+    Metadata {
+        name: String,
+        map: BTreeMap<String, String>,
+    },
+    Problem(Problem),
+    End(Integrity),
+}
+
+/// Decodes a whole chunk record body; any failure discards the whole chunk.
+fn decode_chunk(body: &[u8], offset: u64) -> Result<Vec<WalkEvent>, String> {
+    let record = mcap::parse_record(op::CHUNK, body)
+        .map_err(|e| format!("chunk of {} bytes does not parse: {e}", body.len()))?;
+    let Record::Chunk { header, data } = record else {
+        return Err("chunk record does not parse as a chunk".to_string());
+    };
+    let compression = header.compression.clone();
+    let ceiling = (data.len() as u64).saturating_mul(1024).max(1 << 20);
+    if header.uncompressed_size > ceiling.min(MAX_RECORD_BYTES) {
+        return Err(format!(
+            "chunk claims {} uncompressed bytes from {}: corrupt header",
+            header.uncompressed_size,
+            data.len()
+        ));
+    }
+    let mut items = vec![WalkEvent::Chunk {
+        compression: compression.clone(),
+    }];
+    let reader = mcap::read::ChunkReader::new(header, &data)
+        .map_err(|e| format!("{compression} chunk unreadable: {e}"))?;
+    for record in reader {
+        let record = record.map_err(|e| format!("{compression} chunk of {} bytes unreadable, its messages are lost: {e}", body.len()))?;
+        if let Some(item) = top_level_event(record, offset) {
+            items.push(item);
+        }
+    }
+    Ok(items)
+}
+
+/// The walk event for a record found outside or inside a chunk (chunks excluded).
+fn top_level_event(record: Record<'_>, offset: u64) -> Option<WalkEvent> {
+    match record {
+        Record::Schema { header, data } => Some(WalkEvent::Schema {
+            id: header.id,
+            name: header.name,
+            encoding: header.encoding,
+            data: data.into_owned(),
+        }),
+        Record::Channel(channel) => Some(WalkEvent::Channel(channel)),
+        Record::Message { header, data } => Some(WalkEvent::Message(RawMessage {
+            channel_id: header.channel_id,
+            sequence: header.sequence,
+            log_time_ns: header.log_time,
+            publish_time_ns: header.publish_time,
+            data: data.into_owned(),
+            record_offset: offset,
+        })),
+        Record::Metadata(m) => Some(WalkEvent::Metadata {
+            name: m.name,
+            map: m.metadata,
+        }),
+        _ => None,
+    }
+}
+
+/// Walks the data section record by record from the start of the file.
+struct LinearWalk {
+    reader: BufReader<File>,
+    pos: u64,
+    file_len: u64,
+    pending: VecDeque<WalkEvent>,
+    finished: bool,
+}
+
+impl LinearWalk {
+    fn new(path: &Path, file_len: u64) -> Result<Self> {
+        let mut file = File::open(path).map_err(io_error(path))?;
+        file.seek(SeekFrom::Start(mcap::MAGIC.len() as u64))
+            .map_err(io_error(path))?;
+        Ok(Self {
+            reader: BufReader::with_capacity(1 << 20, file),
+            pos: mcap::MAGIC.len() as u64,
+            file_len,
+            pending: VecDeque::new(),
+            finished: false,
+        })
+    }
+
+    fn end(&mut self, integrity: Integrity) -> Option<WalkEvent> {
+        self.finished = true;
+        Some(WalkEvent::End(integrity))
+    }
+}
+
+impl Iterator for LinearWalk {
+    type Item = WalkEvent;
+
+    fn next(&mut self) -> Option<WalkEvent> {
+        loop {
+            if let Some(event) = self.pending.pop_front() {
+                return Some(event);
+            }
+            if self.finished {
+                return None;
+            }
+            let offset = self.pos;
+            let (opcode, body) = match read_record(&mut self.reader, offset, self.file_len) {
+                Framed::Record { opcode, body } => (opcode, body),
+                Framed::End => {
+                    return self.end(Integrity::Truncated {
+                        offset,
+                        reason: "the file ends after a complete record, without data end, \
+                                 summary or footer (the writer did not finish)"
+                            .to_string(),
+                    });
+                }
+                Framed::Cut { offset, reason } | Framed::Failed { offset, reason } => {
+                    return self.end(Integrity::Truncated { offset, reason });
+                }
+            };
+            self.pos = offset + 9 + body.len() as u64;
+            match opcode {
+                op::CHUNK => match decode_chunk(&body, offset) {
+                    Ok(items) => self.pending.extend(items),
+                    Err(what) => return Some(WalkEvent::Problem(Problem { offset, what })),
+                },
+                op::SCHEMA | op::CHANNEL | op::MESSAGE | op::METADATA => {
+                    match mcap::parse_record(opcode, &body) {
+                        Ok(record) => {
+                            if let Some(event) = top_level_event(record, offset) {
+                                return Some(event);
+                            }
+                        }
+                        Err(e) => {
+                            return Some(WalkEvent::Problem(Problem {
+                                offset,
+                                what: format!("{} record does not parse: {e}", opcode_name(opcode)),
+                            }));
+                        }
+                    }
+                }
+                op::DATA_END | op::FOOTER => return self.end(Integrity::Complete),
+                _ => {}
+            }
+        }
+    }
+}

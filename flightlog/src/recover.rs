@@ -1,0 +1,165 @@
+//! Rewriting the readable part of a damaged flight log into a complete one.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use crate::part_file::PartFile;
+use crate::reader::{FlightLog, Integrity, Problem};
+use crate::writer::WriterOptions;
+use crate::{Error, Result};
+
+/// What [`recover`] kept and what it could not.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct RecoveryReport {
+    /// The damaged file.
+    pub input: PathBuf,
+    /// The new, complete file.
+    pub output: PathBuf,
+    /// How the input ended.
+    pub input_integrity: Integrity,
+    /// Size of the input.
+    pub input_bytes: u64,
+    /// Bytes at the end of the input that could not be read (0 when it ends properly).
+    pub bytes_lost_at_end: u64,
+    /// Messages copied, per topic.
+    pub messages_per_topic: BTreeMap<String, u64>,
+    /// Metadata records copied.
+    pub metadata_records: usize,
+    /// Damage skipped over (corrupt chunks, messages on channels whose definition was lost).
+    pub problems: Vec<Problem>,
+    /// Size of the output.
+    pub output_bytes: u64,
+}
+
+impl RecoveryReport {
+    /// Messages copied in all.
+    pub fn messages_recovered(&self) -> u64 {
+        self.messages_per_topic.values().sum()
+    }
+
+    /// Whether anything of the input was lost.
+    pub fn lost_anything(&self) -> bool {
+        self.bytes_lost_at_end > 0 || !self.problems.is_empty()
+    }
+}
+
+/// Reads `input` front to back, ignoring its summary, and writes every message of every intact
+/// chunk, with the schemas, channels and metadata, into a complete, indexed file at `output`
+/// (written as `output.part`, renamed when done).
+pub fn recover(input: &Path, output: &Path) -> Result<RecoveryReport> {
+    if let (Ok(a), Ok(b)) = (input.canonicalize(), output.canonicalize())
+        && a == b
+    {
+        return Err(Error::Unreadable {
+            path: output.to_path_buf(),
+            reason: "the output would overwrite the input; name another file".to_string(),
+        });
+    }
+    let log = FlightLog::open_linear(input)?;
+    let (part, file) = PartFile::create(output)?;
+    let part_path = part.part_path().to_path_buf();
+    let mcap_err = |source| Error::Mcap {
+        path: part_path.clone(),
+        source,
+    };
+    let mut writer = WriterOptions::default()
+        .mcap()
+        .create(file)
+        .map_err(mcap_err)?;
+    for (name, map) in log.metadata_records() {
+        writer
+            .write_metadata(&mcap::records::Metadata {
+                name: name.clone(),
+                metadata: map.clone(),
+            })
+            .map_err(mcap_err)?;
+    }
+    for channel in log.channels().values() {
+        let schema_id = if channel.schema_id == 0 {
+            0
+        } else {
+            writer
+                .add_schema_with_id(
+                    channel.schema_id,
+                    &channel.schema_name,
+                    &channel.schema_encoding,
+                    &channel.schema_data,
+                )
+                .map_err(mcap_err)?
+        };
+        writer
+            .add_channel_with_id(
+                channel.id,
+                schema_id,
+                &channel.topic,
+                &channel.message_encoding,
+                &channel.metadata,
+            )
+            .map_err(mcap_err)?;
+    }
+    writer.flush().map_err(mcap_err)?;
+
+    let mut problems = log.problems().to_vec();
+    let mut per_topic: BTreeMap<String, u64> = log
+        .channels()
+        .values()
+        .map(|c| (c.topic.clone(), 0))
+        .collect();
+    for item in log.messages(None)? {
+        let message = match item {
+            Ok(message) => message,
+            Err(Error::At { offset, what, .. }) => {
+                if !problems.iter().any(|p| p.offset == offset) {
+                    problems.push(Problem { offset, what });
+                }
+                continue;
+            }
+            Err(other) => return Err(other),
+        };
+        let Some(channel) = log.channels().get(&message.channel_id) else {
+            problems.push(Problem {
+                offset: message.record_offset,
+                what: format!(
+                    "message on channel {} whose definition was lost; not copied",
+                    message.channel_id
+                ),
+            });
+            continue;
+        };
+        let header = mcap::records::MessageHeader {
+            channel_id: message.channel_id,
+            sequence: message.sequence,
+            log_time: message.log_time_ns,
+            publish_time: message.publish_time_ns,
+        };
+        writer
+            .write_to_known_channel(&header, &message.data)
+            .map_err(mcap_err)?;
+        *per_topic.entry(channel.topic.clone()).or_default() += 1;
+    }
+    writer.finish().map_err(mcap_err)?;
+    let file = writer.into_inner();
+    let output = part.commit(file)?;
+    let output_bytes = std::fs::metadata(&output)
+        .map(|m| m.len())
+        .map_err(|source| Error::Io {
+            path: output.clone(),
+            source,
+        })?;
+    problems.sort_by_key(|p| p.offset);
+    let bytes_lost_at_end = match log.integrity() {
+        Integrity::Truncated { offset, .. } => log.file_len().saturating_sub(*offset),
+        _ => 0,
+    };
+    Ok(RecoveryReport {
+        input: input.to_path_buf(),
+        output,
+        input_integrity: log.integrity().clone(),
+        input_bytes: log.file_len(),
+        bytes_lost_at_end,
+        messages_per_topic: per_topic,
+        metadata_records: log.metadata_records().len(),
+        problems,
+        output_bytes,
+    })
+}

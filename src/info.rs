@@ -1,0 +1,368 @@
+//! `cbl info`: what a flight log holds and whether it is whole.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use anyhow::Result;
+use flightlog::messages::{self, CompressedImage};
+use flightlog::{FlightLog, Integrity};
+use serde::Serialize;
+
+use crate::Outcome;
+use crate::output::{bytes, one_line, print_json, table};
+
+/// Arguments of `cbl info`.
+#[derive(clap::Args)]
+pub struct Args {
+    /// Flight logs (MCAP files).
+    #[arg(required = true, value_name = "FILE")]
+    files: Vec<PathBuf>,
+    /// Print a JSON array with one object per file instead of the human report.
+    #[arg(long)]
+    json: bool,
+}
+
+#[derive(Serialize)]
+struct TopicReport {
+    topic: String,
+    schema: String,
+    message_count: u64,
+    rate_hz: Option<f64>,
+    first_log_time_ns: Option<u64>,
+    last_log_time_ns: Option<u64>,
+    bytes_min: u64,
+    bytes_mean: f64,
+    bytes_max: u64,
+}
+
+#[derive(Serialize, Default)]
+struct FrameReport {
+    count: u64,
+    formats: BTreeMap<String, u64>,
+    /// "WIDTHxHEIGHT" → frames of that size.
+    dimensions: BTreeMap<String, u64>,
+    undecodable: u64,
+    bytes_min: u64,
+    bytes_mean: f64,
+    bytes_max: u64,
+}
+
+#[derive(Serialize)]
+struct ModelReport {
+    role: String,
+    file: String,
+    sha256: String,
+    input_shape: String,
+    output_shape: String,
+}
+
+#[derive(Serialize)]
+struct ProblemReport {
+    offset: u64,
+    what: String,
+}
+
+#[derive(Serialize)]
+struct FileReport {
+    path: PathBuf,
+    file_bytes: u64,
+    /// `complete`, `summary_missing` or `truncated`.
+    integrity: &'static str,
+    integrity_detail: Option<String>,
+    truncated_at: Option<u64>,
+    indexed: bool,
+    chunk_count: u64,
+    compression: Vec<String>,
+    message_count: u64,
+    start_time_ns: Option<u64>,
+    end_time_ns: Option<u64>,
+    duration_s: f64,
+    topics: Vec<TopicReport>,
+    frames: FrameReport,
+    metadata: BTreeMap<String, BTreeMap<String, String>>,
+    models: Vec<ModelReport>,
+    problems: Vec<ProblemReport>,
+}
+
+#[derive(Serialize)]
+#[serde(untagged)]
+enum Entry {
+    Report(Box<FileReport>),
+    Failed { path: PathBuf, error: String },
+}
+
+/// Runs `cbl info`.
+pub fn run(args: Args) -> Result<Outcome> {
+    let mut entries = Vec::new();
+    let mut outcome = Outcome::Clean;
+    let mut failed = 0;
+    for path in &args.files {
+        match report(path) {
+            Ok(report) => {
+                if report.integrity != "complete" || !report.problems.is_empty() {
+                    outcome = Outcome::DataLost;
+                    eprintln!("cbl: {}", damage_line(&report));
+                }
+                if !args.json {
+                    print_human(&report);
+                }
+                entries.push(Entry::Report(Box::new(report)));
+            }
+            Err(error) => {
+                failed += 1;
+                let line = one_line(&error);
+                eprintln!("cbl: {line}");
+                entries.push(Entry::Failed {
+                    path: path.clone(),
+                    error: line,
+                });
+            }
+        }
+    }
+    if args.json {
+        print_json(&entries)?;
+    }
+    if failed > 0 {
+        anyhow::bail!(
+            "{failed} of {} file{} could not be read",
+            args.files.len(),
+            if args.files.len() == 1 { "" } else { "s" }
+        );
+    }
+    Ok(outcome)
+}
+
+fn damage_line(report: &FileReport) -> String {
+    let path = report.path.display();
+    let what = match (report.integrity, &report.integrity_detail) {
+        ("truncated", Some(detail)) => format!(
+            "truncated at byte {} of {}: {detail}",
+            report.truncated_at.unwrap_or(0),
+            report.file_bytes
+        ),
+        ("summary_missing", Some(detail)) => format!("no usable summary ({detail})"),
+        _ => format!("{} damaged part(s) skipped", report.problems.len()),
+    };
+    format!(
+        "{path}: {what}; {} messages in {} readable chunks recovered; \
+         `cbl recover {path} -o FIXED.mcap` writes a complete copy",
+        report.message_count, report.chunk_count
+    )
+}
+
+fn report(path: &Path) -> Result<FileReport> {
+    let log = FlightLog::open(path)?;
+    let mut frames = FrameReport::default();
+    let image_channel = log.channel_by_topic(messages::TOPIC_IMAGE).map(|c| c.id);
+    let (topics, problems) = log.survey(|_, raw| {
+        if Some(raw.channel_id) != image_channel {
+            return;
+        }
+        match messages::decode::<CompressedImage>(&raw.data) {
+            Ok(image) => {
+                let size = image.data.len() as u64;
+                frames.bytes_min = if frames.count == 0 {
+                    size
+                } else {
+                    frames.bytes_min.min(size)
+                };
+                frames.bytes_max = frames.bytes_max.max(size);
+                frames.bytes_mean += size as f64;
+                frames.count += 1;
+                *frames.formats.entry(image.format.clone()).or_default() += 1;
+                let dims = image::ImageReader::new(std::io::Cursor::new(&image.data))
+                    .with_guessed_format()
+                    .ok()
+                    .and_then(|r| r.into_dimensions().ok());
+                match dims {
+                    Some((w, h)) => *frames.dimensions.entry(format!("{w}x{h}")).or_default() += 1,
+                    None => frames.undecodable += 1,
+                }
+            }
+            Err(_) => frames.undecodable += 1,
+        }
+    })?;
+    if frames.count > 0 {
+        frames.bytes_mean /= frames.count as f64;
+    }
+    let start = topics.iter().filter_map(|t| t.log_time_range_ns).map(|r| r.0).min();
+    let end = topics.iter().filter_map(|t| t.log_time_range_ns).map(|r| r.1).max();
+    let duration_s = match (start, end) {
+        (Some(a), Some(b)) => (b - a) as f64 * 1e-9,
+        _ => 0.0,
+    };
+    let topics = topics
+        .into_iter()
+        .map(|t| {
+            let rate_hz = t.log_time_range_ns.and_then(|(a, b)| {
+                (t.message_count > 1 && b > a)
+                    .then(|| (t.message_count - 1) as f64 / ((b - a) as f64 * 1e-9))
+            });
+            TopicReport {
+                topic: t.channel.topic,
+                schema: t.channel.schema_name,
+                message_count: t.message_count,
+                rate_hz,
+                first_log_time_ns: t.log_time_range_ns.map(|r| r.0),
+                last_log_time_ns: t.log_time_range_ns.map(|r| r.1),
+                bytes_min: t.bytes_min,
+                bytes_mean: if t.message_count > 0 {
+                    t.bytes_total as f64 / t.message_count as f64
+                } else {
+                    0.0
+                },
+                bytes_max: t.bytes_max,
+            }
+        })
+        .collect::<Vec<_>>();
+    let (integrity, detail, truncated_at) = match log.integrity() {
+        Integrity::Complete => ("complete", None, None),
+        Integrity::SummaryMissing { reason } => ("summary_missing", Some(reason.clone()), None),
+        Integrity::Truncated { offset, reason } => ("truncated", Some(reason.clone()), Some(*offset)),
+    };
+    let models = log
+        .metadata()
+        .pilot
+        .map(|p| p.models)
+        .unwrap_or_default()
+        .into_iter()
+        .map(|m| ModelReport {
+            role: m.role,
+            file: m.file,
+            sha256: m.sha256,
+            input_shape: m.input_shape,
+            output_shape: m.output_shape,
+        })
+        .collect();
+    let mut metadata = BTreeMap::new();
+    for (name, map) in log.metadata_records() {
+        metadata.insert(name.clone(), map.clone());
+    }
+    Ok(FileReport {
+        path: path.to_path_buf(),
+        file_bytes: log.file_len(),
+        integrity,
+        integrity_detail: detail,
+        truncated_at,
+        indexed: log.is_indexed(),
+        chunk_count: log.chunk_count(),
+        compression: log.compression().to_vec(),
+        message_count: topics.iter().map(|t| t.message_count).sum(),
+        start_time_ns: start,
+        end_time_ns: end,
+        duration_s,
+        topics,
+        frames,
+        metadata,
+        models,
+        problems: problems
+            .into_iter()
+            .map(|p| ProblemReport {
+                offset: p.offset,
+                what: p.what,
+            })
+            .collect(),
+    })
+}
+
+fn seconds(ns: u64) -> String {
+    format!("{}.{:09}", ns / 1_000_000_000, ns % 1_000_000_000)
+}
+
+fn print_human(r: &FileReport) {
+    println!("{}", r.path.display());
+    let status = match (r.integrity, &r.integrity_detail) {
+        ("complete", _) => "complete, indexed".to_string(),
+        ("truncated", Some(d)) => format!(
+            "TRUNCATED at byte {} of {} ({d})",
+            r.truncated_at.unwrap_or(0),
+            r.file_bytes
+        ),
+        (_, Some(d)) => format!("no summary ({d}); data section whole"),
+        _ => r.integrity.to_string(),
+    };
+    println!("  integrity  {status}");
+    let compression: Vec<&str> = r
+        .compression
+        .iter()
+        .map(|c| if c.is_empty() { "none" } else { c.as_str() })
+        .collect();
+    println!(
+        "  size       {} in {} chunks ({})",
+        bytes(r.file_bytes as f64),
+        r.chunk_count,
+        if compression.is_empty() { "no chunks".to_string() } else { compression.join(", ") }
+    );
+    match (r.start_time_ns, r.end_time_ns) {
+        (Some(a), Some(b)) => println!(
+            "  duration   {:.3} s   (log time {} → {})",
+            r.duration_s,
+            seconds(a),
+            seconds(b)
+        ),
+        _ => println!("  duration   no messages"),
+    }
+    println!("  messages   {}", r.message_count);
+    let mut topics = table(&["topic", "type", "messages", "rate", "mean size"]);
+    for t in &r.topics {
+        topics.add_row(vec![
+            t.topic.clone(),
+            t.schema.clone(),
+            t.message_count.to_string(),
+            t.rate_hz.map(|h| format!("{h:.2} Hz")).unwrap_or_else(|| "-".into()),
+            bytes(t.bytes_mean),
+        ]);
+    }
+    for line in topics.to_string().lines() {
+        println!("  {line}");
+    }
+    if r.frames.count > 0 {
+        let dims: Vec<String> = r
+            .frames
+            .dimensions
+            .iter()
+            .map(|(d, n)| format!("{d} ×{n}"))
+            .collect();
+        let formats: Vec<&str> = r.frames.formats.keys().map(String::as_str).collect();
+        println!(
+            "  frames     {} {} [{}], {} min / {} mean / {} max{}",
+            r.frames.count,
+            formats.join("+"),
+            dims.join(", "),
+            bytes(r.frames.bytes_min as f64),
+            bytes(r.frames.bytes_mean),
+            bytes(r.frames.bytes_max as f64),
+            if r.frames.undecodable > 0 {
+                format!(", {} not decodable", r.frames.undecodable)
+            } else {
+                String::new()
+            }
+        );
+    }
+    if !r.models.is_empty() {
+        println!("  models");
+        for m in &r.models {
+            println!(
+                "    {:<9} {}  sha256 {}  in {} out {}",
+                m.role, m.file, m.sha256, m.input_shape, m.output_shape
+            );
+        }
+    }
+    if !r.metadata.is_empty() {
+        println!("  metadata");
+        for (name, map) in &r.metadata {
+            println!("    {name}");
+            for (k, v) in map {
+                let v = if v.contains('\n') {
+                    format!("({} lines)", v.lines().count())
+                } else {
+                    v.clone()
+                };
+                println!("      {k:<22} {v}");
+            }
+        }
+    }
+    for p in &r.problems {
+        println!("  DAMAGE     byte {}: {}", p.offset, p.what);
+    }
+}

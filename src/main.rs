@@ -1,0 +1,65 @@
+//! `cbl`: record, replay and analyse UAV corridor flights flown by a CBL navigator.
+//!
+//! The binary is thin: each subcommand is a module that turns validated arguments into calls of
+//! the workspace crates and prints their results. Exit codes (documented in `--help`):
+//! 0 success, 1 error, 2 bad usage, 3 finished but data was lost or found damaged.
+
+mod cat;
+mod info;
+mod output;
+mod recover;
+
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+
+/// The toolkit version with the git revision it was built from.
+pub const VERSION: &str = concat!(env!("CARGO_PKG_VERSION"), " (", env!("CBL_GIT_REVISION"), ")");
+
+#[derive(Parser)]
+#[command(
+    name = "cbl",
+    version = VERSION,
+    about = "Record, replay and analyse UAV corridor flights flown by a deep-learning CBL navigator",
+    after_help = "Exit codes: 0 success, 1 error, 2 bad usage, 3 finished but data was lost or found damaged."
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Summarise flight logs: duration, topics, rates, frames, metadata, models, integrity.
+    Info(info::Args),
+    /// Print the messages of a flight log, one per line.
+    Cat(cat::Args),
+    /// Rewrite the readable part of a truncated or damaged flight log into a complete one.
+    Recover(recover::Args),
+}
+
+/// How a command that did not fail ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
+pub enum Outcome {
+    /// Everything was read and written.
+    Clean,
+    /// It finished, but data was lost or found damaged (exit code 3).
+    DataLost,
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Info(args) => info::run(args),
+        Command::Cat(args) => cat::run(args),
+        Command::Recover(args) => recover::run(args),
+    };
+    match result {
+        Ok(Outcome::Clean) => ExitCode::SUCCESS,
+        Ok(Outcome::DataLost) => ExitCode::from(3),
+        Err(error) => {
+            eprintln!("cbl: {}", output::one_line(&error));
+            ExitCode::from(1)
+        }
+    }
+}

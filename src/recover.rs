@@ -1,0 +1,77 @@
+//! `cbl recover`: a complete, indexed copy of a damaged flight log.
+
+use std::path::PathBuf;
+
+use anyhow::Result;
+use flightlog::Integrity;
+use serde_json::json;
+
+use crate::Outcome;
+use crate::output::{bytes, print_json};
+
+/// Arguments of `cbl recover`.
+#[derive(clap::Args)]
+pub struct Args {
+    /// The truncated or damaged flight log.
+    #[arg(value_name = "BROKEN")]
+    input: PathBuf,
+    /// Where to write the complete copy (written as FIXED.part, renamed when done).
+    #[arg(short, long, value_name = "FIXED")]
+    output: PathBuf,
+    /// Print the report as JSON.
+    #[arg(long)]
+    json: bool,
+}
+
+/// Runs `cbl recover`. Exits 3 when something of the input was lost.
+pub fn run(args: Args) -> Result<Outcome> {
+    let report = flightlog::recover(&args.input, &args.output)?;
+    let (ending, truncated_at) = match &report.input_integrity {
+        Integrity::Complete => ("complete".to_string(), None),
+        Integrity::SummaryMissing { reason } => (format!("summary missing: {reason}"), None),
+        Integrity::Truncated { offset, reason } => (format!("truncated: {reason}"), Some(*offset)),
+    };
+    if args.json {
+        print_json(&json!({
+            "input": report.input,
+            "output": report.output,
+            "input_bytes": report.input_bytes,
+            "output_bytes": report.output_bytes,
+            "input_ending": ending,
+            "truncated_at": truncated_at,
+            "bytes_lost_at_end": report.bytes_lost_at_end,
+            "messages_recovered": report.messages_recovered(),
+            "messages_per_topic": report.messages_per_topic,
+            "metadata_records": report.metadata_records,
+            "problems": report.problems.iter().map(|p| json!({"offset": p.offset, "what": p.what})).collect::<Vec<_>>(),
+        }))?;
+    } else {
+        println!(
+            "{} → {}: {} messages, {} metadata records ({})",
+            report.input.display(),
+            report.output.display(),
+            report.messages_recovered(),
+            report.metadata_records,
+            bytes(report.output_bytes as f64)
+        );
+        for (topic, n) in &report.messages_per_topic {
+            println!("  {topic:<28} {n}");
+        }
+        println!("  input ended: {ending}");
+        if report.bytes_lost_at_end > 0 {
+            println!(
+                "  lost: the last {} of the input (from byte {}), an unfinished chunk and the summary",
+                bytes(report.bytes_lost_at_end as f64),
+                truncated_at.unwrap_or(0)
+            );
+        }
+        for p in &report.problems {
+            println!("  lost: byte {}: {}", p.offset, p.what);
+        }
+    }
+    Ok(if report.lost_anything() {
+        Outcome::DataLost
+    } else {
+        Outcome::Clean
+    })
+}
