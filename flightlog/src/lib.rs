@@ -28,7 +28,7 @@
 //! assert!(log.integrity().is_complete());
 //! let back: Vec<_> = log.read::<CblEstimate>()?.collect::<Result<_, _>>()?;
 //! assert_eq!(back[0].message, estimate);
-//! # Ok::<(), flightlog::Error>(())
+//! # Ok::<(), Box<dyn std::error::Error>>(())
 //! ```
 #![deny(missing_docs)]
 
@@ -40,6 +40,7 @@ mod part_file;
 mod reader;
 mod recover;
 pub mod schema;
+pub mod synthetic;
 mod writer;
 
 pub use part_file::PartFile;

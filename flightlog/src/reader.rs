@@ -797,6 +797,13 @@ fn read_summary(file: &mut File, file_len: u64) -> Result<mcap::Summary, String>
     let summary = reader
         .finish()
         .ok_or_else(|| "the footer says the file has no summary".to_string())?;
+    let mut end_magic = [0u8; 8];
+    file.seek(SeekFrom::Start(file_len.saturating_sub(8)))
+        .and_then(|_| file.read_exact(&mut end_magic))
+        .map_err(|e| e.to_string())?;
+    if end_magic != *mcap::MAGIC {
+        return Err("the file does not end with the MCAP magic".to_string());
+    }
     for chunk in &summary.chunk_indexes {
         if chunk.chunk_start_offset.saturating_add(chunk.chunk_length) > file_len {
             return Err(format!(
@@ -937,6 +944,9 @@ enum WalkEvent {
 }
 
 /// Decodes a whole chunk record body; any failure discards the whole chunk.
+///
+/// Decompression, CRC check and record framing are done here rather than by the `mcap` crate's
+/// chunk reader, which panics on some corrupt chunks.
 fn decode_chunk(body: &[u8], offset: u64) -> Result<Vec<WalkEvent>, String> {
     let record = mcap::parse_record(op::CHUNK, body)
         .map_err(|e| format!("chunk of {} bytes does not parse: {e}", body.len()))?;
@@ -944,21 +954,62 @@ fn decode_chunk(body: &[u8], offset: u64) -> Result<Vec<WalkEvent>, String> {
         return Err("chunk record does not parse as a chunk".to_string());
     };
     let compression = header.compression.clone();
+    let lost = |what: String| format!("{what}; the chunk's messages are lost");
     let ceiling = (data.len() as u64).saturating_mul(1024).max(1 << 20);
     if header.uncompressed_size > ceiling.min(MAX_RECORD_BYTES) {
-        return Err(format!(
+        return Err(lost(format!(
             "chunk claims {} uncompressed bytes from {}: corrupt header",
             header.uncompressed_size,
             data.len()
-        ));
+        )));
+    }
+    let size = header.uncompressed_size as usize;
+    let records: std::borrow::Cow<'_, [u8]> = match compression.as_str() {
+        "" => data,
+        "zstd" => zstd::bulk::decompress(&data, size)
+            .map_err(|e| lost(format!("zstd chunk does not decompress: {e}")))?
+            .into(),
+        "lz4" => {
+            let mut out = Vec::with_capacity(size);
+            lz4::Decoder::new(&data[..])
+                .and_then(|d| d.take(size as u64 + 1).read_to_end(&mut out))
+                .map_err(|e| lost(format!("lz4 chunk does not decompress: {e}")))?;
+            out.into()
+        }
+        other => return Err(lost(format!("chunk compression {other:?} is not supported"))),
+    };
+    if records.len() != size {
+        return Err(lost(format!(
+            "{compression} chunk holds {} bytes, its header says {size}",
+            records.len()
+        )));
+    }
+    if header.uncompressed_crc != 0 && crc32fast::hash(&records) != header.uncompressed_crc {
+        return Err(lost(format!("{compression} chunk fails its CRC check")));
     }
     let mut items = vec![WalkEvent::Chunk {
         compression: compression.clone(),
     }];
-    let reader = mcap::read::ChunkReader::new(header, &data)
-        .map_err(|e| format!("{compression} chunk unreadable: {e}"))?;
-    for record in reader {
-        let record = record.map_err(|e| format!("{compression} chunk of {} bytes unreadable, its messages are lost: {e}", body.len()))?;
+    let mut rest: &[u8] = &records;
+    while !rest.is_empty() {
+        let Some((head, tail)) = rest.split_first_chunk::<9>() else {
+            return Err(lost("record header cut inside the chunk".to_string()));
+        };
+        let opcode = head[0];
+        let len = u64::from_le_bytes([
+            head[1], head[2], head[3], head[4], head[5], head[6], head[7], head[8],
+        ]);
+        if len > tail.len() as u64 {
+            return Err(lost(format!(
+                "{} record of {len} bytes overruns the chunk",
+                opcode_name(opcode)
+            )));
+        }
+        let (record_body, next) = tail.split_at(len as usize);
+        rest = next;
+        let record = mcap::parse_record(opcode, record_body).map_err(|e| {
+            lost(format!("{} record in the chunk does not parse: {e}", opcode_name(opcode)))
+        })?;
         if let Some(item) = top_level_event(record, offset) {
             items.push(item);
         }
