@@ -123,11 +123,13 @@ pub fn run(args: Args) -> Result<Outcome> {
         print_json(&entries)?;
     }
     if failed > 0 {
-        anyhow::bail!(
-            "{failed} of {} file{} could not be read",
-            args.files.len(),
-            if args.files.len() == 1 { "" } else { "s" }
-        );
+        if args.files.len() > 1 {
+            eprintln!(
+                "cbl: {failed} of {} files could not be read",
+                args.files.len()
+            );
+        }
+        return Ok(Outcome::Failed);
     }
     Ok(outcome)
 }
@@ -185,8 +187,16 @@ fn report(path: &Path) -> Result<FileReport> {
     if frames.count > 0 {
         frames.bytes_mean /= frames.count as f64;
     }
-    let start = topics.iter().filter_map(|t| t.log_time_range_ns).map(|r| r.0).min();
-    let end = topics.iter().filter_map(|t| t.log_time_range_ns).map(|r| r.1).max();
+    let start = topics
+        .iter()
+        .filter_map(|t| t.log_time_range_ns)
+        .map(|r| r.0)
+        .min();
+    let end = topics
+        .iter()
+        .filter_map(|t| t.log_time_range_ns)
+        .map(|r| r.1)
+        .max();
     let duration_s = match (start, end) {
         (Some(a), Some(b)) => (b - a) as f64 * 1e-9,
         _ => 0.0,
@@ -218,7 +228,9 @@ fn report(path: &Path) -> Result<FileReport> {
     let (integrity, detail, truncated_at) = match log.integrity() {
         Integrity::Complete => ("complete", None, None),
         Integrity::SummaryMissing { reason } => ("summary_missing", Some(reason.clone()), None),
-        Integrity::Truncated { offset, reason } => ("truncated", Some(reason.clone()), Some(*offset)),
+        Integrity::Truncated { offset, reason } => {
+            ("truncated", Some(reason.clone()), Some(*offset))
+        }
     };
     let models = log
         .metadata()
@@ -291,7 +303,11 @@ fn print_human(r: &FileReport) {
         "  size       {} in {} chunks ({})",
         bytes(r.file_bytes as f64),
         r.chunk_count,
-        if compression.is_empty() { "no chunks".to_string() } else { compression.join(", ") }
+        if compression.is_empty() {
+            "no chunks".to_string()
+        } else {
+            compression.join(", ")
+        }
     );
     match (r.start_time_ns, r.end_time_ns) {
         (Some(a), Some(b)) => println!(
@@ -309,7 +325,9 @@ fn print_human(r: &FileReport) {
             t.topic.clone(),
             t.schema.clone(),
             t.message_count.to_string(),
-            t.rate_hz.map(|h| format!("{h:.2} Hz")).unwrap_or_else(|| "-".into()),
+            t.rate_hz
+                .map(|h| format!("{h:.2} Hz"))
+                .unwrap_or_else(|| "-".into()),
             bytes(t.bytes_mean),
         ]);
     }

@@ -14,7 +14,12 @@ use std::process::ExitCode;
 use clap::{Parser, Subcommand};
 
 /// The toolkit version with the git revision it was built from.
-pub const VERSION: &str = concat!(env!("CARGO_PKG_VERSION"), " (", env!("CBL_GIT_REVISION"), ")");
+pub const VERSION: &str = concat!(
+    env!("CARGO_PKG_VERSION"),
+    " (",
+    env!("CBL_GIT_REVISION"),
+    ")"
+);
 
 #[derive(Parser)]
 #[command(
@@ -45,9 +50,34 @@ pub enum Outcome {
     Clean,
     /// It finished, but data was lost or found damaged (exit code 3).
     DataLost,
+    /// It failed and has already said why on stderr (exit code 1).
+    Failed,
+}
+
+/// Dies quietly on a closed pipe (`cbl cat f | head`), as command-line tools do, and turns a
+/// panic (a bug) into one line on stderr instead of a backtrace.
+fn install_process_behaviour() {
+    // SAFETY: restoring the default disposition of SIGPIPE before any thread starts.
+    unsafe {
+        libc::signal(libc::SIGPIPE, libc::SIG_DFL);
+    }
+    std::panic::set_hook(Box::new(|info| {
+        let message = info
+            .payload()
+            .downcast_ref::<&str>()
+            .map(|s| s.to_string())
+            .or_else(|| info.payload().downcast_ref::<String>().cloned())
+            .unwrap_or_default();
+        let place = info
+            .location()
+            .map(|l| format!(" at {}:{}", l.file(), l.line()))
+            .unwrap_or_default();
+        eprintln!("cbl: internal error{place}: {message} (this is a bug; please report it)");
+    }));
 }
 
 fn main() -> ExitCode {
+    install_process_behaviour();
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Info(args) => info::run(args),
@@ -57,6 +87,7 @@ fn main() -> ExitCode {
     match result {
         Ok(Outcome::Clean) => ExitCode::SUCCESS,
         Ok(Outcome::DataLost) => ExitCode::from(3),
+        Ok(Outcome::Failed) => ExitCode::from(1),
         Err(error) => {
             eprintln!("cbl: {}", output::one_line(&error));
             ExitCode::from(1)

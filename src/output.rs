@@ -17,7 +17,9 @@ pub fn one_line(error: &anyhow::Error) -> String {
 /// A borderless table with a header row.
 pub fn table(header: &[&str]) -> Table {
     let mut table = Table::new();
-    table.load_preset(NOTHING).set_header(header.iter().copied());
+    table
+        .load_preset(NOTHING)
+        .set_header(header.iter().copied());
     table
 }
 

@@ -39,10 +39,18 @@ fn render(truth: &TruthState) -> Vec<u8> {
             Rgb([shade, shade.saturating_add(10), shade.saturating_add(30)]) // walls
         } else if dv > 0.0 {
             let tile = ((u / 16.0).floor() as i64 + (v / 8.0).floor() as i64) % 2 == 0;
-            let base = if tile { shade } else { shade.saturating_sub(15) };
+            let base = if tile {
+                shade
+            } else {
+                shade.saturating_sub(15)
+            };
             Rgb([base.saturating_add(40), base.saturating_add(30), base]) // floor
         } else {
-            Rgb([shade.saturating_add(60), shade.saturating_add(60), shade.saturating_add(55)])
+            Rgb([
+                shade.saturating_add(60),
+                shade.saturating_add(60),
+                shade.saturating_add(55),
+            ])
         }
     });
     let mut jpeg = Vec::new();
@@ -54,9 +62,13 @@ fn render(truth: &TruthState) -> Vec<u8> {
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let mut args = std::env::args().skip(1);
-    let out = PathBuf::from(args.next().ok_or("usage: synthetic_flight OUT.mcap [FRAMES]")?);
+    let out = PathBuf::from(
+        args.next()
+            .ok_or("usage: synthetic_flight OUT.mcap [FRAMES]")?,
+    );
     let frames: u64 = args.next().map(|f| f.parse()).transpose()?.unwrap_or(150);
-    let summary = flightlog::synthetic::write_flight(&out, frames, 30, &WriterOptions::default(), render)?;
+    let summary =
+        flightlog::synthetic::write_flight(&out, frames, 30, &WriterOptions::default(), render)?;
     println!(
         "{}: {} messages in {} chunks, {} bytes",
         summary.path.display(),

@@ -98,8 +98,19 @@ pub struct CblEstimate {
 }
 
 /// The actions of Algorithm 1 (`ControlCommand.action`).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Default)]
-#[derive(Serialize_repr, Deserialize_repr)]
+#[derive(
+    Debug,
+    Clone,
+    Copy,
+    PartialEq,
+    Eq,
+    Hash,
+    PartialOrd,
+    Ord,
+    Default,
+    Serialize_repr,
+    Deserialize_repr,
+)]
 #[repr(u8)]
 pub enum Action {
     /// No usable estimate: hold position.
@@ -189,8 +200,19 @@ pub struct StageTiming {
 }
 
 /// Kinds of `cbl_msgs/msg/FlightEvent`.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Default)]
-#[derive(Serialize_repr, Deserialize_repr)]
+#[derive(
+    Debug,
+    Clone,
+    Copy,
+    PartialEq,
+    Eq,
+    Hash,
+    PartialOrd,
+    Ord,
+    Default,
+    Serialize_repr,
+    Deserialize_repr,
+)]
 #[repr(u8)]
 pub enum EventKind {
     /// The vehicle took off / the flight started.
@@ -287,7 +309,11 @@ macro_rules! flight_message {
     };
 }
 
-flight_message!(CompressedImage, TOPIC_IMAGE, "sensor_msgs/msg/CompressedImage");
+flight_message!(
+    CompressedImage,
+    TOPIC_IMAGE,
+    "sensor_msgs/msg/CompressedImage"
+);
 flight_message!(CblEstimate, TOPIC_ESTIMATE, "cbl_msgs/msg/CblEstimate");
 flight_message!(ControlCommand, TOPIC_COMMAND, "cbl_msgs/msg/ControlCommand");
 flight_message!(StageTiming, TOPIC_TIMING, "cbl_msgs/msg/StageTiming");
@@ -500,6 +526,13 @@ mod tests {
                 nanosec: 500_000_000
             }
         );
-        assert_eq!(Time { sec: -1, nanosec: 0 }.as_ns(), 0);
+        assert_eq!(
+            Time {
+                sec: -1,
+                nanosec: 0
+            }
+            .as_ns(),
+            0
+        );
     }
 }

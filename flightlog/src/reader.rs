@@ -333,7 +333,12 @@ impl FlightLog {
         let mut integrity = None;
         for event in LinearWalk::new(path, file_len)? {
             match event {
-                WalkEvent::Schema { id, name, encoding, data } => {
+                WalkEvent::Schema {
+                    id,
+                    name,
+                    encoding,
+                    data,
+                } => {
                     schemas.insert(id, (name, encoding, data));
                 }
                 WalkEvent::Channel(channel) => {
@@ -494,7 +499,9 @@ impl FlightLog {
     }
 
     /// Every message of type `M` on its topic, decoded. Errors if the topic holds another type.
-    pub fn read<M: FlightMessage>(&self) -> Result<impl Iterator<Item = Result<Stamped<M>>> + use<M>> {
+    pub fn read<M: FlightMessage>(
+        &self,
+    ) -> Result<impl Iterator<Item = Result<Stamped<M>>> + use<M>> {
         let channel = self.channel_by_topic(M::TOPIC);
         if let Some(channel) = channel
             && channel.schema_name != M::TYPE_NAME
@@ -660,7 +667,10 @@ fn decode_stamped<M: DeserializeOwned>(raw: &RawMessage, path: &Path) -> Result<
     let message = messages::decode::<M>(&raw.data).map_err(|e| Error::At {
         path: path.to_path_buf(),
         offset: raw.record_offset,
-        what: format!("message {} (log time {} ns): {e}", raw.sequence, raw.log_time_ns),
+        what: format!(
+            "message {} (log time {} ns): {e}",
+            raw.sequence, raw.log_time_ns
+        ),
     })?;
     Ok(Stamped {
         log_time_ns: raw.log_time_ns,
@@ -727,19 +737,23 @@ impl Iterator for Messages {
                 } => {
                     let offset = *chunks.get(*next)?;
                     *next += 1;
-                    let items = read_record_at(file, offset, *file_len).and_then(|(opcode, body)| {
-                        if opcode != op::CHUNK {
-                            return Err(format!(
-                                "chunk index points at a record of opcode {opcode:#04x}"
-                            ));
-                        }
-                        decode_chunk(&body, offset)
-                    });
+                    let items =
+                        read_record_at(file, offset, *file_len).and_then(|(opcode, body)| {
+                            if opcode != op::CHUNK {
+                                return Err(format!(
+                                    "chunk index points at a record of opcode {opcode:#04x}"
+                                ));
+                            }
+                            decode_chunk(&body, offset)
+                        });
                     match items {
                         Ok(items) => {
                             for item in items {
                                 if let WalkEvent::Message(message) = item
-                                    && self.wanted.as_ref().is_none_or(|w| w.contains(&message.channel_id))
+                                    && self
+                                        .wanted
+                                        .as_ref()
+                                        .is_none_or(|w| w.contains(&message.channel_id))
                                 {
                                     self.pending.push_back(message);
                                 }
@@ -821,7 +835,8 @@ fn read_summary(file: &mut File, file_len: u64) -> Result<mcap::Summary, String>
 
 /// Reads the whole record at `offset`: (opcode, body).
 fn read_record_at(file: &mut File, offset: u64, file_len: u64) -> Result<(u8, Vec<u8>), String> {
-    file.seek(SeekFrom::Start(offset)).map_err(|e| e.to_string())?;
+    file.seek(SeekFrom::Start(offset))
+        .map_err(|e| e.to_string())?;
     match read_record(file, offset, file_len) {
         Framed::Record { opcode, body } => Ok((opcode, body)),
         Framed::End => Err("record expected, end of file found".to_string()),
@@ -830,13 +845,22 @@ fn read_record_at(file: &mut File, offset: u64, file_len: u64) -> Result<(u8, Ve
 }
 
 enum Framed {
-    Record { opcode: u8, body: Vec<u8> },
+    Record {
+        opcode: u8,
+        body: Vec<u8>,
+    },
     /// Clean end of file at a record boundary.
     End,
     /// The record at `offset` does not fit in the file, or its header is garbage.
-    Cut { offset: u64, reason: String },
+    Cut {
+        offset: u64,
+        reason: String,
+    },
     /// Reading failed.
-    Failed { offset: u64, reason: String },
+    Failed {
+        offset: u64,
+        reason: String,
+    },
 }
 
 fn opcode_name(opcode: u8) -> String {
@@ -889,7 +913,10 @@ fn read_record(reader: &mut impl Read, offset: u64, file_len: u64) -> Framed {
     if opcode == 0 || (0x10..0x80).contains(&opcode) {
         return Framed::Cut {
             offset,
-            reason: format!("{} where a record should start: corrupt data", opcode_name(opcode)),
+            reason: format!(
+                "{} where a record should start: corrupt data",
+                opcode_name(opcode)
+            ),
         };
     }
     let available = remaining - 9;
@@ -905,7 +932,10 @@ fn read_record(reader: &mut impl Read, offset: u64, file_len: u64) -> Framed {
     if len > MAX_RECORD_BYTES {
         return Framed::Cut {
             offset,
-            reason: format!("{} record claims {len} bytes: corrupt length", opcode_name(opcode)),
+            reason: format!(
+                "{} record claims {len} bytes: corrupt length",
+                opcode_name(opcode)
+            ),
         };
     }
     let mut body = vec![0u8; len as usize];
@@ -913,7 +943,10 @@ fn read_record(reader: &mut impl Read, offset: u64, file_len: u64) -> Framed {
         Ok(n) if n as u64 == len => Framed::Record { opcode, body },
         Ok(n) => Framed::Cut {
             offset,
-            reason: format!("{} record of {len} bytes cut after {n}", opcode_name(opcode)),
+            reason: format!(
+                "{} record of {len} bytes cut after {n}",
+                opcode_name(opcode)
+            ),
         },
         Err(e) => Framed::Failed {
             offset,
@@ -976,7 +1009,11 @@ fn decode_chunk(body: &[u8], offset: u64) -> Result<Vec<WalkEvent>, String> {
                 .map_err(|e| lost(format!("lz4 chunk does not decompress: {e}")))?;
             out.into()
         }
-        other => return Err(lost(format!("chunk compression {other:?} is not supported"))),
+        other => {
+            return Err(lost(format!(
+                "chunk compression {other:?} is not supported"
+            )));
+        }
     };
     if records.len() != size {
         return Err(lost(format!(
@@ -1008,7 +1045,10 @@ fn decode_chunk(body: &[u8], offset: u64) -> Result<Vec<WalkEvent>, String> {
         let (record_body, next) = tail.split_at(len as usize);
         rest = next;
         let record = mcap::parse_record(opcode, record_body).map_err(|e| {
-            lost(format!("{} record in the chunk does not parse: {e}", opcode_name(opcode)))
+            lost(format!(
+                "{} record in the chunk does not parse: {e}",
+                opcode_name(opcode)
+            ))
         })?;
         if let Some(item) = top_level_event(record, offset) {
             items.push(item);

@@ -13,18 +13,30 @@ const DEFINITIONS: &[(&str, &str)] = &[
         "builtin_interfaces/Time",
         include_str!("../ros2/builtin_interfaces__Time.msg"),
     ),
-    ("std_msgs/Header", include_str!("../ros2/std_msgs__Header.msg")),
+    (
+        "std_msgs/Header",
+        include_str!("../ros2/std_msgs__Header.msg"),
+    ),
     (
         "sensor_msgs/CompressedImage",
         include_str!("../ros2/sensor_msgs__CompressedImage.msg"),
     ),
-    ("cbl_msgs/CblEstimate", include_str!("../msg/CblEstimate.msg")),
+    (
+        "cbl_msgs/CblEstimate",
+        include_str!("../msg/CblEstimate.msg"),
+    ),
     (
         "cbl_msgs/ControlCommand",
         include_str!("../msg/ControlCommand.msg"),
     ),
-    ("cbl_msgs/StageTiming", include_str!("../msg/StageTiming.msg")),
-    ("cbl_msgs/FlightEvent", include_str!("../msg/FlightEvent.msg")),
+    (
+        "cbl_msgs/StageTiming",
+        include_str!("../msg/StageTiming.msg"),
+    ),
+    (
+        "cbl_msgs/FlightEvent",
+        include_str!("../msg/FlightEvent.msg"),
+    ),
     ("cbl_msgs/TruthState", include_str!("../msg/TruthState.msg")),
 ];
 
@@ -137,7 +149,10 @@ mod tests {
 
     #[test]
     fn constants_comments_and_arrays_are_not_dependencies() {
-        let deps = dependencies("# a/B x\nuint8 A=1\nuint8[] data\nfoo/Bar[4] b\nBaz z\n", "p");
+        let deps = dependencies(
+            "# a/B x\nuint8 A=1\nuint8[] data\nfoo/Bar[4] b\nBaz z\n",
+            "p",
+        );
         let deps: Vec<_> = deps.into_iter().collect();
         assert_eq!(deps, vec!["foo/Bar".to_string(), "p/Baz".to_string()]);
     }

@@ -104,11 +104,10 @@ impl FlightWriter {
         }
         let mut channel_ids = [0u16; TOPICS.len()];
         for (slot, (topic, type_name)) in channel_ids.iter_mut().zip(TOPICS) {
-            let text = schema::full_definition(type_name)
-                .ok_or_else(|| Error::Unreadable {
-                    path: part_path.clone(),
-                    reason: format!("no schema for {type_name}"),
-                })?;
+            let text = schema::full_definition(type_name).ok_or_else(|| Error::Unreadable {
+                path: part_path.clone(),
+                reason: format!("no schema for {type_name}"),
+            })?;
             let schema_id = mcap
                 .add_schema(type_name, SCHEMA_ENCODING, text.as_bytes())
                 .map_err(mcap_err)?;
@@ -145,7 +144,13 @@ impl FlightWriter {
         }
     }
 
-    fn write_slot(&mut self, slot: usize, log_time_ns: u64, publish_time_ns: u64, sequence: u32) -> Result<()> {
+    fn write_slot(
+        &mut self,
+        slot: usize,
+        log_time_ns: u64,
+        publish_time_ns: u64,
+        sequence: u32,
+    ) -> Result<()> {
         let header = mcap::records::MessageHeader {
             channel_id: self.channel_ids[slot],
             sequence,
@@ -161,7 +166,11 @@ impl FlightWriter {
     /// Writes `msg` on its topic at `log_time_ns` (flight clock). The MCAP sequence number is
     /// the message's `frame_seq` when it has one (low 32 bits), else a per-topic counter; the
     /// publish time is the header stamp.
-    pub fn write<M: FlightMessage + FrameNumbered>(&mut self, log_time_ns: u64, msg: &M) -> Result<()> {
+    pub fn write<M: FlightMessage + FrameNumbered>(
+        &mut self,
+        log_time_ns: u64,
+        msg: &M,
+    ) -> Result<()> {
         let slot = Self::slot(M::TOPIC);
         let sequence = match msg.frame_seq() {
             Some(seq) => seq as u32,
@@ -177,11 +186,21 @@ impl FlightWriter {
 
     /// Writes a camera frame; its MCAP sequence number is `frame_seq` (low 32 bits), which is
     /// how images join the other topics.
-    pub fn write_image(&mut self, log_time_ns: u64, frame_seq: u64, image: &CompressedImage) -> Result<()> {
+    pub fn write_image(
+        &mut self,
+        log_time_ns: u64,
+        frame_seq: u64,
+        image: &CompressedImage,
+    ) -> Result<()> {
         let slot = Self::slot(CompressedImage::TOPIC);
         self.scratch.clear();
         messages::encode_into(image, &mut self.scratch)?;
-        self.write_slot(slot, log_time_ns, image.header.stamp.as_ns(), frame_seq as u32)
+        self.write_slot(
+            slot,
+            log_time_ns,
+            image.header.stamp.as_ns(),
+            frame_seq as u32,
+        )
     }
 
     /// Closes the current chunk and hands everything written so far to the OS, so it survives
@@ -199,7 +218,10 @@ impl FlightWriter {
         let path = part.commit(file)?;
         let file_bytes = std::fs::metadata(&path)
             .map(|m| m.len())
-            .map_err(|source| Error::Io { path: path.clone(), source })?;
+            .map_err(|source| Error::Io {
+                path: path.clone(),
+                source,
+            })?;
         Ok(WriteSummary {
             path,
             message_count: stats.message_count,
@@ -236,4 +258,3 @@ impl FrameNumbered for messages::FlightEvent {
         self.has_frame_seq.then_some(self.frame_seq)
     }
 }
-

@@ -15,7 +15,9 @@ fn write_flight(dir: &Path) -> PathBuf {
         zstd: true,
     };
     synthetic::write_flight(&path, 90, 6, &options, |truth| {
-        (0..700).map(|i| (truth.frame_seq as usize * 7 + i) as u8).collect()
+        (0..700)
+            .map(|i| (truth.frame_seq as usize * 7 + i) as u8)
+            .collect()
     })
     .unwrap();
     path
@@ -66,10 +68,21 @@ fn cut_anywhere_keeps_every_complete_chunk() {
     // Cut inside chunks, exactly between chunks, one byte either side, and in the summary.
     let mut cuts = Vec::new();
     for &(offset, len) in &chunks {
-        cuts.extend([offset, offset + 1, offset + 9, offset + len / 2, offset + len - 1]);
+        cuts.extend([
+            offset,
+            offset + 1,
+            offset + 9,
+            offset + len / 2,
+            offset + len - 1,
+        ]);
         cuts.push(offset + len);
     }
-    cuts.extend([data_end + 5, summary_start - 1, summary_start, summary_start + 3]);
+    cuts.extend([
+        data_end + 5,
+        summary_start - 1,
+        summary_start,
+        summary_start + 3,
+    ]);
     cuts.extend([(summary_start + file_len) / 2, file_len - 1]);
     cuts.sort();
     cuts.dedup();
@@ -88,12 +101,21 @@ fn cut_anywhere_keeps_every_complete_chunk() {
             .collect();
         let got = all_messages(&log);
         assert_eq!(got.len(), expected.len(), "cut at {cut}");
-        assert!(got.iter().zip(&expected).all(|(a, b)| a == *b), "cut at {cut}");
+        assert!(
+            got.iter().zip(&expected).all(|(a, b)| a == *b),
+            "cut at {cut}"
+        );
         assert_eq!(log.message_count(), expected.len() as u64, "cut at {cut}");
         if cut >= summary_start {
-            assert!(matches!(log.integrity(), Integrity::SummaryMissing { .. }), "cut at {cut}");
+            assert!(
+                matches!(log.integrity(), Integrity::SummaryMissing { .. }),
+                "cut at {cut}"
+            );
         } else {
-            assert!(matches!(log.integrity(), Integrity::Truncated { .. }), "cut at {cut}");
+            assert!(
+                matches!(log.integrity(), Integrity::Truncated { .. }),
+                "cut at {cut}"
+            );
         }
         // The metadata was flushed with the first chunk, so it survives every cut past it.
         if cut >= chunks[0].0 + chunks[0].1 {
@@ -104,7 +126,10 @@ fn cut_anywhere_keeps_every_complete_chunk() {
         let report = recover(&path, &fixed).unwrap();
         assert_eq!(report.messages_recovered(), expected.len() as u64);
         let fixed_log = FlightLog::open(&fixed).unwrap();
-        assert!(fixed_log.integrity().is_complete(), "recovered from cut at {cut}");
+        assert!(
+            fixed_log.integrity().is_complete(),
+            "recovered from cut at {cut}"
+        );
         let again = all_messages(&fixed_log);
         assert_eq!(again.len(), expected.len());
         for (a, b) in again.iter().zip(&expected) {
@@ -132,14 +157,23 @@ fn a_corrupt_chunk_is_skipped_and_reported() {
     let damaged = dir.path().join("damaged.mcap");
     std::fs::write(&damaged, &bytes).unwrap();
 
-    let survivors: Vec<_> = originals.iter().filter(|m| m.record_offset != victim).collect();
+    let survivors: Vec<_> = originals
+        .iter()
+        .filter(|m| m.record_offset != victim)
+        .collect();
 
     // Through the index: the damaged chunk is one error, the rest reads.
     let indexed = FlightLog::open(&damaged).unwrap();
     assert!(indexed.is_indexed());
     let (ok, errors): (Vec<_>, Vec<_>) = indexed.messages(None).unwrap().partition(Result::is_ok);
     assert_eq!(errors.len(), 1);
-    assert!(errors[0].as_ref().unwrap_err().to_string().contains(&format!("byte {victim}")));
+    assert!(
+        errors[0]
+            .as_ref()
+            .unwrap_err()
+            .to_string()
+            .contains(&format!("byte {victim}"))
+    );
     assert_eq!(ok.len(), survivors.len());
 
     // Recovery reads past it too and says what was lost.
@@ -192,7 +226,11 @@ fn frames_join_every_topic_on_frame_seq() {
     for row in &rows {
         let truth = row.truth.as_ref().unwrap();
         assert_eq!(truth.message.frame_seq, row.frame_seq);
-        assert_eq!(row.image.is_some(), row.frame_seq != 45, "frame 45 is the dropped one");
+        assert_eq!(
+            row.image.is_some(),
+            row.frame_seq != 45,
+            "frame 45 is the dropped one"
+        );
         if let Some(image) = &row.image {
             assert_eq!(image.message.header.stamp, truth.message.header.stamp);
         }
@@ -202,7 +240,10 @@ fn frames_join_every_topic_on_frame_seq() {
         assert_eq!(row.timing.is_some(), processed_here);
         if let Some(estimate) = &row.estimate {
             processed += 1;
-            assert_eq!(estimate.message.distance.is_nan(), !estimate.message.distance_evaluated);
+            assert_eq!(
+                estimate.message.distance.is_nan(),
+                !estimate.message.distance_evaluated
+            );
             let timing = &row.timing.as_ref().unwrap().message;
             assert_eq!(timing.capture_ns as u64, truth.message.header.stamp.as_ns());
         }

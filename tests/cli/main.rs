@@ -1,0 +1,44 @@
+//! End-to-end tests of the `cbl` binary: one test binary, a module per theme.
+
+mod bad_input;
+mod info;
+mod recover;
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+/// The committed sample flight.
+pub fn sample_flight() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("samples/flights/synthetic.mcap")
+}
+
+/// Runs `cbl` with `args`.
+pub fn cbl<I, S>(args: I) -> Output
+where
+    I: IntoIterator<Item = S>,
+    S: AsRef<std::ffi::OsStr>,
+{
+    Command::new(env!("CARGO_BIN_EXE_cbl"))
+        .args(args)
+        .env_remove("RUST_BACKTRACE")
+        .output()
+        .expect("the cbl binary runs")
+}
+
+/// stderr as text.
+pub fn stderr(output: &Output) -> String {
+    String::from_utf8_lossy(&output.stderr).into_owned()
+}
+
+/// stdout as text.
+pub fn stdout(output: &Output) -> String {
+    String::from_utf8_lossy(&output.stdout).into_owned()
+}
+
+/// A copy of the first `len` bytes of `source` in `dir`.
+pub fn cut_copy(source: &Path, len: usize, dir: &Path) -> PathBuf {
+    let bytes = std::fs::read(source).unwrap();
+    let path = dir.join(format!("cut-{len}.mcap"));
+    std::fs::write(&path, &bytes[..len]).unwrap();
+    path
+}
