@@ -256,3 +256,17 @@ fn frames_join_every_topic_on_frame_seq() {
         .collect();
     assert_eq!(counts["/cbl/event"], 3);
 }
+
+#[test]
+fn same_flight_twice_gives_the_same_bytes() {
+    let dir = tempfile::tempdir().unwrap();
+    let a = dir.path().join("a");
+    let b = dir.path().join("b");
+    std::fs::create_dir_all(&a).unwrap();
+    std::fs::create_dir_all(&b).unwrap();
+    let (a, b) = (write_flight(&a), write_flight(&b));
+    assert_eq!(
+        flightlog::sha256_file(&a).unwrap(),
+        flightlog::sha256_file(&b).unwrap()
+    );
+}

@@ -1,0 +1,37 @@
+"""Shared fixtures: the cbl binary, the sample flight, a scratch directory."""
+
+import json
+import os
+import subprocess
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+@pytest.fixture(scope="session")
+def cbl_bin() -> Path:
+    target = Path(os.environ.get("CARGO_TARGET_DIR", ROOT / "target"))
+    path = Path(os.environ.get("CBL_BIN", target / "release" / "cbl"))
+    if not path.exists():
+        pytest.fail(f"{path} not found: build with `cargo build --release` or set CBL_BIN")
+    return path
+
+
+@pytest.fixture(scope="session")
+def sample_flight() -> Path:
+    return ROOT / "samples" / "flights" / "synthetic.mcap"
+
+
+def run_cbl(cbl_bin: Path, *args, check_codes=(0,)) -> subprocess.CompletedProcess:
+    """Runs cbl; fails the test on an unexpected exit code, showing stderr."""
+    proc = subprocess.run([str(cbl_bin), *map(str, args)], capture_output=True, text=True)
+    assert proc.returncode in check_codes, f"cbl {' '.join(map(str, args))}: {proc.stderr}"
+    return proc
+
+
+def cbl_messages(cbl_bin: Path, path: Path) -> list:
+    """Every message of a flight as `cbl cat --json` decodes it."""
+    proc = run_cbl(cbl_bin, "cat", path, "--json")
+    return [json.loads(line) for line in proc.stdout.splitlines()]
