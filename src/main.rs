@@ -8,6 +8,7 @@ mod cat;
 mod info;
 mod output;
 mod recover;
+mod sim_cmd;
 
 use std::process::ExitCode;
 
@@ -41,6 +42,8 @@ enum Command {
     Cat(cat::Args),
     /// Rewrite the readable part of a truncated or damaged flight log into a complete one.
     Recover(recover::Args),
+    /// The corridor simulator: render a frame for a pose, export a labelled dataset.
+    Sim(sim_cmd::Args),
 }
 
 /// How a command that did not fail ended.
@@ -83,6 +86,7 @@ fn main() -> ExitCode {
         Command::Info(args) => info::run(args),
         Command::Cat(args) => cat::run(args),
         Command::Recover(args) => recover::run(args),
+        Command::Sim(args) => sim_cmd::run(args),
     };
     match result {
         Ok(Outcome::Clean) => ExitCode::SUCCESS,

@@ -44,3 +44,13 @@ pub fn print_json(value: &impl serde::Serialize) -> anyhow::Result<()> {
     println!("{}", serde_json::to_string_pretty(value)?);
     Ok(())
 }
+
+/// Writes `bytes` to `path` through `path.part` and a rename, so a failed run leaves no half
+/// file under the final name.
+pub fn write_atomic(path: &std::path::Path, bytes: &[u8]) -> anyhow::Result<()> {
+    use anyhow::Context;
+    let part = flightlog::PartFile::part_path_for(path);
+    std::fs::write(&part, bytes).with_context(|| format!("{}: cannot write", part.display()))?;
+    std::fs::rename(&part, path).with_context(|| format!("{}: cannot rename into place", path.display()))?;
+    Ok(())
+}

@@ -232,7 +232,7 @@ impl Corridor {
             exposure_wave: rng.random_range(0.0..0.3),
             exposure_wavelength_m: rng.random_range(5.0..25.0),
             falloff_m: rng.random_range(10.0..35.0),
-            noise: rng.random_range(0.005..0.03),
+            noise: rng.random_range(0.003..0.015),
         }
     }
 

@@ -86,7 +86,7 @@ impl Default for DatasetConfig {
             extreme_margin_m: 0.35,
             tilt_deg: 20.0,
             max_jitter_yaw_deg: 30.0,
-            format: ImageFormat::Jpeg(95),
+            format: ImageFormat::Jpeg(90),
             bisector_images: false,
         }
     }
