@@ -1,5 +1,5 @@
 //! Renders the paper's 9 poses (centre / extreme left / extreme right × no tilt / left tilt /
-//! right tilt) of one corridor with the CBL overlay into a directory, plus a 3×3 contact sheet:
+//! right tilt) of one corridor with the CBL overlay, as one 3×3 contact sheet:
 //! `cargo run --release -p sim --example nine_poses -- OUT_DIR [CORRIDOR_SEED]`.
 
 use std::path::PathBuf;
@@ -44,7 +44,6 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 labels.angle_rad.to_degrees(),
                 labels.distance
             );
-            frame.save(out.join(format!("{name_y}-{name_yaw}.png")))?;
             image::imageops::replace(
                 &mut sheet,
                 &frame,
@@ -53,6 +52,13 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             );
         }
     }
-    sheet.save(out.join("nine-poses.png"))?;
+    // Two thirds of full size, smoothed: small enough to commit, large enough to read.
+    let small = image::imageops::resize(
+        &sheet,
+        sheet.width() * 2 / 3,
+        sheet.height() * 2 / 3,
+        image::imageops::FilterType::Triangle,
+    );
+    small.save(out.join(format!("nine-poses-corridor-{seed}.png")))?;
     Ok(())
 }

@@ -3,6 +3,7 @@
 mod bad_input;
 mod info;
 mod recover;
+mod sim;
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
