@@ -51,6 +51,7 @@ pub fn write_atomic(path: &std::path::Path, bytes: &[u8]) -> anyhow::Result<()> 
     use anyhow::Context;
     let part = flightlog::PartFile::part_path_for(path);
     std::fs::write(&part, bytes).with_context(|| format!("{}: cannot write", part.display()))?;
-    std::fs::rename(&part, path).with_context(|| format!("{}: cannot rename into place", path.display()))?;
+    std::fs::rename(&part, path)
+        .with_context(|| format!("{}: cannot rename into place", path.display()))?;
     Ok(())
 }

@@ -53,7 +53,11 @@ struct WorldArgs {
 impl WorldArgs {
     fn camera(&self) -> Result<Camera> {
         if self.width == 0 || self.height == 0 || self.width > 8192 || self.height > 8192 {
-            bail!("image size {}x{} is out of range (1..=8192)", self.width, self.height);
+            bail!(
+                "image size {}x{} is out of range (1..=8192)",
+                self.width,
+                self.height
+            );
         }
         if !(1f64.to_radians()..179f64.to_radians()).contains(&self.hfov) {
             bail!("horizontal field of view must be between 1° and 179°");
@@ -179,9 +183,15 @@ pub fn run(args: Args) -> Result<Outcome> {
 
 fn frame(args: FrameArgs) -> Result<Outcome> {
     let camera = args.world.camera()?;
-    let family = CorridorFamily { seed: args.world.family_seed };
+    let family = CorridorFamily {
+        seed: args.world.family_seed,
+    };
     let corridor = family.corridor(args.world.corridor);
-    let pose = Pose { x_m: args.x, y_m: args.y, yaw_rad: args.yaw };
+    let pose = Pose {
+        x_m: args.x,
+        y_m: args.y,
+        yaw_rad: args.yaw,
+    };
     let half = corridor.width_m / 2.0;
     if !(args.y.abs() < half && args.x > -1.0 && args.x < corridor.length_m) {
         bail!(
@@ -193,7 +203,12 @@ fn frame(args: FrameArgs) -> Result<Outcome> {
             corridor.width_m
         );
     }
-    let format = match args.output.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase) {
+    let format = match args
+        .output
+        .extension()
+        .and_then(|e| e.to_str())
+        .map(str::to_ascii_lowercase)
+    {
         Some(e) if e == "png" => image::ImageFormat::Png,
         Some(e) if e == "jpg" || e == "jpeg" => image::ImageFormat::Jpeg,
         _ => bail!("{}: name a .png or .jpg output", args.output.display()),
@@ -203,7 +218,9 @@ fn frame(args: FrameArgs) -> Result<Outcome> {
         draw_cbl(&mut image, &camera, &pose, corridor.length_m);
     }
     let mut encoded = std::io::Cursor::new(Vec::new());
-    image.write_to(&mut encoded, format).context("encoding the frame")?;
+    image
+        .write_to(&mut encoded, format)
+        .context("encoding the frame")?;
     write_atomic(&args.output, encoded.get_ref())?;
     let labels = camera.labels(&pose);
     if args.json {
@@ -246,7 +263,11 @@ fn dataset(args: DatasetArgs) -> Result<Outcome> {
         family_seed: args.family_seed,
         corridors: args.corridors,
         test_corridors: args.test_corridors,
-        camera: Camera { width: args.width, height: args.height, ..Camera::default() },
+        camera: Camera {
+            width: args.width,
+            height: args.height,
+            ..Camera::default()
+        },
         translation_train: args.translation_train,
         translation_test: args.translation_test,
         rotation_train: args.rotation_train,
@@ -259,15 +280,22 @@ fn dataset(args: DatasetArgs) -> Result<Outcome> {
         bisector_images: args.bisector,
         ..DatasetConfig::default()
     };
-    let total = (config.translation_train + config.translation_test + config.rotation_train + config.rotation_test) as u64;
+    let total = (config.translation_train
+        + config.translation_test
+        + config.rotation_train
+        + config.rotation_test) as u64;
     let bar = indicatif::ProgressBar::new(total);
     bar.set_style(
-        indicatif::ProgressStyle::with_template("{spinner} {pos}/{len} images {wide_bar} {per_sec} eta {eta}")
-            .expect("static progress template"),
+        indicatif::ProgressStyle::with_template(
+            "{spinner} {pos}/{len} images {wide_bar} {per_sec} eta {eta}",
+        )
+        .expect("static progress template"),
     );
     let start = Instant::now();
     let pool = rayon_pool(args.threads)?;
-    let summary = pool.install(|| sim::dataset::export(&config, &args.out, &|done| bar.set_position(done as u64)));
+    let summary = pool.install(|| {
+        sim::dataset::export(&config, &args.out, &|done| bar.set_position(done as u64))
+    });
     bar.finish_and_clear();
     let summary = summary?;
     let seconds = start.elapsed().as_secs_f64();

@@ -35,7 +35,11 @@ fn export_writes_labelled_images_split_by_corridor() {
         ("rotation", "test", 20),
     ] {
         let csv = std::fs::read_to_string(out.join(subset).join(split).join("labels.csv")).unwrap();
-        let rows: Vec<Vec<&str>> = csv.lines().skip(1).map(|l| l.split(',').collect()).collect();
+        let rows: Vec<Vec<&str>> = csv
+            .lines()
+            .skip(1)
+            .map(|l| l.split(',').collect())
+            .collect();
         assert_eq!(rows.len(), expected, "{subset}/{split}");
         let mut kinds = std::collections::BTreeSet::new();
         for row in &rows {
@@ -54,7 +58,8 @@ fn export_writes_labelled_images_split_by_corridor() {
             if subset == "rotation" {
                 assert_eq!(pose.y_m, 0.0, "rotation poses are on the CBL");
             }
-            let image = image::open(out.join(subset).join(split).join("images").join(row[0])).unwrap();
+            let image =
+                image::open(out.join(subset).join(split).join("images").join(row[0])).unwrap();
             assert_eq!((image.width(), image.height()), (320, 180));
             kinds.insert(row[9].to_string());
         }
@@ -79,10 +84,22 @@ fn export_is_deterministic_and_refuses_to_overwrite() {
     export(&config, &b, &|_| {}).unwrap();
     for subset in ["translation", "rotation"] {
         let path = |root: &std::path::Path| root.join(subset).join("train").join("labels.csv");
-        assert_eq!(std::fs::read(path(&a)).unwrap(), std::fs::read(path(&b)).unwrap());
+        assert_eq!(
+            std::fs::read(path(&a)).unwrap(),
+            std::fs::read(path(&b)).unwrap()
+        );
         let csv = std::fs::read_to_string(path(&a)).unwrap();
-        let first = csv.lines().nth(1).unwrap().split(',').next().unwrap().to_string();
-        let image = |root: &std::path::Path| std::fs::read(root.join(subset).join("train").join("images").join(&first)).unwrap();
+        let first = csv
+            .lines()
+            .nth(1)
+            .unwrap()
+            .split(',')
+            .next()
+            .unwrap()
+            .to_string();
+        let image = |root: &std::path::Path| {
+            std::fs::read(root.join(subset).join("train").join("images").join(&first)).unwrap()
+        };
         assert_eq!(image(&a), image(&b));
     }
     assert!(export(&config, &a, &|_| {}).is_err());

@@ -21,11 +21,13 @@ fn red_rows(image: &image::RgbImage) -> Vec<(f64, f64)> {
 /// Least-squares u = a + b·v.
 fn fit(points: &[(f64, f64)]) -> (f64, f64) {
     let n = points.len() as f64;
-    let (sv, su) = points.iter().fold((0.0, 0.0), |(a, b), (v, u)| (a + v, b + u));
-    let (mv, mu) = (sv / n, su / n);
-    let (cov, var) = points
+    let (sv, su) = points
         .iter()
-        .fold((0.0, 0.0), |(c, s), (v, u)| (c + (v - mv) * (u - mu), s + (v - mv).powi(2)));
+        .fold((0.0, 0.0), |(a, b), (v, u)| (a + v, b + u));
+    let (mv, mu) = (sv / n, su / n);
+    let (cov, var) = points.iter().fold((0.0, 0.0), |(c, s), (v, u)| {
+        (c + (v - mv) * (u - mu), s + (v - mv).powi(2))
+    });
     let b = cov / var;
     (mu - b * mv, b)
 }
@@ -34,12 +36,24 @@ fn fit(points: &[(f64, f64)]) -> (f64, f64) {
 fn overlay_measured_from_pixels_matches_the_labels() {
     let camera = Camera::default();
     let family = CorridorFamily { seed: 0 };
-    for (i, (y, yaw_deg)) in [(0.0, 0.0), (0.5, 0.0), (-0.6, 0.0), (0.4, 10.0), (-0.3, -15.0), (0.0, 25.0), (0.8, -20.0)]
-        .into_iter()
-        .enumerate()
+    for (i, (y, yaw_deg)) in [
+        (0.0, 0.0),
+        (0.5, 0.0),
+        (-0.6, 0.0),
+        (0.4, 10.0),
+        (-0.3, -15.0),
+        (0.0, 25.0),
+        (0.8, -20.0),
+    ]
+    .into_iter()
+    .enumerate()
     {
         let corridor = family.corridor(i as u32);
-        let pose = Pose { x_m: 2.0, y_m: y, yaw_rad: f64::to_radians(yaw_deg) };
+        let pose = Pose {
+            x_m: 2.0,
+            y_m: y,
+            yaw_rad: f64::to_radians(yaw_deg),
+        };
         let mut image = Renderer::new(&corridor).render(&camera, &pose, 0);
         assert!(draw_cbl(&mut image, &camera, &pose, corridor.length_m) > 50);
         let rows = red_rows(&image);
@@ -58,11 +72,18 @@ fn overlay_measured_from_pixels_matches_the_labels() {
             let analytic = camera.vanishing_u(&pose) + camera.cbl_slope(&pose) * (v - camera.cv());
             assert!((a + b * v - analytic).abs() < 1.0, "pose {i} row {v}");
         }
-        assert!((theta - labels.angle_rad).abs() < 0.02, "pose {i}: θ {theta} vs {}", labels.angle_rad);
+        assert!(
+            (theta - labels.angle_rad).abs() < 0.02,
+            "pose {i}: θ {theta} vs {}",
+            labels.angle_rad
+        );
         if y == 0.0 {
             // On the CBL the line is vertical at u = d·W.
             assert!(b.abs() < 1e-9, "pose {i}: slope {b}");
-            assert!(rows.iter().all(|(_, u)| (u - labels.distance * 320.0).abs() <= 0.5));
+            assert!(
+                rows.iter()
+                    .all(|(_, u)| (u - labels.distance * 320.0).abs() <= 0.5)
+            );
         }
     }
 }
@@ -71,7 +92,11 @@ fn overlay_measured_from_pixels_matches_the_labels() {
 fn same_seed_and_pose_same_bytes() {
     let camera = Camera::default();
     let corridor = CorridorFamily { seed: 9 }.corridor(4);
-    let pose = Pose { x_m: 5.0, y_m: -0.2, yaw_rad: 0.1 };
+    let pose = Pose {
+        x_m: 5.0,
+        y_m: -0.2,
+        yaw_rad: 0.1,
+    };
     let a = Renderer::new(&corridor).render(&camera, &pose, 17);
     let b = Renderer::new(&corridor).render(&camera, &pose, 17);
     assert_eq!(a.as_raw(), b.as_raw());
@@ -85,7 +110,23 @@ fn looking_left_and_right_sees_the_walls() {
     let camera = Camera::default();
     let corridor = CorridorFamily { seed: 0 }.corridor(1);
     let renderer = Renderer::new(&corridor);
-    let straight = renderer.render(&camera, &Pose { x_m: 3.0, y_m: 0.0, yaw_rad: 0.0 }, 0);
-    let left = renderer.render(&camera, &Pose { x_m: 3.0, y_m: 0.0, yaw_rad: 1.5 }, 0);
+    let straight = renderer.render(
+        &camera,
+        &Pose {
+            x_m: 3.0,
+            y_m: 0.0,
+            yaw_rad: 0.0,
+        },
+        0,
+    );
+    let left = renderer.render(
+        &camera,
+        &Pose {
+            x_m: 3.0,
+            y_m: 0.0,
+            yaw_rad: 1.5,
+        },
+        0,
+    );
     assert_ne!(straight.as_raw(), left.as_raw());
 }
