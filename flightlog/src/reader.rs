@@ -697,12 +697,9 @@ enum Source {
     },
 }
 
-impl Messages {
-    fn wants(&self, channel_id: u16) -> bool {
-        self.wanted
-            .as_ref()
-            .is_none_or(|wanted| wanted.contains(&channel_id))
-    }
+/// Whether a message on `channel_id` passes the topic filter.
+fn wanted(filter: &Option<Vec<u16>>, channel_id: u16) -> bool {
+    filter.as_ref().is_none_or(|ids| ids.contains(&channel_id))
 }
 
 impl Iterator for Messages {
@@ -715,10 +712,8 @@ impl Iterator for Messages {
             }
             match &mut self.source {
                 Source::Linear(walk) => match walk.next()? {
-                    WalkEvent::Message(message) => {
-                        if self.wants(message.channel_id) {
-                            return Some(Ok(message));
-                        }
+                    WalkEvent::Message(message) if wanted(&self.wanted, message.channel_id) => {
+                        return Some(Ok(message));
                     }
                     WalkEvent::Problem(problem) => {
                         return Some(Err(Error::At {
@@ -750,10 +745,7 @@ impl Iterator for Messages {
                         Ok(items) => {
                             for item in items {
                                 if let WalkEvent::Message(message) = item
-                                    && self
-                                        .wanted
-                                        .as_ref()
-                                        .is_none_or(|w| w.contains(&message.channel_id))
+                                    && wanted(&self.wanted, message.channel_id)
                                 {
                                     self.pending.push_back(message);
                                 }
