@@ -1,6 +1,9 @@
 #!/usr/bin/env bash
 # Sets up what cbl's tests and demo need beyond cargo, inside the clone:
-#   .venv/   Python tools we did not write (mcap, mcap-ros2-support, rerun-sdk), for interop checks.
+#   .venv/   Python tools we did not write (mcap, mcap-ros2-support, rerun-sdk, onnx), for
+#            interop checks and test fixtures
+#   .ort/    the ONNX Runtime library (libonnxruntime.so) from the onnxruntime wheel on PyPI,
+#            at the version matching ort's API level; the cbl binary finds it here by itself
 # Idempotent: a second run only checks. Needs python3 with venv and pip, and PyPI.
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
@@ -17,4 +20,28 @@ if [[ "$(cat "$stamp" 2>/dev/null)" != "$want" ]]; then
   echo "setup: installing Python interop tools (tests/interop/requirements.txt)" >&2
   "$venv/bin/python" -m pip install --quiet --disable-pip-version-check -r "$requirements"
   echo "$want" > "$stamp"
+fi
+
+# ONNX Runtime: ort 2.0.0-rc.15 is built for API level 31, so onnxruntime 1.31.x.
+ort_version="1.31.1"
+ort_lib_dir="$root/.ort/lib"
+if [[ ! -f "$ort_lib_dir/libonnxruntime.so.$ort_version" ]]; then
+  echo "setup: fetching onnxruntime==$ort_version from PyPI into .ort/" >&2
+  wheel_dir="$(mktemp -d)"
+  trap 'rm -rf "$wheel_dir"' EXIT
+  "$venv/bin/python" -m pip download --quiet --disable-pip-version-check --no-deps \
+    --only-binary=:all: "onnxruntime==$ort_version" -d "$wheel_dir"
+  mkdir -p "$ort_lib_dir"
+  "$venv/bin/python" - "$wheel_dir" "$ort_lib_dir" <<'PY'
+import pathlib, sys, zipfile
+wheel = next(pathlib.Path(sys.argv[1]).glob("onnxruntime-*.whl"))
+out = pathlib.Path(sys.argv[2])
+with zipfile.ZipFile(wheel) as z:
+    libs = [n for n in z.namelist() if "/capi/libonnxruntime.so" in n]
+    if not libs:
+        sys.exit(f"{wheel.name}: no libonnxruntime.so inside")
+    for name in libs:
+        (out / pathlib.Path(name).name).write_bytes(z.read(name))
+PY
+  ln -sf "libonnxruntime.so.$ort_version" "$ort_lib_dir/libonnxruntime.so"
 fi

@@ -1,4 +1,303 @@
-//! The paper's method: preprocessing, the two ONNX regression models through ONNX Runtime, and
-//! Algorithm 1 as a pure state machine (DESIGN.md §4).
+//! The paper's method, used unchanged by the live loop and by replay: preprocessing, the two
+//! ONNX regression models through ONNX Runtime, and Algorithm 1.
 //!
-//! Not built yet: issue 4. This crate exports nothing until then.
+//! [`Pilot::step`] is the whole loop for one frame: frame and time in; estimate, decision and
+//! measured stage durations out. The pilot never reads the clock to decide: time is handed to
+//! it (it only measures how long its own stages took, reported apart).
+//!
+//! ```no_run
+//! use pilot::{ControllerConfig, FrameData, Pilot, Runtime};
+//! use std::path::Path;
+//!
+//! let runtime = Runtime::get()?;
+//! let mut pilot = Pilot::load(
+//!     runtime,
+//!     Path::new("samples/models/angle_v1.onnx"),
+//!     Some(Path::new("samples/models/distance_v1.onnx")),
+//!     ControllerConfig::default(),
+//! )?;
+//! let jpeg = std::fs::read("frame.jpg")?;
+//! let step = pilot.step(FrameData::Encoded(&jpeg, "frame.jpg"), 1_000_000_000)?;
+//! println!("θ = {} rad, action {:?}", step.angle_rad, step.decision.action);
+//! # Ok::<(), Box<dyn std::error::Error>>(())
+//! ```
+#![deny(missing_docs)]
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use image::RgbImage;
+
+mod controller;
+mod model;
+mod preprocess;
+mod runtime;
+
+pub use controller::{Controller, ControllerConfig, Decision, Hysteresis};
+pub use model::{Model, ModelInfo, Prediction, Role};
+pub use preprocess::{ChannelOrder, Preprocessing, decode_image};
+pub use runtime::{ONNXRUNTIME_VERSION, Runtime, search_path};
+
+/// Everything that can go wrong in the pilot.
+#[derive(Debug, Clone, thiserror::Error)]
+pub enum Error {
+    /// ONNX Runtime could not be found or loaded; the message says what to run.
+    #[error("{0}")]
+    Runtime(String),
+    /// A model file that cannot be used.
+    #[error("{}: {reason}", path.display())]
+    Model {
+        /// The model file.
+        path: PathBuf,
+        /// Why.
+        reason: String,
+    },
+    /// Inference failed.
+    #[error("{model}: inference failed: {reason}")]
+    Inference {
+        /// Model file name.
+        model: String,
+        /// ONNX Runtime's message.
+        reason: String,
+    },
+    /// A frame that is not a decodable image.
+    #[error("{what}: {reason}")]
+    Image {
+        /// Which frame.
+        what: String,
+        /// Why.
+        reason: String,
+    },
+    /// A file could not be read.
+    #[error("{}: {source}", path.display())]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// What the OS said.
+        #[source]
+        source: std::sync::Arc<std::io::Error>,
+    },
+    /// A configuration that cannot be used.
+    #[error("{0}")]
+    Config(String),
+}
+
+impl Error {
+    pub(crate) fn io(path: &Path, source: std::io::Error) -> Self {
+        Error::Io {
+            path: path.to_path_buf(),
+            source: std::sync::Arc::new(source),
+        }
+    }
+}
+
+/// Result with this crate's [`Error`].
+pub type Result<T, E = Error> = std::result::Result<T, E>;
+
+/// A camera frame as it reaches the pilot.
+#[derive(Debug, Clone, Copy)]
+pub enum FrameData<'a> {
+    /// JPEG or PNG bytes, and a name for errors.
+    Encoded(&'a [u8], &'a str),
+    /// Decoded RGB.
+    Rgb(&'a RgbImage),
+}
+
+/// Host compute time of each stage of one step, ns (measured with a monotonic clock; they are
+/// never used to decide anything).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct MeasuredStages {
+    /// JPEG/PNG decoding (0 for RGB input).
+    pub decode_ns: u64,
+    /// Tensor preparation.
+    pub preprocess_ns: u64,
+    /// Angle model (for a combined model: both).
+    pub angle_ns: u64,
+    /// Distance model, when it ran separately.
+    pub distance_ns: Option<u64>,
+    /// The controller.
+    pub control_ns: u64,
+}
+
+/// The pilot's output for one frame.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Step {
+    /// θ, radians (NaN if the model gave a non-finite value).
+    pub angle_rad: f64,
+    /// d, when the distance model ran.
+    pub distance: Option<f64>,
+    /// The controller's decision.
+    pub decision: Decision,
+    /// How long each stage took on this host.
+    pub measured: MeasuredStages,
+}
+
+/// Preprocessing, models and controller behind one call.
+#[derive(Debug)]
+pub struct Pilot {
+    angle: Model,
+    /// `None` when the angle model also predicts the distance.
+    distance: Option<Model>,
+    controller: Controller,
+    scratch: Vec<f32>,
+}
+
+fn elapsed_ns(since: Instant) -> u64 {
+    since.elapsed().as_nanos().min(u128::from(u64::MAX)) as u64
+}
+
+impl Pilot {
+    /// Loads the models: an angle model and a distance model, or (with `distance_model` None)
+    /// one model with outputs `angle` and `distance`.
+    pub fn load(
+        runtime: &Runtime,
+        angle_model: &Path,
+        distance_model: Option<&Path>,
+        config: ControllerConfig,
+    ) -> Result<Self> {
+        config.validate().map_err(Error::Config)?;
+        let (angle, distance) = match distance_model {
+            Some(d) => (
+                Model::load(runtime, angle_model, Role::Angle)?,
+                Some(Model::load(runtime, d, Role::Distance)?),
+            ),
+            None => (Model::load(runtime, angle_model, Role::Both)?, None),
+        };
+        Ok(Self {
+            angle,
+            distance,
+            controller: Controller::new(config),
+            scratch: Vec::new(),
+        })
+    }
+
+    /// The models, angle first.
+    pub fn models(&self) -> Vec<&ModelInfo> {
+        std::iter::once(self.angle.info())
+            .chain(self.distance.as_ref().map(Model::info))
+            .collect()
+    }
+
+    /// The controller.
+    pub fn controller(&self) -> &Controller {
+        &self.controller
+    }
+
+    /// Starts a new flight: the controller forgets its timers and state.
+    pub fn reset(&mut self) {
+        self.controller = Controller::new(self.controller.config().clone());
+    }
+
+    /// The `cbl.pilot` metadata record describing this pilot.
+    pub fn metadata(&self, runtime: &Runtime) -> flightlog::metadata::PilotInfo {
+        flightlog::metadata::PilotInfo {
+            models: self
+                .models()
+                .into_iter()
+                .map(|m| flightlog::metadata::ModelInfo {
+                    role: m.role.name().to_string(),
+                    file: m.file_name(),
+                    sha256: m.sha256.clone(),
+                    input_shape: m.input_shape_text(),
+                    output_shape: m.output_shape_text(),
+                })
+                .collect(),
+            onnxruntime_version: runtime.version().to_string(),
+            preprocessing: self.angle.info().preprocessing.describe(),
+            controller_toml: self.controller.config().to_toml(),
+            extra: Default::default(),
+        }
+    }
+
+    /// One frame at flight time `t_ns`: decode, preprocess, angle model, distance model when
+    /// the controller wants it (or always, for a combined model), decide.
+    pub fn step(&mut self, frame: FrameData<'_>, t_ns: u64) -> Result<Step> {
+        let mut measured = MeasuredStages::default();
+        let start = Instant::now();
+        let decoded;
+        let rgb = match frame {
+            FrameData::Encoded(bytes, name) => {
+                decoded = decode_image(bytes, name)?;
+                &decoded
+            }
+            FrameData::Rgb(rgb) => rgb,
+        };
+        measured.decode_ns = elapsed_ns(start);
+
+        let start = Instant::now();
+        self.scratch.clear();
+        self.angle
+            .info()
+            .preprocessing
+            .append_tensor(rgb, &mut self.scratch);
+        measured.preprocess_ns = elapsed_ns(start);
+
+        let start = Instant::now();
+        let prediction = self
+            .angle
+            .run(&self.scratch, 1)?
+            .first()
+            .copied()
+            .unwrap_or_default();
+        measured.angle_ns = elapsed_ns(start);
+        let angle_rad = prediction.angle_rad.map(f64::from).unwrap_or(f64::NAN);
+
+        let wants = self.controller.wants_distance(angle_rad);
+        let distance = match &mut self.distance {
+            None => prediction.distance.map(f64::from).filter(|_| wants),
+            Some(model) if wants => {
+                let start = Instant::now();
+                let same_input = model.info().preprocessing == self.angle.info().preprocessing;
+                if !same_input {
+                    self.scratch.clear();
+                    model
+                        .info()
+                        .preprocessing
+                        .append_tensor(rgb, &mut self.scratch);
+                }
+                let d = model
+                    .run(&self.scratch, 1)?
+                    .first()
+                    .and_then(|p| p.distance);
+                measured.distance_ns = Some(elapsed_ns(start));
+                d.map(f64::from)
+            }
+            Some(_) => None,
+        };
+
+        let start = Instant::now();
+        let decision = self.controller.decide(t_ns, angle_rad, distance);
+        measured.control_ns = elapsed_ns(start);
+        Ok(Step {
+            angle_rad,
+            distance,
+            decision,
+            measured,
+        })
+    }
+
+    /// Both models on several frames at once (one model call each), for replay and evaluation
+    /// throughput. The controller is not involved.
+    pub fn estimate_batch(&mut self, frames: &[RgbImage]) -> Result<Vec<Prediction>> {
+        let mut batch = Vec::new();
+        for frame in frames {
+            self.angle
+                .info()
+                .preprocessing
+                .append_tensor(frame, &mut batch);
+        }
+        let mut predictions = self.angle.run(&batch, frames.len())?;
+        if let Some(model) = &mut self.distance {
+            if model.info().preprocessing != self.angle.info().preprocessing {
+                batch.clear();
+                for frame in frames {
+                    model.info().preprocessing.append_tensor(frame, &mut batch);
+                }
+            }
+            for (p, d) in predictions.iter_mut().zip(model.run(&batch, frames.len())?) {
+                p.distance = d.distance;
+            }
+        }
+        Ok(predictions)
+    }
+}

@@ -1,0 +1,493 @@
+//! Algorithm 1 of the paper as a pure state machine over (time, θ, d). It never reads a clock:
+//! time is handed to it.
+//!
+//! ```text
+//! if θ outside [θ_min, θ_max] (or not finite) continuously for ≥ land_after_s:  LAND
+//! elif |θ − π/2| ≤ δ_θ:
+//!     |d − 0.5| ≤ δ_d  → FORWARD
+//!     d < 0.5 − δ_d    → YAW_LEFT
+//!     otherwise        → YAW_RIGHT
+//! elif θ < π/2 − δ_θ   → ROLL_RIGHT   (left of the CBL)
+//! else                 → ROLL_LEFT
+//! ```
+//!
+//! Where the paper is silent: a non-finite θ (or a non-finite d when d is needed) gives HOVER
+//! while the land timer runs; LAND, once given, is kept. Beyond the paper and off by default:
+//! hysteresis (narrower bands to become centred or aligned than to stay so) and a minimum dwell
+//! time per action, both against the oscillation flight analysis counts.
+
+use std::f64::consts::FRAC_PI_2;
+
+use flightlog::messages::Action;
+use serde::{Deserialize, Serialize};
+
+/// Controller configuration, as in `samples/configs/paper.toml`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ControllerConfig {
+    /// δ_θ: |θ − 90°| within this is "centred", degrees.
+    pub delta_theta_deg: f64,
+    /// δ_d: |d − 0.5| within this is "aligned", image widths.
+    pub delta_d: f64,
+    /// θ below this is out of bounds, degrees.
+    pub theta_min_deg: f64,
+    /// θ above this is out of bounds, degrees.
+    pub theta_max_deg: f64,
+    /// Out of bounds continuously this long → LAND, seconds.
+    pub land_after_s: f64,
+    /// Pitch setpoint for FORWARD, in (0, 1].
+    pub pitch_forward: f64,
+    /// Roll setpoint magnitude for ROLL_LEFT / ROLL_RIGHT, in (0, 1].
+    pub roll: f64,
+    /// Yaw setpoint magnitude for YAW_LEFT / YAW_RIGHT, in (0, 1].
+    pub yaw: f64,
+    /// Run the distance model on every frame (both logged), not only when centred.
+    pub always_run_distance: bool,
+    /// Beyond the paper: hysteresis and dwell time.
+    pub hysteresis: Hysteresis,
+}
+
+/// Beyond the paper, off by default.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Hysteresis {
+    /// Use the narrower entry bands below.
+    pub enabled: bool,
+    /// Becoming centred needs |θ − 90°| within this (staying centred: `delta_theta_deg`).
+    pub enter_delta_theta_deg: f64,
+    /// Becoming aligned needs |d − 0.5| within this (staying aligned: `delta_d`).
+    pub enter_delta_d: f64,
+    /// An action is kept at least this long before another replaces it (LAND excepted), s.
+    pub min_dwell_s: f64,
+}
+
+impl Default for Hysteresis {
+    fn default() -> Self {
+        Self {
+            enabled: false,
+            enter_delta_theta_deg: 3.0,
+            enter_delta_d: 0.03,
+            min_dwell_s: 0.0,
+        }
+    }
+}
+
+impl Default for ControllerConfig {
+    fn default() -> Self {
+        Self {
+            delta_theta_deg: 5.0,
+            delta_d: 0.05,
+            theta_min_deg: 20.0,
+            theta_max_deg: 160.0,
+            land_after_s: 1.0,
+            pitch_forward: 0.3,
+            roll: 0.3,
+            yaw: 0.3,
+            always_run_distance: false,
+            hysteresis: Hysteresis::default(),
+        }
+    }
+}
+
+impl ControllerConfig {
+    /// Reads a TOML configuration (missing keys take the defaults, unknown keys are errors).
+    pub fn from_toml(text: &str) -> Result<Self, String> {
+        let config: Self = toml::from_str(text).map_err(|e| e.to_string().replace('\n', " "))?;
+        config.validate()?;
+        Ok(config)
+    }
+
+    /// The configuration as TOML (for the flight log's `cbl.pilot` record).
+    pub fn to_toml(&self) -> String {
+        toml::to_string(self).unwrap_or_default()
+    }
+
+    /// Checks that the values make sense together.
+    pub fn validate(&self) -> Result<(), String> {
+        let finite = [
+            self.delta_theta_deg,
+            self.delta_d,
+            self.theta_min_deg,
+            self.theta_max_deg,
+            self.land_after_s,
+            self.pitch_forward,
+            self.roll,
+            self.yaw,
+            self.hysteresis.enter_delta_theta_deg,
+            self.hysteresis.enter_delta_d,
+            self.hysteresis.min_dwell_s,
+        ];
+        if finite.iter().any(|v| !v.is_finite()) {
+            return Err("every controller value must be a finite number".into());
+        }
+        if !(0.0..90.0).contains(&self.delta_theta_deg) || !(0.0..0.5).contains(&self.delta_d) {
+            return Err("delta_theta_deg must be in [0, 90) and delta_d in [0, 0.5)".into());
+        }
+        if !(0.0 <= self.theta_min_deg
+            && self.theta_min_deg < self.theta_max_deg
+            && self.theta_max_deg <= 180.0)
+        {
+            return Err("need 0 ≤ theta_min_deg < theta_max_deg ≤ 180".into());
+        }
+        if self.land_after_s < 0.0 || self.hysteresis.min_dwell_s < 0.0 {
+            return Err("land_after_s and min_dwell_s must not be negative".into());
+        }
+        for (name, v) in [
+            ("pitch_forward", self.pitch_forward),
+            ("roll", self.roll),
+            ("yaw", self.yaw),
+        ] {
+            if !(0.0..=1.0).contains(&v) {
+                return Err(format!("{name} = {v} is outside [0, 1]"));
+            }
+        }
+        let h = &self.hysteresis;
+        if h.enabled
+            && (h.enter_delta_theta_deg > self.delta_theta_deg || h.enter_delta_d > self.delta_d)
+        {
+            return Err(
+                "hysteresis entry bands must not be wider than delta_theta_deg / delta_d".into(),
+            );
+        }
+        Ok(())
+    }
+}
+
+/// What the controller decided for one frame.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Decision {
+    /// The action.
+    pub action: Action,
+    /// Forward setpoint.
+    pub pitch: f64,
+    /// Leftward setpoint.
+    pub roll: f64,
+    /// Counter-clockwise setpoint.
+    pub yaw: f64,
+    /// The land timer: seconds θ has been out of bounds.
+    pub out_of_bounds_s: f64,
+}
+
+/// The state machine.
+#[derive(Debug, Clone)]
+pub struct Controller {
+    config: ControllerConfig,
+    out_of_bounds_since_ns: Option<u64>,
+    landed: bool,
+    centred: bool,
+    aligned: bool,
+    current: Option<(Action, u64)>,
+}
+
+impl Controller {
+    /// A controller at the start of a flight.
+    pub fn new(config: ControllerConfig) -> Self {
+        Self {
+            config,
+            out_of_bounds_since_ns: None,
+            landed: false,
+            centred: false,
+            aligned: false,
+            current: None,
+        }
+    }
+
+    /// Its configuration.
+    pub fn config(&self) -> &ControllerConfig {
+        &self.config
+    }
+
+    fn centred_band(&self, angle_rad: f64) -> bool {
+        let band = if self.config.hysteresis.enabled && !self.centred {
+            self.config.hysteresis.enter_delta_theta_deg
+        } else {
+            self.config.delta_theta_deg
+        };
+        (angle_rad - FRAC_PI_2).abs() <= band.to_radians()
+    }
+
+    fn aligned_band(&self, distance: f64) -> bool {
+        let band = if self.config.hysteresis.enabled && !self.aligned {
+            self.config.hysteresis.enter_delta_d
+        } else {
+            self.config.delta_d
+        };
+        (distance - 0.5).abs() <= band
+    }
+
+    /// Whether the distance model should run on a frame whose angle is `angle_rad` (the paper
+    /// runs it only when θ ≈ 90°; `always_run_distance` runs it always).
+    pub fn wants_distance(&self, angle_rad: f64) -> bool {
+        self.config.always_run_distance
+            || (angle_rad.is_finite() && !self.landed && self.centred_band(angle_rad))
+    }
+
+    /// Decides for a frame at `t_ns` with angle `angle_rad` and, when it was computed, distance.
+    pub fn decide(&mut self, t_ns: u64, angle_rad: f64, distance: Option<f64>) -> Decision {
+        let c = &self.config;
+        let in_bounds = angle_rad.is_finite()
+            && angle_rad >= c.theta_min_deg.to_radians()
+            && angle_rad <= c.theta_max_deg.to_radians();
+        if in_bounds {
+            self.out_of_bounds_since_ns = None;
+        } else if self.out_of_bounds_since_ns.is_none() {
+            self.out_of_bounds_since_ns = Some(t_ns);
+        }
+        let out_of_bounds_s = self
+            .out_of_bounds_since_ns
+            .map(|since| t_ns.saturating_sub(since) as f64 * 1e-9)
+            .unwrap_or(0.0);
+        // Nanosecond timing: 1.0 s is 1_000_000_000 ns exactly, compared in integers.
+        let land_after_ns = (c.land_after_s * 1e9).round() as u64;
+        let timer_expired = self
+            .out_of_bounds_since_ns
+            .is_some_and(|since| t_ns.saturating_sub(since) >= land_after_ns);
+        if self.landed || timer_expired {
+            self.landed = true;
+            return self.finish(Action::Land, t_ns, out_of_bounds_s);
+        }
+        let proposal = if !angle_rad.is_finite() {
+            Action::Hover
+        } else if self.centred_band(angle_rad) {
+            self.centred = true;
+            match distance.filter(|d| d.is_finite()) {
+                None => Action::Hover,
+                Some(d) if self.aligned_band(d) => {
+                    self.aligned = true;
+                    Action::Forward
+                }
+                Some(d) => {
+                    self.aligned = false;
+                    if d < 0.5 {
+                        Action::YawLeft
+                    } else {
+                        Action::YawRight
+                    }
+                }
+            }
+        } else {
+            self.centred = false;
+            self.aligned = false;
+            if angle_rad < FRAC_PI_2 {
+                Action::RollRight
+            } else {
+                Action::RollLeft
+            }
+        };
+        let action = match self.current {
+            Some((current, since))
+                if current != proposal
+                    && t_ns.saturating_sub(since)
+                        < (self.config.hysteresis.min_dwell_s * 1e9) as u64 =>
+            {
+                current
+            }
+            _ => proposal,
+        };
+        self.finish(action, t_ns, out_of_bounds_s)
+    }
+
+    fn finish(&mut self, action: Action, t_ns: u64, out_of_bounds_s: f64) -> Decision {
+        if self.current.map(|(a, _)| a) != Some(action) {
+            self.current = Some((action, t_ns));
+        }
+        let c = &self.config;
+        let (pitch, roll, yaw) = match action {
+            Action::Forward => (c.pitch_forward, 0.0, 0.0),
+            Action::YawLeft => (0.0, 0.0, c.yaw),
+            Action::YawRight => (0.0, 0.0, -c.yaw),
+            Action::RollLeft => (0.0, c.roll, 0.0),
+            Action::RollRight => (0.0, -c.roll, 0.0),
+            Action::Hover | Action::Land => (0.0, 0.0, 0.0),
+        };
+        Decision {
+            action,
+            pitch,
+            roll,
+            yaw,
+            out_of_bounds_s,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const S: u64 = 1_000_000_000;
+
+    fn deg(d: f64) -> f64 {
+        d.to_radians()
+    }
+
+    fn paper() -> Controller {
+        Controller::new(ControllerConfig::default())
+    }
+
+    #[test]
+    fn every_branch_of_algorithm_1() {
+        let mut c = paper();
+        let d = |c: &mut Controller, theta: f64, dist: Option<f64>| {
+            c.decide(0, deg(theta), dist).action
+        };
+        assert_eq!(d(&mut c, 90.0, Some(0.5)), Action::Forward);
+        assert_eq!(d(&mut c, 94.9, Some(0.549)), Action::Forward);
+        assert_eq!(
+            d(&mut c, 90.0, Some(0.40)),
+            Action::YawLeft,
+            "d < 0.5 − δ: turned right, yaw left"
+        );
+        assert_eq!(d(&mut c, 90.0, Some(0.60)), Action::YawRight);
+        assert_eq!(
+            d(&mut c, 80.0, None),
+            Action::RollRight,
+            "θ acute: left of the CBL, roll right"
+        );
+        assert_eq!(d(&mut c, 100.0, None), Action::RollLeft);
+        assert_eq!(
+            d(&mut c, 90.0, None),
+            Action::Hover,
+            "centred but no distance"
+        );
+        assert_eq!(d(&mut c, 90.0, Some(f64::NAN)), Action::Hover);
+        assert_eq!(d(&mut c, f64::NAN, Some(0.5)), Action::Hover);
+    }
+
+    #[test]
+    fn setpoints_follow_the_sign_conventions() {
+        let mut c = paper();
+        let forward = c.decide(0, deg(90.0), Some(0.5));
+        assert_eq!((forward.pitch, forward.roll, forward.yaw), (0.3, 0.0, 0.0));
+        let yaw_left = c.decide(0, deg(90.0), Some(0.3));
+        assert!(yaw_left.yaw > 0.0, "yaw + is counter-clockwise");
+        let roll_right = c.decide(0, deg(60.0), None);
+        assert!(roll_right.roll < 0.0, "roll + is left");
+        let roll_left = c.decide(0, deg(120.0), None);
+        assert!(roll_left.roll > 0.0);
+    }
+
+    #[test]
+    fn land_timer() {
+        // Out of bounds for 0.99 s: no land.
+        let mut c = paper();
+        let mut last = Action::Hover;
+        for k in 0..=99u64 {
+            last = c.decide(k * S / 100, deg(10.0), None).action;
+        }
+        assert_ne!(last, Action::Land);
+        assert_eq!(
+            last,
+            Action::RollRight,
+            "θ finite out of bounds still steers"
+        );
+        // 1.0 s continuously: land.
+        let land = c.decide(S, deg(10.0), None);
+        assert_eq!(land.action, Action::Land);
+        assert!((land.out_of_bounds_s - 1.0).abs() < 1e-12);
+        // Once landed, it stays landed.
+        assert_eq!(c.decide(2 * S, deg(90.0), Some(0.5)).action, Action::Land);
+
+        // An in-bounds frame resets the timer.
+        let mut c = paper();
+        c.decide(0, deg(170.0), None);
+        c.decide(S * 9 / 10, deg(170.0), None);
+        assert_eq!(
+            c.decide(S * 95 / 100, deg(90.0), Some(0.5)).action,
+            Action::Forward
+        );
+        let again = c.decide(S * 105 / 100, deg(170.0), None);
+        assert_eq!(again.action, Action::RollLeft);
+        assert_eq!(again.out_of_bounds_s, 0.0);
+        assert_ne!(
+            c.decide(S * 204 / 100, deg(170.0), None).action,
+            Action::Land
+        );
+        assert_eq!(
+            c.decide(S * 205 / 100, deg(170.0), None).action,
+            Action::Land
+        );
+    }
+
+    #[test]
+    fn nan_counts_as_out_of_bounds() {
+        let mut c = paper();
+        assert_eq!(c.decide(0, f64::NAN, None).action, Action::Hover);
+        assert_eq!(c.decide(S / 2, f64::INFINITY, None).action, Action::Hover);
+        assert_eq!(c.decide(S, f64::NAN, None).action, Action::Land);
+    }
+
+    #[test]
+    fn distance_model_gating() {
+        let c = paper();
+        assert!(c.wants_distance(deg(90.0)));
+        assert!(c.wants_distance(deg(94.99)));
+        assert!(c.wants_distance(deg(85.01)));
+        assert!(!c.wants_distance(deg(95.01)));
+        assert!(!c.wants_distance(f64::NAN));
+        let always = Controller::new(ControllerConfig {
+            always_run_distance: true,
+            ..ControllerConfig::default()
+        });
+        assert!(always.wants_distance(deg(40.0)));
+    }
+
+    #[test]
+    fn hysteresis_and_dwell() {
+        let config = ControllerConfig {
+            hysteresis: Hysteresis {
+                enabled: true,
+                enter_delta_theta_deg: 2.0,
+                enter_delta_d: 0.02,
+                min_dwell_s: 0.5,
+            },
+            ..ControllerConfig::default()
+        };
+        let mut c = Controller::new(config.clone());
+        // 4° off is inside δθ = 5° but outside the 2° entry band: not centred yet.
+        assert!(!c.wants_distance(deg(94.0)));
+        assert_eq!(c.decide(0, deg(94.0), None).action, Action::RollLeft);
+        assert_eq!(c.decide(S, deg(91.0), Some(0.5)).action, Action::Forward);
+        // Once centred, 4° off keeps it centred.
+        assert!(c.wants_distance(deg(94.0)));
+        assert_eq!(
+            c.decide(2 * S, deg(94.0), Some(0.54)).action,
+            Action::Forward
+        );
+        // Dwell: a new action within 0.5 s of the last change is held back.
+        let t = 3 * S;
+        assert_eq!(c.decide(t, deg(90.0), Some(0.3)).action, Action::YawLeft);
+        assert_eq!(c.decide(t + S / 10, deg(70.0), None).action, Action::YawLeft);
+        assert_eq!(c.decide(t + S * 6 / 10, deg(70.0), None).action, Action::RollRight);
+        let mut plain = Controller::new(ControllerConfig::default());
+        assert_eq!(
+            plain.decide(0, deg(94.0), Some(0.54)).action,
+            Action::Forward
+        );
+    }
+
+    #[test]
+    fn toml_round_trip_and_validation() {
+        let text = std::fs::read_to_string(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../samples/configs/paper.toml"
+        ))
+        .unwrap();
+        let config = ControllerConfig::from_toml(&text).unwrap();
+        assert_eq!(
+            config,
+            ControllerConfig::default(),
+            "paper.toml holds the defaults"
+        );
+        assert_eq!(
+            ControllerConfig::from_toml(&config.to_toml()).unwrap(),
+            config
+        );
+        assert!(ControllerConfig::from_toml("delta_d = 0.7").is_err());
+        assert!(
+            ControllerConfig::from_toml("speed = 3")
+                .unwrap_err()
+                .contains("speed")
+        );
+        assert!(ControllerConfig::from_toml("theta_min_deg = 120\ntheta_max_deg = 60").is_err());
+    }
+}

@@ -1,0 +1,424 @@
+//! One ONNX regression model: loaded, checked against what the pilot needs, and run.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use ort::session::Session;
+use ort::session::builder::GraphOptimizationLevel;
+use ort::value::{Tensor, TensorElementType, ValueType};
+
+use crate::preprocess::Preprocessing;
+use crate::runtime::Runtime;
+use crate::{Error, Result};
+
+/// What a model is used for in the pilot.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Role {
+    /// Predicts θ.
+    Angle,
+    /// Predicts d.
+    Distance,
+    /// Predicts both, as outputs named `angle` and `distance`.
+    Both,
+}
+
+impl Role {
+    /// Its name in metadata and logs.
+    pub fn name(self) -> &'static str {
+        match self {
+            Role::Angle => "angle",
+            Role::Distance => "distance",
+            Role::Both => "angle+distance",
+        }
+    }
+}
+
+/// What is known about a loaded model.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ModelInfo {
+    /// The file.
+    pub path: PathBuf,
+    /// sha256 of its bytes: the model's identity.
+    pub sha256: String,
+    /// What it is used for.
+    pub role: Role,
+    /// Input name.
+    pub input: String,
+    /// Input shape as declared (−1: dynamic).
+    pub input_shape: Vec<i64>,
+    /// Output names and shapes as declared.
+    pub outputs: Vec<(String, Vec<i64>)>,
+    /// How frames become its input.
+    pub preprocessing: Preprocessing,
+    /// `model_version` from its metadata, or empty.
+    pub version: String,
+    /// Every `metadata_props` entry.
+    pub metadata: BTreeMap<String, String>,
+}
+
+fn shape_text(shape: &[i64]) -> String {
+    shape
+        .iter()
+        .map(|d| {
+            if *d < 0 {
+                "N".to_string()
+            } else {
+                d.to_string()
+            }
+        })
+        .collect::<Vec<_>>()
+        .join("x")
+}
+
+impl ModelInfo {
+    /// Input shape as `Nx3x180x320`.
+    pub fn input_shape_text(&self) -> String {
+        shape_text(&self.input_shape)
+    }
+
+    /// Output shapes as `angle:Nx1,distance:Nx1` (just the shape for one output).
+    pub fn output_shape_text(&self) -> String {
+        match self.outputs.as_slice() {
+            [(_, shape)] => shape_text(shape),
+            many => many
+                .iter()
+                .map(|(name, shape)| format!("{name}:{}", shape_text(shape)))
+                .collect::<Vec<_>>()
+                .join(","),
+        }
+    }
+
+    /// The file name.
+    pub fn file_name(&self) -> String {
+        self.path
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_default()
+    }
+}
+
+/// A model's predictions for one frame.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Prediction {
+    /// θ, radians, when the model predicts it.
+    pub angle_rad: Option<f32>,
+    /// d, when the model predicts it.
+    pub distance: Option<f32>,
+}
+
+/// A loaded model with a session of fixed threads and sequential execution, so its outputs are
+/// the same bits run to run.
+pub struct Model {
+    session: Session,
+    info: ModelInfo,
+    angle_output: Option<String>,
+    distance_output: Option<String>,
+    fixed_batch: Option<i64>,
+}
+
+impl std::fmt::Debug for Model {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Model")
+            .field("info", &self.info)
+            .finish_non_exhaustive()
+    }
+}
+
+fn model_error(path: &Path, reason: impl Into<String>) -> Error {
+    Error::Model {
+        path: path.to_path_buf(),
+        reason: reason.into(),
+    }
+}
+
+/// Output dimensions after the batch one multiply to 1 (or are dynamic).
+fn is_scalar_per_frame(shape: &[i64]) -> bool {
+    !shape.is_empty() && shape[1..].iter().all(|&d| d == 1 || d < 0)
+}
+
+impl Model {
+    /// Loads `path` for `role`. Everything the pilot relies on is checked here, not at the first
+    /// frame: one float32 input of shape [N|1, 3, H, W] matching the declared preprocessing,
+    /// one scalar output per frame for each predicted quantity, a `target` in the metadata (if
+    /// any) that agrees with `role`.
+    pub fn load(runtime: &Runtime, path: &Path, role: Role) -> Result<Model> {
+        let bytes = std::fs::read(path).map_err(|source| Error::io(path, source))?;
+        if bytes.is_empty() {
+            return Err(model_error(path, "empty file, not an ONNX model"));
+        }
+        let sha256 = {
+            use sha2::Digest;
+            sha2::Sha256::digest(&bytes)
+                .iter()
+                .map(|b| format!("{b:02x}"))
+                .collect::<String>()
+        };
+        let fail = |e: &dyn std::fmt::Display| {
+            model_error(path, format!("ONNX Runtime cannot load it: {e}"))
+        };
+        let builder = Session::builder(runtime.environment()).map_err(|e| fail(&e))?;
+        let builder = builder.with_intra_threads(1).map_err(|e| fail(&e))?;
+        let builder = builder.with_inter_threads(1).map_err(|e| fail(&e))?;
+        let builder = builder
+            .with_parallel_execution(false)
+            .map_err(|e| fail(&e))?;
+        let builder = builder
+            .with_deterministic_compute(true)
+            .map_err(|e| fail(&e))?;
+        let mut builder = builder
+            .with_optimization_level(GraphOptimizationLevel::Level3)
+            .map_err(|e| fail(&e))?;
+        let session = builder.commit_from_memory(&bytes).map_err(|e| fail(&e))?;
+
+        let mut metadata = BTreeMap::new();
+        if let Ok(meta) = session.metadata()
+            && let Ok(keys) = meta.custom_keys()
+        {
+            for key in keys {
+                if let Some(value) = meta.custom(&key) {
+                    metadata.insert(key, value);
+                }
+            }
+        }
+        let preprocessing = Preprocessing::from_metadata(|k| metadata.get(k).cloned())
+            .map_err(|e| model_error(path, e))?;
+
+        let inputs = session.inputs();
+        let [input] = inputs else {
+            return Err(model_error(
+                path,
+                format!("has {} inputs; one image input expected", inputs.len()),
+            ));
+        };
+        let (input_ty, input_shape) = match input.dtype() {
+            ValueType::Tensor { ty, shape, .. } => (ty, shape.to_vec()),
+            other => {
+                return Err(model_error(
+                    path,
+                    format!("input {:?} is {other:?}, not a tensor", input.name()),
+                ));
+            }
+        };
+        if !matches!(input_ty, TensorElementType::Float32) {
+            return Err(model_error(
+                path,
+                format!("input {:?} is {input_ty:?}, float32 expected", input.name()),
+            ));
+        }
+        let expected = [
+            -1,
+            3,
+            i64::from(preprocessing.height),
+            i64::from(preprocessing.width),
+        ];
+        let fits = input_shape.len() == 4
+            && (input_shape[0] < 0 || input_shape[0] >= 1)
+            && input_shape[1..]
+                .iter()
+                .zip(&expected[1..])
+                .all(|(got, want)| *got < 0 || got == want);
+        if !fits {
+            return Err(model_error(
+                path,
+                format!(
+                    "input {:?} has shape {}; the pilot feeds {} (NCHW, {}x{} from the model's metadata or the paper's default)",
+                    input.name(),
+                    shape_text(&input_shape),
+                    shape_text(&expected),
+                    preprocessing.width,
+                    preprocessing.height
+                ),
+            ));
+        }
+        let fixed_batch = (input_shape[0] > 0).then_some(input_shape[0]);
+        if fixed_batch.is_some_and(|n| n != 1) {
+            return Err(model_error(
+                path,
+                format!(
+                    "input batch size is fixed at {}; 1 or dynamic expected",
+                    input_shape[0]
+                ),
+            ));
+        }
+
+        let mut outputs = Vec::new();
+        for outlet in session.outputs() {
+            let shape = match outlet.dtype() {
+                ValueType::Tensor { ty, shape, .. } => {
+                    if !matches!(ty, TensorElementType::Float32) {
+                        return Err(model_error(
+                            path,
+                            format!("output {:?} is {ty:?}, float32 expected", outlet.name()),
+                        ));
+                    }
+                    shape.to_vec()
+                }
+                other => {
+                    return Err(model_error(
+                        path,
+                        format!("output {:?} is {other:?}, not a tensor", outlet.name()),
+                    ));
+                }
+            };
+            outputs.push((outlet.name().to_string(), shape));
+        }
+        let declared = metadata
+            .get("target")
+            .map(|t| t.trim().to_ascii_lowercase());
+        if let Some(target) = &declared {
+            let agrees = match role {
+                Role::Angle => target == "angle" || target == "angle+distance",
+                Role::Distance => target == "distance" || target == "angle+distance",
+                Role::Both => target == "angle+distance",
+            };
+            if !agrees {
+                return Err(model_error(
+                    path,
+                    format!(
+                        "its metadata says target={target}, but it was given as the {} model",
+                        role.name()
+                    ),
+                ));
+            }
+        }
+        let named = |name: &str| {
+            outputs
+                .iter()
+                .find(|(n, _)| n == name)
+                .map(|(n, _)| n.clone())
+        };
+        let pick = |quantity: &str| -> Result<String> {
+            let chosen = match outputs.as_slice() {
+                [(only, _)] => Some(only.clone()),
+                _ => named(quantity),
+            };
+            let chosen = chosen.ok_or_else(|| {
+                model_error(
+                    path,
+                    format!(
+                        "has outputs {:?}; one output, or one named {quantity:?}, expected",
+                        outputs.iter().map(|(n, _)| n).collect::<Vec<_>>()
+                    ),
+                )
+            })?;
+            let shape = &outputs
+                .iter()
+                .find(|(n, _)| *n == chosen)
+                .map(|(_, s)| s.clone())
+                .unwrap_or_default();
+            if !is_scalar_per_frame(shape) {
+                return Err(model_error(
+                    path,
+                    format!(
+                        "output {chosen:?} has shape {}; one value per frame (Nx1) expected",
+                        shape_text(shape)
+                    ),
+                ));
+            }
+            Ok(chosen)
+        };
+        let (angle_output, distance_output) = match role {
+            Role::Angle => (Some(pick("angle")?), None),
+            Role::Distance => (None, Some(pick("distance")?)),
+            Role::Both => {
+                let (a, d) = (named("angle"), named("distance"));
+                let (Some(_), Some(_)) = (&a, &d) else {
+                    return Err(model_error(
+                        path,
+                        "a combined model needs outputs named \"angle\" and \"distance\"",
+                    ));
+                };
+                (Some(pick("angle")?), Some(pick("distance")?))
+            }
+        };
+        let info = ModelInfo {
+            path: path.to_path_buf(),
+            sha256,
+            role,
+            input: input.name().to_string(),
+            input_shape,
+            outputs,
+            preprocessing,
+            version: metadata.get("model_version").cloned().unwrap_or_default(),
+            metadata,
+        };
+        Ok(Model {
+            session,
+            info,
+            angle_output,
+            distance_output,
+            fixed_batch,
+        })
+    }
+
+    /// What is known about the model.
+    pub fn info(&self) -> &ModelInfo {
+        &self.info
+    }
+
+    /// Runs `frames` images whose tensors are concatenated in `batch` (CHW each). A model with
+    /// a fixed batch of 1 is run once per frame.
+    pub fn run(&mut self, batch: &[f32], frames: usize) -> Result<Vec<Prediction>> {
+        let per_frame = self.info.preprocessing.tensor_len();
+        if batch.len() != per_frame * frames {
+            return Err(Error::Inference {
+                model: self.info.file_name(),
+                reason: format!("{} floats for {frames} frames of {per_frame}", batch.len()),
+            });
+        }
+        if self.fixed_batch == Some(1) && frames > 1 {
+            let mut out = Vec::with_capacity(frames);
+            for chunk in batch.chunks_exact(per_frame) {
+                out.extend(self.run(chunk, 1)?);
+            }
+            return Ok(out);
+        }
+        let p = &self.info.preprocessing;
+        let shape = [frames as i64, 3, i64::from(p.height), i64::from(p.width)];
+        let fail = |e: ort::Error| Error::Inference {
+            model: self.info.file_name(),
+            reason: e.to_string(),
+        };
+        let tensor = Tensor::from_array((shape, batch.to_vec())).map_err(fail)?;
+        let input = self.info.input.clone();
+        let file = self.info.file_name();
+        let outputs = self
+            .session
+            .run(ort::inputs![input => tensor])
+            .map_err(|e| Error::Inference {
+                model: file.clone(),
+                reason: e.to_string(),
+            })?;
+        let column = |name: &Option<String>| -> Result<Option<Vec<f32>>> {
+            let Some(name) = name else { return Ok(None) };
+            let value = outputs.get(name).ok_or_else(|| Error::Inference {
+                model: file.clone(),
+                reason: format!("output {name:?} missing from the results"),
+            })?;
+            let (_, data) = value
+                .try_extract_tensor::<f32>()
+                .map_err(|e| Error::Inference {
+                    model: file.clone(),
+                    reason: e.to_string(),
+                })?;
+            if data.len() != frames {
+                return Err(Error::Inference {
+                    model: file.clone(),
+                    reason: format!(
+                        "output {name:?} gave {} values for {frames} frames",
+                        data.len()
+                    ),
+                });
+            }
+            Ok(Some(data.to_vec()))
+        };
+        let angles = column(&self.angle_output)?;
+        let distances = column(&self.distance_output)?;
+        Ok((0..frames)
+            .map(|i| Prediction {
+                angle_rad: angles.as_ref().map(|a| a[i]),
+                distance: distances.as_ref().map(|d| d[i]),
+            })
+            .collect())
+    }
+}

@@ -1,0 +1,271 @@
+//! The pilot with real ONNX models through the ONNX Runtime library from PyPI (`.ort/`, set up
+//! by scripts/setup.sh): loading checks, numerics, determinism, batching, preprocessing against
+//! NumPy, and the distance-model gating.
+
+use std::f64::consts::FRAC_PI_2;
+use std::path::{Path, PathBuf};
+
+use flightlog::messages::Action;
+use pilot::{ControllerConfig, FrameData, Model, Pilot, Preprocessing, Role, Runtime};
+use sim::{Camera, CorridorFamily, Pose, Renderer};
+
+fn fixture(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/fixtures")
+        .join(name)
+}
+
+fn runtime() -> &'static Runtime {
+    Runtime::get().expect("ONNX Runtime in .ort/ (run scripts/setup.sh)")
+}
+
+fn frames(n: usize) -> Vec<image::RgbImage> {
+    let family = CorridorFamily { seed: 1 };
+    (0..n)
+        .map(|k| {
+            let corridor = family.corridor(k as u32 % 4);
+            let pose = Pose {
+                x_m: 1.0 + k as f64 * 0.3,
+                y_m: (k as f64 * 0.37).sin() * 0.5,
+                yaw_rad: (k as f64 * 0.21).cos() * 0.2,
+            };
+            Renderer::new(&corridor).render(&Camera::default(), &pose, k as u64)
+        })
+        .collect()
+}
+
+/// Channel means of the normalised tensor (B, G, R planes), in f64.
+fn plane_means(tensor: &[f32]) -> [f64; 3] {
+    let n = tensor.len() / 3;
+    let mut means = [0.0; 3];
+    for (c, mean) in means.iter_mut().enumerate() {
+        *mean = tensor[c * n..(c + 1) * n]
+            .iter()
+            .map(|&v| f64::from(v))
+            .sum::<f64>()
+            / n as f64;
+    }
+    means
+}
+
+#[test]
+fn models_compute_what_they_were_built_to() {
+    let mut angle = Model::load(runtime(), &fixture("angle_tiny.onnx"), Role::Angle).unwrap();
+    let mut distance =
+        Model::load(runtime(), &fixture("distance_tiny.onnx"), Role::Distance).unwrap();
+    let p = Preprocessing::default();
+    for frame in frames(4) {
+        let tensor = p.tensor(&frame);
+        let [b, g, r] = plane_means(&tensor);
+        let a = angle.run(&tensor, 1).unwrap()[0].angle_rad.unwrap();
+        let d = distance.run(&tensor, 1).unwrap()[0].distance.unwrap();
+        assert!(
+            (f64::from(a) - (FRAC_PI_2 + 0.3 * (b - r))).abs() < 1e-5,
+            "{a}"
+        );
+        assert!((f64::from(d) - (0.5 + 0.1 * (g - b))).abs() < 1e-5, "{d}");
+    }
+    let info = angle.info();
+    assert_eq!(info.input_shape_text(), "Nx3x180x320");
+    assert_eq!(info.version, "tiny-1");
+    assert_eq!(
+        info.sha256,
+        flightlog::sha256_file(&fixture("angle_tiny.onnx")).unwrap()
+    );
+}
+
+#[test]
+fn bad_models_are_refused_at_load_time() {
+    let rt = runtime();
+    let err = |name: &str, role| {
+        Model::load(rt, &fixture(name), role)
+            .unwrap_err()
+            .to_string()
+    };
+    let e = err("wrong_input.onnx", Role::Angle);
+    assert!(
+        e.contains("wrong_input.onnx") && e.contains("1x3x64x64"),
+        "{e}"
+    );
+    let e = err("wrong_output.onnx", Role::Angle);
+    assert!(
+        e.contains("Nx4") && e.contains("one value per frame"),
+        "{e}"
+    );
+    let e = err("angle_tiny.onnx", Role::Distance);
+    assert!(
+        e.contains("target=angle") && e.contains("distance model"),
+        "{e}"
+    );
+    let e = err("angle_tiny.onnx", Role::Both);
+    assert!(e.contains("target=angle"), "{e}");
+    let e = err("pattern.png", Role::Angle);
+    assert!(
+        e.contains("pattern.png") && e.contains("cannot load"),
+        "{e}"
+    );
+    let e = err("missing.onnx", Role::Angle);
+    assert!(e.contains("missing.onnx"), "{e}");
+    // Without metadata the paper's preprocessing applies.
+    let plain = Model::load(rt, &fixture("no_metadata.onnx"), Role::Angle).unwrap();
+    assert_eq!(plain.info().preprocessing, Preprocessing::default());
+}
+
+#[test]
+fn same_frames_twice_give_the_same_bits_and_batches_match_singles() {
+    let frames = frames(6);
+    let run = || {
+        let mut pilot = Pilot::load(
+            runtime(),
+            &fixture("angle_tiny.onnx"),
+            Some(&fixture("distance_tiny.onnx")),
+            ControllerConfig::default(),
+        )
+        .unwrap();
+        pilot.estimate_batch(&frames).unwrap()
+    };
+    let (a, b) = (run(), run());
+    let bits = |p: &[pilot::Prediction]| {
+        p.iter()
+            .map(|p| {
+                (
+                    p.angle_rad.unwrap().to_bits(),
+                    p.distance.unwrap().to_bits(),
+                )
+            })
+            .collect::<Vec<_>>()
+    };
+    assert_eq!(bits(&a), bits(&b));
+    let mut single = Model::load(runtime(), &fixture("angle_tiny.onnx"), Role::Angle).unwrap();
+    for (frame, batched) in frames.iter().zip(&a) {
+        let one = single
+            .run(&Preprocessing::default().tensor(frame), 1)
+            .unwrap()[0];
+        assert!((one.angle_rad.unwrap() - batched.angle_rad.unwrap()).abs() < 1e-6);
+    }
+}
+
+#[test]
+fn combined_model_equals_the_two_models() {
+    let frames = frames(3);
+    let mut two = Pilot::load(
+        runtime(),
+        &fixture("angle_tiny.onnx"),
+        Some(&fixture("distance_tiny.onnx")),
+        ControllerConfig::default(),
+    )
+    .unwrap();
+    let mut one = Pilot::load(
+        runtime(),
+        &fixture("combined_tiny.onnx"),
+        None,
+        ControllerConfig::default(),
+    )
+    .unwrap();
+    assert_eq!(one.models().len(), 1);
+    let (a, b) = (
+        two.estimate_batch(&frames).unwrap(),
+        one.estimate_batch(&frames).unwrap(),
+    );
+    for (x, y) in a.iter().zip(&b) {
+        assert_eq!(
+            x.angle_rad.unwrap().to_bits(),
+            y.angle_rad.unwrap().to_bits()
+        );
+        assert_eq!(x.distance.unwrap().to_bits(), y.distance.unwrap().to_bits());
+    }
+}
+
+#[test]
+fn preprocessing_matches_numpy() {
+    let image = image::open(fixture("pattern.png")).unwrap().to_rgb8();
+    let p = Preprocessing {
+        width: 32,
+        height: 18,
+        ..Preprocessing::default()
+    };
+    let ours = p.tensor(&image);
+    let bytes = std::fs::read(fixture("pattern_32x18.f32")).unwrap();
+    let numpy: Vec<f32> = bytes
+        .chunks_exact(4)
+        .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+        .collect();
+    assert_eq!(ours.len(), numpy.len());
+    let worst = ours
+        .iter()
+        .zip(&numpy)
+        .map(|(a, b)| (a - b).abs())
+        .fold(0f32, f32::max);
+    assert!(worst <= 1e-6, "max abs difference {worst}");
+}
+
+#[test]
+fn pilot_step_gates_the_distance_model_and_decides() {
+    let mut pilot = Pilot::load(
+        runtime(),
+        &fixture("angle_tiny.onnx"),
+        Some(&fixture("distance_tiny.onnx")),
+        ControllerConfig::default(),
+    )
+    .unwrap();
+    let frame = &frames(1)[0];
+    let jpeg = {
+        let mut out = std::io::Cursor::new(Vec::new());
+        frame.write_to(&mut out, image::ImageFormat::Jpeg).unwrap();
+        out.into_inner()
+    };
+    let step = pilot.step(FrameData::Encoded(&jpeg, "frame 0"), 0).unwrap();
+    // The tiny angle model stays within a few degrees of 90° on corridor frames.
+    let centred = (step.angle_rad - FRAC_PI_2).abs() <= 5f64.to_radians();
+    assert_eq!(step.distance.is_some(), centred);
+    assert!(step.measured.decode_ns > 0 && step.measured.angle_ns > 0);
+    assert_eq!(step.measured.distance_ns.is_some(), centred);
+    if centred {
+        assert!(matches!(
+            step.decision.action,
+            Action::Forward | Action::YawLeft | Action::YawRight
+        ));
+    }
+    let strict = ControllerConfig {
+        delta_theta_deg: 0.0,
+        ..ControllerConfig::default()
+    };
+    let mut never = Pilot::load(
+        runtime(),
+        &fixture("angle_tiny.onnx"),
+        Some(&fixture("distance_tiny.onnx")),
+        strict,
+    )
+    .unwrap();
+    let step = never.step(FrameData::Rgb(frame), 0).unwrap();
+    assert_eq!(
+        step.distance, None,
+        "not centred: the distance model does not run"
+    );
+    assert!(matches!(
+        step.decision.action,
+        Action::RollLeft | Action::RollRight
+    ));
+    let always = ControllerConfig {
+        always_run_distance: true,
+        delta_theta_deg: 0.0,
+        ..ControllerConfig::default()
+    };
+    let mut both = Pilot::load(
+        runtime(),
+        &fixture("angle_tiny.onnx"),
+        Some(&fixture("distance_tiny.onnx")),
+        always,
+    )
+    .unwrap();
+    assert!(
+        both.step(FrameData::Rgb(frame), 0)
+            .unwrap()
+            .distance
+            .is_some()
+    );
+    let garbage = pilot
+        .step(FrameData::Encoded(b"GIF89a not really", "frame 9"), 1)
+        .unwrap_err();
+    assert!(garbage.to_string().starts_with("frame 9:"), "{garbage}");
+}
