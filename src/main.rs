@@ -7,6 +7,7 @@
 mod cat;
 mod info;
 mod output;
+mod predict;
 mod recover;
 mod sim_cmd;
 
@@ -44,6 +45,8 @@ enum Command {
     Recover(recover::Args),
     /// The corridor simulator: render a frame for a pose, export a labelled dataset.
     Sim(sim_cmd::Args),
+    /// Run the pilot (models + Algorithm 1) on images: θ, d and the command for each.
+    Predict(predict::Args),
 }
 
 /// How a command that did not fail ended.
@@ -87,6 +90,7 @@ fn main() -> ExitCode {
         Command::Cat(args) => cat::run(args),
         Command::Recover(args) => recover::run(args),
         Command::Sim(args) => sim_cmd::run(args),
+        Command::Predict(args) => predict::run(args),
     };
     match result {
         Ok(Outcome::Clean) => ExitCode::SUCCESS,

@@ -456,8 +456,14 @@ mod tests {
         // Dwell: a new action within 0.5 s of the last change is held back.
         let t = 3 * S;
         assert_eq!(c.decide(t, deg(90.0), Some(0.3)).action, Action::YawLeft);
-        assert_eq!(c.decide(t + S / 10, deg(70.0), None).action, Action::YawLeft);
-        assert_eq!(c.decide(t + S * 6 / 10, deg(70.0), None).action, Action::RollRight);
+        assert_eq!(
+            c.decide(t + S / 10, deg(70.0), None).action,
+            Action::YawLeft
+        );
+        assert_eq!(
+            c.decide(t + S * 6 / 10, deg(70.0), None).action,
+            Action::RollRight
+        );
         let mut plain = Controller::new(ControllerConfig::default());
         assert_eq!(
             plain.decide(0, deg(94.0), Some(0.54)).action,

@@ -272,12 +272,15 @@ impl Model {
                 Role::Both => target == "angle+distance",
             };
             if !agrees {
+                let given = match role {
+                    Role::Both => "it was given alone, and a model given alone must predict both \
+                                   (outputs named \"angle\" and \"distance\")"
+                        .to_string(),
+                    _ => format!("it was given as the {} model", role.name()),
+                };
                 return Err(model_error(
                     path,
-                    format!(
-                        "its metadata says target={target}, but it was given as the {} model",
-                        role.name()
-                    ),
+                    format!("its metadata says target={target}, but {given}"),
                 ));
             }
         }

@@ -2,6 +2,7 @@
 
 mod bad_input;
 mod info;
+mod predict;
 mod recover;
 mod sim;
 
