@@ -5,7 +5,7 @@ use std::path::{Path, PathBuf};
 
 use ort::session::Session;
 use ort::session::builder::GraphOptimizationLevel;
-use ort::value::{Tensor, TensorElementType, ValueType};
+use ort::value::{TensorElementType, TensorRef, ValueType};
 
 use crate::preprocess::Preprocessing;
 use crate::runtime::Runtime;
@@ -382,7 +382,8 @@ impl Model {
             model: self.info.file_name(),
             reason: e.to_string(),
         };
-        let tensor = Tensor::from_array((shape, batch.to_vec())).map_err(fail)?;
+        // Borrowed: ONNX Runtime reads the caller's buffer, no copy per run.
+        let tensor = TensorRef::from_array_view((shape, batch)).map_err(fail)?;
         let input = self.info.input.clone();
         let file = self.info.file_name();
         let outputs = self
