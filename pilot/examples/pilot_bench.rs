@@ -18,7 +18,9 @@ use std::time::Instant;
 use ort::session::Session;
 use ort::session::builder::GraphOptimizationLevel;
 use ort::value::TensorRef;
-use pilot::{ControllerConfig, FrameData, Model, Pilot, Preprocessing, Role, Runtime, decode_image};
+use pilot::{
+    ControllerConfig, FrameData, Model, Pilot, Preprocessing, Role, Runtime, decode_image,
+};
 use sim::{Camera, CorridorFamily, Pose, Renderer};
 
 fn bare_session(runtime: &Runtime, path: &Path) -> Session {
@@ -35,7 +37,10 @@ fn bare_session(runtime: &Runtime, path: &Path) -> Session {
 fn bare_run(session: &mut Session, tensor: &[f32]) -> f32 {
     let input = TensorRef::from_array_view(([1i64, 3, 180, 320], tensor)).expect("tensor");
     let outputs = session.run(ort::inputs![input]).expect("run");
-    outputs[0].try_extract_tensor::<f32>().expect("f32 output").1[0]
+    outputs[0]
+        .try_extract_tensor::<f32>()
+        .expect("f32 output")
+        .1[0]
 }
 
 fn median(mut v: Vec<f64>) -> f64 {
@@ -47,28 +52,47 @@ fn main() {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let fixture = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/bench_cnn.onnx");
     let (angle_path, distance_path, frames) = match args.as_slice() {
-        [a, d, rest @ ..] if !a.chars().all(|c| c.is_ascii_digit()) => {
-            (PathBuf::from(a), PathBuf::from(d), rest.first().and_then(|n| n.parse().ok()).unwrap_or(300))
-        }
-        rest => (fixture.clone(), fixture.clone(), rest.first().and_then(|n| n.parse().ok()).unwrap_or(300)),
+        [a, d, rest @ ..] if !a.chars().all(|c| c.is_ascii_digit()) => (
+            PathBuf::from(a),
+            PathBuf::from(d),
+            rest.first().and_then(|n| n.parse().ok()).unwrap_or(300),
+        ),
+        rest => (
+            fixture.clone(),
+            fixture.clone(),
+            rest.first().and_then(|n| n.parse().ok()).unwrap_or(300),
+        ),
     };
     let runtime = Runtime::get().expect("ONNX Runtime (run scripts/setup.sh)");
-    println!("models: {} / {}; {frames} frames 320x180; ONNX Runtime {}", angle_path.display(), distance_path.display(), runtime.version());
+    println!(
+        "models: {} / {}; {frames} frames 320x180; ONNX Runtime {}",
+        angle_path.display(),
+        distance_path.display(),
+        runtime.version()
+    );
 
     let family = CorridorFamily { seed: 2 };
     let renderers: Vec<Renderer> = (0..4).map(|i| Renderer::new(&family.corridor(i))).collect();
     let jpegs: Vec<Vec<u8>> = (0..frames)
         .map(|k| {
-            let pose = Pose { x_m: 1.0 + (k % 40) as f64 * 0.2, y_m: ((k % 9) as f64 - 4.0) * 0.1, yaw_rad: ((k % 13) as f64 - 6.0) * 0.03 };
+            let pose = Pose {
+                x_m: 1.0 + (k % 40) as f64 * 0.2,
+                y_m: ((k % 9) as f64 - 4.0) * 0.1,
+                yaw_rad: ((k % 13) as f64 - 6.0) * 0.03,
+            };
             let img = renderers[k % 4].render(&Camera::default(), &pose, k as u64);
             let mut out = std::io::Cursor::new(Vec::new());
-            img.write_to(&mut out, image::ImageFormat::Jpeg).expect("jpeg");
+            img.write_to(&mut out, image::ImageFormat::Jpeg)
+                .expect("jpeg");
             out.into_inner()
         })
         .collect();
 
     let start = Instant::now();
-    let decoded: Vec<image::RgbImage> = jpegs.iter().map(|j| decode_image(j, "bench").expect("decodes")).collect();
+    let decoded: Vec<image::RgbImage> = jpegs
+        .iter()
+        .map(|j| decode_image(j, "bench").expect("decodes"))
+        .collect();
     let decode_us = start.elapsed().as_secs_f64() * 1e6 / frames as f64;
     let p = Preprocessing::default();
     let tensors: Vec<Vec<f32>> = decoded.iter().map(|f| p.tensor(f)).collect();
@@ -83,8 +107,12 @@ fn main() {
     let mut bare_angle = bare_session(runtime, &angle_path);
     let mut bare_distance = bare_session(runtime, &distance_path);
     let mut model_angle = Model::load(runtime, &angle_path, Role::Angle).expect("angle model");
-    let mut model_distance = Model::load(runtime, &distance_path, Role::Distance).expect("distance model");
-    let always = ControllerConfig { always_run_distance: true, ..ControllerConfig::default() };
+    let mut model_distance =
+        Model::load(runtime, &distance_path, Role::Distance).expect("distance model");
+    let always = ControllerConfig {
+        always_run_distance: true,
+        ..ControllerConfig::default()
+    };
     let mut pilot = Pilot::load(runtime, &angle_path, Some(&distance_path), always).expect("pilot");
     // Warm up every path once.
     for t in tensors.iter().take(10) {
@@ -93,7 +121,8 @@ fn main() {
     }
 
     let rounds = 7;
-    let (mut bare, mut model, mut step, mut bare_step) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    let (mut bare, mut model, mut step, mut bare_step) =
+        (Vec::new(), Vec::new(), Vec::new(), Vec::new());
     let mut checksum = 0f64;
     for _ in 0..rounds {
         let t0 = Instant::now();
@@ -104,8 +133,12 @@ fn main() {
 
         let t0 = Instant::now();
         for t in &tensors {
-            let a = model_angle.run(t, 1).expect("run")[0].angle_rad.unwrap_or(0.0);
-            let d = model_distance.run(t, 1).expect("run")[0].distance.unwrap_or(0.0);
+            let a = model_angle.run(t, 1).expect("run")[0]
+                .angle_rad
+                .unwrap_or(0.0);
+            let d = model_distance.run(t, 1).expect("run")[0]
+                .distance
+                .unwrap_or(0.0);
             checksum += f64::from(a + d);
         }
         model.push(t0.elapsed().as_secs_f64() * 1e6 / frames as f64);
@@ -115,22 +148,37 @@ fn main() {
         for f in &decoded {
             scratch.clear();
             p.append_tensor(f, &mut scratch);
-            checksum += f64::from(bare_run(&mut bare_angle, &scratch) + bare_run(&mut bare_distance, &scratch));
+            checksum += f64::from(
+                bare_run(&mut bare_angle, &scratch) + bare_run(&mut bare_distance, &scratch),
+            );
         }
         bare_step.push(t0.elapsed().as_secs_f64() * 1e6 / frames as f64);
 
         pilot.reset();
         let t0 = Instant::now();
         for (k, f) in decoded.iter().enumerate() {
-            let s = pilot.step(FrameData::Rgb(f), k as u64 * 33_333_333).expect("step");
+            let s = pilot
+                .step(FrameData::Rgb(f), k as u64 * 33_333_333)
+                .expect("step");
             checksum += s.angle_rad + s.distance.unwrap_or(0.0);
         }
         step.push(t0.elapsed().as_secs_f64() * 1e6 / frames as f64);
     }
-    let (bare, model, step, bare_step) = (median(bare), median(model), median(step), median(bare_step));
+    let (bare, model, step, bare_step) =
+        (median(bare), median(model), median(step), median(bare_step));
     println!("decode JPEG          {decode_us:8.1} µs/frame");
     println!("preprocess           {preprocess_us:8.1} µs/frame");
-    println!("inference, 2 models  bare ort {bare:8.1} µs   pilot Model::run {model:8.1} µs   ratio {:.3}", model / bare);
-    println!("whole step           bare     {bare_step:8.1} µs   Pilot::step      {step:8.1} µs   ratio {:.3}", step / bare_step);
-    println!("overhead: inference {:+.1} %, step {:+.1} %  (median of {rounds} rounds)  [checksum {checksum:.3}]", (model / bare - 1.0) * 100.0, (step / bare_step - 1.0) * 100.0);
+    println!(
+        "inference, 2 models  bare ort {bare:8.1} µs   pilot Model::run {model:8.1} µs   ratio {:.3}",
+        model / bare
+    );
+    println!(
+        "whole step           bare     {bare_step:8.1} µs   Pilot::step      {step:8.1} µs   ratio {:.3}",
+        step / bare_step
+    );
+    println!(
+        "overhead: inference {:+.1} %, step {:+.1} %  (median of {rounds} rounds)  [checksum {checksum:.3}]",
+        (model / bare - 1.0) * 100.0,
+        (step / bare_step - 1.0) * 100.0
+    );
 }
