@@ -5,6 +5,7 @@
 //! 0 success, 1 error, 2 bad usage, 3 finished but data was lost or found damaged.
 
 mod cat;
+mod fly;
 mod info;
 mod output;
 mod predict;
@@ -47,6 +48,8 @@ enum Command {
     Sim(sim_cmd::Args),
     /// Run the pilot (models + Algorithm 1) on images: θ, d and the command for each.
     Predict(predict::Args),
+    /// Fly and record: the simulator closed loop (default) or a bag / image folder open loop.
+    Fly(fly::Args),
 }
 
 /// How a command that did not fail ended.
@@ -91,6 +94,7 @@ fn main() -> ExitCode {
         Command::Recover(args) => recover::run(args),
         Command::Sim(args) => sim_cmd::run(args),
         Command::Predict(args) => predict::run(args),
+        Command::Fly(args) => fly::run(args),
     };
     match result {
         Ok(Outcome::Clean) => ExitCode::SUCCESS,

@@ -82,6 +82,27 @@ pub struct CompressedImage {
     pub data: Vec<u8>,
 }
 
+/// `sensor_msgs/msg/Image`: an uncompressed image, as ROS 2 camera drivers publish it. Not a
+/// topic of the flight log; read from ROS 2 bags by the recorder's bag source.
+#[derive(Debug, Clone, PartialEq, Eq, Default, Serialize, Deserialize)]
+pub struct Image {
+    /// stamp = acquisition time.
+    pub header: Header,
+    /// Rows.
+    pub height: u32,
+    /// Columns.
+    pub width: u32,
+    /// Pixel encoding, e.g. `rgb8`, `bgr8`, `mono8`.
+    pub encoding: String,
+    /// Whether multi-byte values are big-endian.
+    pub is_bigendian: u8,
+    /// Bytes per row.
+    pub step: u32,
+    /// Pixels.
+    #[serde(with = "serde_bytes")]
+    pub data: Vec<u8>,
+}
+
 /// `cbl_msgs/msg/CblEstimate`: the networks' output for one processed frame.
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
 pub struct CblEstimate {

@@ -1,0 +1,484 @@
+//! The live loop: source → pilot → vehicle, every stage timestamped on the flight clock.
+//!
+//! The loop is event driven on the flight clock. Frames arrive from the source; the pilot works
+//! on one frame at a time, and a frame that arrives while it is busy is recorded but not
+//! processed: when the pilot is free again it takes the newest frame that has arrived, as a
+//! ground station does. How long the pilot is busy depends on the time mode: *virtual* models
+//! the compute time (the paper's 0.08 s by default), so the same seed gives the same file;
+//! *measured* uses the real compute time of this machine (and records it).
+
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+use flightlog::messages::*;
+use pilot::{FrameData, MeasuredStages, Pilot, Step};
+
+use crate::Result;
+use crate::sources::{Source, SourceFrame, SourceStatus};
+use crate::writer::Recorder;
+
+/// How the pilot's compute time is decided.
+#[derive(Debug, Clone, PartialEq)]
+pub enum TimeMode {
+    /// Modelled: each stage takes a fixed time. Deterministic.
+    Virtual(VirtualCompute),
+    /// Measured: the stages take as long as they take on this machine.
+    Measured,
+}
+
+/// Modelled stage durations, ns. The defaults add up to the paper's 0.08 s for both networks.
+#[derive(Debug, Clone, PartialEq)]
+pub struct VirtualCompute {
+    /// JPEG decoding.
+    pub decode_ns: u64,
+    /// Preprocessing.
+    pub preprocess_ns: u64,
+    /// The angle network.
+    pub angle_ns: u64,
+    /// The distance network (when it runs).
+    pub distance_ns: u64,
+    /// The controller.
+    pub control_ns: u64,
+}
+
+impl Default for VirtualCompute {
+    fn default() -> Self {
+        Self {
+            decode_ns: 4_000_000,
+            preprocess_ns: 4_000_000,
+            angle_ns: 35_000_000,
+            distance_ns: 35_000_000,
+            control_ns: 2_000_000,
+        }
+    }
+}
+
+/// Options of a flight.
+#[derive(Debug, Clone)]
+pub struct FlyOptions {
+    /// Virtual or measured compute time.
+    pub time_mode: TimeMode,
+    /// Pace the loop to the wall clock (otherwise run as fast as possible).
+    pub realtime: bool,
+    /// Stop after this much flight time.
+    pub max_duration_ns: u64,
+    /// Record the measured stage durations (always on in measured mode; off by default in
+    /// virtual mode so the file stays byte-identical).
+    pub record_measured: bool,
+}
+
+impl Default for FlyOptions {
+    fn default() -> Self {
+        Self {
+            time_mode: TimeMode::Virtual(VirtualCompute::default()),
+            realtime: false,
+            max_duration_ns: 120_000_000_000,
+            record_measured: false,
+        }
+    }
+}
+
+/// How a flight ended.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Ending {
+    /// The controller landed the vehicle.
+    Landed,
+    /// The vehicle touched a wall.
+    Crashed(String),
+    /// It reached the end of the corridor.
+    EndOfCorridor,
+    /// The time limit.
+    Timeout,
+    /// The source ran out of frames.
+    SourceEnded,
+    /// SIGINT or SIGTERM.
+    Interrupted,
+}
+
+impl Ending {
+    /// Short text for people.
+    pub fn describe(&self) -> String {
+        match self {
+            Ending::Landed => "landed (Algorithm 1)".into(),
+            Ending::Crashed(why) => format!("crashed: {why}"),
+            Ending::EndOfCorridor => "reached the end of the corridor".into(),
+            Ending::Timeout => "time limit".into(),
+            Ending::SourceEnded => "source ended".into(),
+            Ending::Interrupted => "interrupted".into(),
+        }
+    }
+}
+
+/// What happened in a flight.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FlightReport {
+    /// Frames received (and recorded, unless dropped).
+    pub frames: u64,
+    /// Frames the pilot processed.
+    pub processed: u64,
+    /// Frames whose image the recorder dropped.
+    pub dropped: u64,
+    /// Frames that could not be decoded (recorded, not processed).
+    pub bad_frames: u64,
+    /// How it ended.
+    pub ending: Ending,
+    /// Flight time from the first to the last event, s.
+    pub duration_s: f64,
+    /// Distance flown along the corridor, m (closed loop).
+    pub distance_flown_m: Option<f64>,
+    /// Decisions per action.
+    pub actions: std::collections::BTreeMap<&'static str, u64>,
+}
+
+/// Progress for a progress line.
+#[derive(Debug, Clone)]
+pub struct Progress {
+    /// Frames so far.
+    pub frames: u64,
+    /// Processed so far.
+    pub processed: u64,
+    /// Distance flown, m.
+    pub distance_flown_m: Option<f64>,
+    /// The last command.
+    pub action: Action,
+    /// Flight time so far, s.
+    pub flight_s: f64,
+}
+
+struct Busy {
+    frame: SourceFrame,
+    start_ns: u64,
+    step: std::result::Result<Step, String>,
+    /// Offsets from the start at which each stage finished.
+    stages: Stages,
+}
+
+#[derive(Clone, Copy)]
+struct Stages {
+    decode: u64,
+    preprocess: u64,
+    angle: u64,
+    distance: Option<u64>,
+    decided: u64,
+}
+
+fn stages(mode: &TimeMode, measured: &MeasuredStages) -> Stages {
+    let (d, p, a, dist, c) = match mode {
+        TimeMode::Virtual(v) => (
+            v.decode_ns,
+            v.preprocess_ns,
+            v.angle_ns,
+            measured.distance_ns.map(|_| v.distance_ns),
+            v.control_ns,
+        ),
+        TimeMode::Measured => (
+            measured.decode_ns,
+            measured.preprocess_ns,
+            measured.angle_ns,
+            measured.distance_ns,
+            measured.control_ns,
+        ),
+    };
+    let decode = d;
+    let preprocess = decode + p;
+    let angle = preprocess + a;
+    let distance = dist.map(|x| angle + x);
+    Stages {
+        decode,
+        preprocess,
+        angle,
+        distance,
+        decided: distance.unwrap_or(angle) + c,
+    }
+}
+
+fn event(t_ns: u64, kind: EventKind, frame_seq: Option<u64>, detail: String) -> FlightEvent {
+    FlightEvent {
+        header: Header::new(t_ns, ""),
+        kind,
+        has_frame_seq: frame_seq.is_some(),
+        frame_seq: frame_seq.unwrap_or(0),
+        detail,
+    }
+}
+
+fn ns(t: u64) -> i64 {
+    i64::try_from(t).unwrap_or(i64::MAX)
+}
+
+/// Flies until the vehicle lands, crashes or reaches the end, the source ends, the time limit
+/// passes, or `stop` is set (SIGINT/SIGTERM). Everything goes to `recorder`.
+pub fn fly(
+    source: &mut dyn Source,
+    pilot: &mut Pilot,
+    recorder: &Recorder,
+    options: &FlyOptions,
+    stop: &AtomicBool,
+    progress: &mut dyn FnMut(&Progress),
+) -> Result<FlightReport> {
+    let mut report = FlightReport {
+        frames: 0,
+        processed: 0,
+        dropped: 0,
+        bad_frames: 0,
+        ending: Ending::SourceEnded,
+        duration_s: 0.0,
+        distance_flown_m: None,
+        actions: Default::default(),
+    };
+    let mut next = source.next_frame()?;
+    let Some(first) = &next else {
+        return Ok(report);
+    };
+    let start_ns = first.capture_ns;
+    let deadline_ns = start_ns.saturating_add(options.max_duration_ns);
+    let wall_start = Instant::now();
+    recorder.event(
+        start_ns,
+        event(start_ns, EventKind::Takeoff, None, source.describe().source),
+    );
+    let mut busy: Option<Busy> = None;
+    let mut pending: Option<SourceFrame> = None;
+    let mut last_action = Action::Hover;
+    let mut now_ns = start_ns;
+    let pace = |t_ns: u64| {
+        if options.realtime {
+            let due = Duration::from_nanos(t_ns.saturating_sub(start_ns));
+            if let Some(wait) = due.checked_sub(wall_start.elapsed()) {
+                std::thread::sleep(wait);
+            }
+        }
+    };
+
+    let start_processing = |frame: SourceFrame, at_ns: u64, pilot: &mut Pilot| -> Busy {
+        let name = format!("frame {}", frame.seq);
+        let step = pilot
+            .step(FrameData::Encoded(&frame.data, &name), frame.capture_ns)
+            .map_err(|e| e.to_string());
+        let measured = step.as_ref().map(|s| s.measured).unwrap_or_default();
+        Busy {
+            stages: stages(&options.time_mode, &measured),
+            frame,
+            start_ns: at_ns,
+            step,
+        }
+    };
+
+    loop {
+        if stop.load(Ordering::Relaxed) {
+            recorder.event(
+                now_ns,
+                event(
+                    now_ns,
+                    EventKind::Interrupted,
+                    None,
+                    "SIGINT or SIGTERM".into(),
+                ),
+            );
+            report.ending = Ending::Interrupted;
+            break;
+        }
+        let done_at = busy.as_ref().map(|b| b.start_ns + b.stages.decided);
+        let arrival = next.as_ref().map(|f| f.arrival_ns);
+        let pilot_first = match (done_at, arrival) {
+            (Some(d), Some(a)) => d <= a,
+            (Some(_), None) => true,
+            _ => false,
+        };
+        if pilot_first {
+            let Some(b) = busy.take() else { break };
+            let t = b.start_ns + b.stages.decided;
+            if t > deadline_ns {
+                now_ns = deadline_ns;
+                recorder.event(
+                    now_ns,
+                    event(now_ns, EventKind::Timeout, None, String::new()),
+                );
+                report.ending = Ending::Timeout;
+                break;
+            }
+            pace(t);
+            now_ns = t;
+            let landed = finish_processing(&b, source, recorder, options, &mut report);
+            if let Ok(step) = &b.step {
+                last_action = step.decision.action;
+            }
+            if landed {
+                recorder.event(
+                    t,
+                    event(
+                        t,
+                        EventKind::Land,
+                        Some(b.frame.seq),
+                        "commanded by Algorithm 1".into(),
+                    ),
+                );
+                report.ending = Ending::Landed;
+                break;
+            }
+            if let Some(p) = pending.take() {
+                busy = Some(start_processing(p, t, pilot));
+            }
+            continue;
+        }
+        let Some(frame) = next.take() else {
+            recorder.event(
+                now_ns,
+                event(now_ns, EventKind::SourceEnded, None, String::new()),
+            );
+            report.ending = Ending::SourceEnded;
+            break;
+        };
+        if frame.arrival_ns > deadline_ns {
+            now_ns = deadline_ns;
+            recorder.event(
+                now_ns,
+                event(now_ns, EventKind::Timeout, None, String::new()),
+            );
+            report.ending = Ending::Timeout;
+            break;
+        }
+        pace(frame.arrival_ns);
+        now_ns = now_ns.max(frame.arrival_ns);
+        report.frames += 1;
+        let image = CompressedImage {
+            header: Header::new(frame.capture_ns, "camera"),
+            format: frame.format.clone(),
+            data: frame.data.clone(),
+        };
+        if !recorder.image(frame.arrival_ns, frame.seq, image) {
+            report.dropped += 1;
+        }
+        if let Some(truth) = &frame.truth {
+            recorder.truth(frame.arrival_ns, truth.clone());
+        }
+        match source.status() {
+            SourceStatus::Flying => {}
+            SourceStatus::Crashed(why) => {
+                let t = frame.capture_ns.max(now_ns);
+                recorder.event(t, event(t, EventKind::Crash, Some(frame.seq), why.clone()));
+                report.ending = Ending::Crashed(why);
+                break;
+            }
+            SourceStatus::EndOfCorridor => {
+                let t = frame.capture_ns.max(now_ns);
+                recorder.event(
+                    t,
+                    event(t, EventKind::EndOfCorridor, Some(frame.seq), String::new()),
+                );
+                recorder.event(
+                    t,
+                    event(
+                        t,
+                        EventKind::Land,
+                        Some(frame.seq),
+                        "end of the corridor".into(),
+                    ),
+                );
+                report.ending = Ending::EndOfCorridor;
+                break;
+            }
+        }
+        if busy.is_none() {
+            let at = frame.arrival_ns;
+            busy = Some(start_processing(frame, at, pilot));
+        } else {
+            // Busy: this frame waits; an older waiting frame is superseded (recorded, never processed).
+            pending = Some(frame);
+        }
+        next = source.next_frame()?;
+        progress(&Progress {
+            frames: report.frames,
+            processed: report.processed,
+            distance_flown_m: source.distance_flown_m(),
+            action: last_action,
+            flight_s: (now_ns - start_ns) as f64 * 1e-9,
+        });
+    }
+    report.duration_s = now_ns.saturating_sub(start_ns) as f64 * 1e-9;
+    report.distance_flown_m = source.distance_flown_m();
+    report.dropped = recorder.frames_dropped();
+    Ok(report)
+}
+
+/// Records the results of a processed frame and sends its command. Returns true on LAND.
+fn finish_processing(
+    b: &Busy,
+    source: &mut dyn Source,
+    recorder: &Recorder,
+    options: &FlyOptions,
+    report: &mut FlightReport,
+) -> bool {
+    let seq = b.frame.seq;
+    let step = match &b.step {
+        Ok(step) => step,
+        Err(why) => {
+            report.bad_frames += 1;
+            let t = b.start_ns + b.stages.decided;
+            recorder.event(
+                t,
+                event(
+                    t,
+                    EventKind::Warning,
+                    Some(seq),
+                    format!("frame not processed: {why}"),
+                ),
+            );
+            return false;
+        }
+    };
+    report.processed += 1;
+    let s = b.stages;
+    let at = |offset: u64| b.start_ns + offset;
+    let estimate_t = at(s.distance.unwrap_or(s.angle));
+    recorder.estimate(
+        estimate_t,
+        CblEstimate {
+            header: Header::new(b.frame.capture_ns, "camera"),
+            frame_seq: seq,
+            angle_rad: step.angle_rad,
+            distance_evaluated: step.distance.is_some(),
+            distance: step.distance.unwrap_or(f64::NAN),
+        },
+    );
+    let d = step.decision;
+    let decided = at(s.decided);
+    recorder.command(
+        decided,
+        ControlCommand {
+            header: Header::new(decided, "base_link"),
+            frame_seq: seq,
+            action: d.action,
+            pitch: d.pitch as f32,
+            roll: d.roll as f32,
+            yaw: d.yaw as f32,
+            out_of_bounds_s: d.out_of_bounds_s,
+        },
+    );
+    *report.actions.entry(d.action.name()).or_default() += 1;
+    let record_measured = options.record_measured || options.time_mode == TimeMode::Measured;
+    let m = step.measured;
+    let measured = |v: u64| if record_measured { ns(v) } else { -1 };
+    recorder.timing(
+        decided,
+        StageTiming {
+            header: Header::new(decided, ""),
+            frame_seq: seq,
+            capture_ns: ns(b.frame.capture_ns),
+            receive_ns: ns(b.frame.arrival_ns),
+            decode_done_ns: ns(at(s.decode)),
+            preprocess_done_ns: ns(at(s.preprocess)),
+            angle_done_ns: ns(at(s.angle)),
+            distance_done_ns: s.distance.map(|o| ns(at(o))).unwrap_or(-1),
+            decided_ns: ns(decided),
+            sent_ns: ns(decided),
+            measured_decode_ns: measured(m.decode_ns),
+            measured_preprocess_ns: measured(m.preprocess_ns),
+            measured_angle_ns: measured(m.angle_ns),
+            measured_distance_ns: m.distance_ns.map(measured).unwrap_or(-1),
+            measured_control_ns: measured(m.control_ns),
+        },
+    );
+    source.send(decided, &d);
+    d.action == Action::Land
+}

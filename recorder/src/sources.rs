@@ -1,0 +1,461 @@
+//! Where frames come from: the simulator (closed loop), a ROS 2 bag or a folder of images
+//! (open loop: commands are recorded, not applied).
+
+use std::path::{Path, PathBuf};
+
+use flightlog::FlightLog;
+use flightlog::messages::{self, CompressedImage, Header, TruthState};
+use flightlog::metadata::FlightInfo;
+use image::{ImageEncoder, RgbImage};
+use pilot::Decision;
+use sim::{Contact, Setpoint, SimConfig, Simulation};
+
+use crate::{Error, Result};
+
+/// A frame as the ground station receives it.
+#[derive(Debug, Clone)]
+pub struct SourceFrame {
+    /// Frame number, from 0.
+    pub seq: u64,
+    /// When the camera took it, flight clock ns.
+    pub capture_ns: u64,
+    /// When it reached the ground station, flight clock ns.
+    pub arrival_ns: u64,
+    /// The compressed bytes, as they will be logged and decoded by the pilot.
+    pub data: Vec<u8>,
+    /// `jpeg` or `png`.
+    pub format: String,
+    /// Ground truth, when the source knows it.
+    pub truth: Option<TruthState>,
+}
+
+/// What the vehicle is doing, for closed-loop sources.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum SourceStatus {
+    /// Flying (or open loop).
+    Flying,
+    /// Touched a wall.
+    Crashed(String),
+    /// Reached the end region of the corridor.
+    EndOfCorridor,
+}
+
+/// A source of frames.
+pub trait Source {
+    /// The `cbl.flight` fields this source knows (source, vehicle, corridor, seed).
+    fn describe(&self) -> FlightInfo;
+    /// The next frame in arrival order, or `None` at the end.
+    fn next_frame(&mut self) -> Result<Option<SourceFrame>>;
+    /// Whether commands act on the vehicle.
+    fn closed_loop(&self) -> bool {
+        false
+    }
+    /// A decision sent at `sent_ns` (closed-loop sources act on it).
+    fn send(&mut self, _sent_ns: u64, _decision: &Decision) {}
+    /// The vehicle's state after the last frame.
+    fn status(&self) -> SourceStatus {
+        SourceStatus::Flying
+    }
+    /// Distance flown along the corridor so far, m (when known).
+    fn distance_flown_m(&self) -> Option<f64> {
+        None
+    }
+}
+
+/// JPEG bytes of an RGB frame.
+pub fn encode_jpeg(image: &RgbImage, quality: u8) -> Result<Vec<u8>> {
+    let mut out = Vec::with_capacity(32 * 1024);
+    image::codecs::jpeg::JpegEncoder::new_with_quality(&mut out, quality)
+        .write_image(
+            image.as_raw(),
+            image.width(),
+            image.height(),
+            image::ExtendedColorType::Rgb8,
+        )
+        .map_err(|e| Error::Source(format!("JPEG encoding failed: {e}")))?;
+    Ok(out)
+}
+
+/// The simulator, closed loop.
+pub struct SimSource {
+    sim: Simulation,
+    corridor_name: String,
+    jpeg_quality: u8,
+    start_x_m: f64,
+    last_x_m: f64,
+}
+
+impl SimSource {
+    /// A simulated flight; `corridor_name` describes the corridor in the metadata.
+    pub fn new(config: SimConfig, corridor_name: String, jpeg_quality: u8) -> Self {
+        let start_x_m = config.start.x_m;
+        Self {
+            sim: Simulation::new(config),
+            corridor_name,
+            jpeg_quality,
+            start_x_m,
+            last_x_m: start_x_m,
+        }
+    }
+
+    /// The simulation.
+    pub fn simulation(&self) -> &Simulation {
+        &self.sim
+    }
+}
+
+impl Source for SimSource {
+    fn describe(&self) -> FlightInfo {
+        let config = self.sim.config();
+        FlightInfo {
+            source: "sim".into(),
+            vehicle: "sim-ardrone".into(),
+            corridor: self.corridor_name.clone(),
+            seed: config.seed.to_string(),
+            start_time_ns: config.start_ns,
+            ..FlightInfo::default()
+        }
+    }
+
+    fn next_frame(&mut self) -> Result<Option<SourceFrame>> {
+        let frame = self.sim.capture();
+        let config = self.sim.config();
+        let state = frame.truth.state;
+        let (vx, vy) = state.velocity_mps();
+        self.last_x_m = state.pose.x_m;
+        let labels = frame.truth.labels;
+        let truth = TruthState {
+            header: Header::new(frame.capture_ns, "corridor"),
+            frame_seq: frame.seq,
+            x_m: state.pose.x_m,
+            y_m: state.pose.y_m,
+            z_m: config.camera.height_m,
+            yaw_rad: state.pose.yaw_rad,
+            vx_mps: vx,
+            vy_mps: vy,
+            yaw_rate_radps: state.yaw_rate_radps,
+            corridor_width_m: config.corridor.width_m,
+            corridor_length_m: config.corridor.length_m,
+            angle_rad: labels.map(|l| l.angle_rad).unwrap_or(f64::NAN),
+            distance: labels.map(|l| l.distance).unwrap_or(f64::NAN),
+        };
+        Ok(Some(SourceFrame {
+            seq: frame.seq,
+            capture_ns: frame.capture_ns,
+            arrival_ns: frame.arrival_ns,
+            data: encode_jpeg(&frame.image, self.jpeg_quality)?,
+            format: "jpeg".into(),
+            truth: Some(truth),
+        }))
+    }
+
+    fn closed_loop(&self) -> bool {
+        true
+    }
+
+    fn send(&mut self, sent_ns: u64, decision: &Decision) {
+        if decision.action == messages::Action::Land {
+            self.sim.send_land(sent_ns);
+        } else {
+            self.sim.send_command(
+                sent_ns,
+                Setpoint {
+                    pitch: decision.pitch,
+                    roll: decision.roll,
+                    yaw: decision.yaw,
+                },
+            );
+        }
+    }
+
+    fn status(&self) -> SourceStatus {
+        match self.sim.contact() {
+            Contact::Clear => SourceStatus::Flying,
+            Contact::EndRegion => SourceStatus::EndOfCorridor,
+            Contact::LeftWall => SourceStatus::Crashed("touched the left wall".into()),
+            Contact::RightWall => SourceStatus::Crashed("touched the right wall".into()),
+            Contact::FrontWall => SourceStatus::Crashed("touched the front wall".into()),
+        }
+    }
+
+    fn distance_flown_m(&self) -> Option<f64> {
+        Some(self.last_x_m - self.start_x_m)
+    }
+}
+
+/// Camera frames from a ROS 2 bag (MCAP), replayed as if live: capture time from the message
+/// header (log time if the header is empty), arrival at the message's log time.
+pub struct BagSource {
+    path: PathBuf,
+    topic: String,
+    schema: String,
+    messages: flightlog::Messages,
+    seq: u64,
+    jpeg_quality: u8,
+}
+
+impl BagSource {
+    /// Opens `path` and checks that `topic` holds `sensor_msgs/msg/CompressedImage` or
+    /// `sensor_msgs/msg/Image`.
+    pub fn open(path: &Path, topic: &str, jpeg_quality: u8) -> Result<Self> {
+        let log = FlightLog::open(path)?;
+        let Some(channel) = log.channel_by_topic(topic) else {
+            let topics: Vec<&str> = log.channels().values().map(|c| c.topic.as_str()).collect();
+            return Err(Error::Source(format!(
+                "{}: no topic {topic} (it has {topics:?})",
+                path.display()
+            )));
+        };
+        let schema = channel.schema_name.clone();
+        if schema != "sensor_msgs/msg/CompressedImage" && schema != "sensor_msgs/msg/Image" {
+            return Err(Error::Source(format!(
+                "{}: topic {topic} holds {schema:?}; sensor_msgs/msg/CompressedImage or sensor_msgs/msg/Image expected",
+                path.display()
+            )));
+        }
+        if channel.message_encoding != "cdr" {
+            return Err(Error::Source(format!(
+                "{}: topic {topic} is {:?}-encoded; ROS 2 CDR expected",
+                path.display(),
+                channel.message_encoding
+            )));
+        }
+        let messages = log.messages(Some(&[topic]))?;
+        Ok(Self {
+            path: path.to_path_buf(),
+            topic: topic.to_string(),
+            schema,
+            messages,
+            seq: 0,
+            jpeg_quality,
+        })
+    }
+}
+
+/// RGB pixels of a `sensor_msgs/msg/Image` in rgb8, bgr8, rgba8, bgra8 or mono8.
+fn raw_to_rgb(image: &messages::Image) -> std::result::Result<RgbImage, String> {
+    let (w, h) = (image.width as usize, image.height as usize);
+    let channels = match image.encoding.as_str() {
+        "rgb8" | "bgr8" => 3,
+        "rgba8" | "bgra8" => 4,
+        "mono8" | "8UC1" => 1,
+        other => {
+            return Err(format!(
+                "pixel encoding {other:?} is not supported (rgb8, bgr8, rgba8, bgra8, mono8)"
+            ));
+        }
+    };
+    let step = image.step as usize;
+    if w == 0 || h == 0 || step < w * channels || image.data.len() < step * (h - 1) + w * channels {
+        return Err(format!(
+            "{}x{} {} image with {} bytes (step {step}) is inconsistent",
+            w,
+            h,
+            image.encoding,
+            image.data.len()
+        ));
+    }
+    let mut rgb = Vec::with_capacity(w * h * 3);
+    for row in 0..h {
+        let line = &image.data[row * step..row * step + w * channels];
+        for px in line.chunks_exact(channels) {
+            let [r, g, b] = match (image.encoding.as_str(), px) {
+                ("bgr8" | "bgra8", [b, g, r, ..]) => [*r, *g, *b],
+                (_, [r, g, b, ..]) => [*r, *g, *b],
+                (_, [v]) => [*v, *v, *v],
+                _ => [0, 0, 0],
+            };
+            rgb.extend_from_slice(&[r, g, b]);
+        }
+    }
+    RgbImage::from_raw(w as u32, h as u32, rgb)
+        .ok_or_else(|| "image buffer size mismatch".to_string())
+}
+
+impl Source for BagSource {
+    fn describe(&self) -> FlightInfo {
+        FlightInfo {
+            source: format!("ros2-bag:{}#{}", self.path.display(), self.topic),
+            vehicle: "unknown (open loop)".into(),
+            ..FlightInfo::default()
+        }
+    }
+
+    fn next_frame(&mut self) -> Result<Option<SourceFrame>> {
+        for item in self.messages.by_ref() {
+            let raw = item?;
+            let place = || {
+                format!(
+                    "{}: {} message {} (log time {} ns)",
+                    self.path.display(),
+                    self.topic,
+                    raw.sequence,
+                    raw.log_time_ns
+                )
+            };
+            let (header, data, format) = if self.schema == "sensor_msgs/msg/CompressedImage" {
+                let m: CompressedImage = messages::decode(&raw.data)
+                    .map_err(|e| Error::Source(format!("{}: {e}", place())))?;
+                let format = if m.format.to_ascii_lowercase().contains("png") {
+                    "png"
+                } else {
+                    "jpeg"
+                };
+                (m.header, m.data, format.to_string())
+            } else {
+                let m: messages::Image = messages::decode(&raw.data)
+                    .map_err(|e| Error::Source(format!("{}: {e}", place())))?;
+                let rgb = raw_to_rgb(&m).map_err(|e| Error::Source(format!("{}: {e}", place())))?;
+                (
+                    m.header,
+                    encode_jpeg(&rgb, self.jpeg_quality)?,
+                    "jpeg".to_string(),
+                )
+            };
+            let stamp = header.stamp.as_ns();
+            let capture_ns = if stamp == 0 {
+                raw.log_time_ns
+            } else {
+                stamp.min(raw.log_time_ns)
+            };
+            let seq = self.seq;
+            self.seq += 1;
+            return Ok(Some(SourceFrame {
+                seq,
+                capture_ns,
+                arrival_ns: raw.log_time_ns,
+                data,
+                format,
+                truth: None,
+            }));
+        }
+        Ok(None)
+    }
+}
+
+/// Frames from a folder of JPEG/PNG files, in name order. Times come from a `timestamps.csv`
+/// (`file,timestamp_ns`) in the folder, or from file names that are nanosecond timestamps, or
+/// else from the frame rate.
+pub struct FolderSource {
+    dir: PathBuf,
+    files: Vec<(PathBuf, u64)>,
+    next: usize,
+}
+
+impl FolderSource {
+    /// Lists `dir`; `fps` and `start_ns` time the frames when no timestamps are given.
+    pub fn open(dir: &Path, fps: f64, start_ns: u64) -> Result<Self> {
+        let entries =
+            std::fs::read_dir(dir).map_err(|e| Error::Source(format!("{}: {e}", dir.display())))?;
+        let mut files: Vec<PathBuf> = entries
+            .filter_map(|e| e.ok().map(|e| e.path()))
+            .filter(|p| {
+                p.extension().and_then(|e| e.to_str()).is_some_and(|e| {
+                    matches!(e.to_ascii_lowercase().as_str(), "jpg" | "jpeg" | "png")
+                })
+            })
+            .collect();
+        files.sort();
+        if files.is_empty() {
+            return Err(Error::Source(format!(
+                "{}: no .jpg or .png images",
+                dir.display()
+            )));
+        }
+        let csv = dir.join("timestamps.csv");
+        let stamps: Vec<u64> = if csv.is_file() {
+            let text = std::fs::read_to_string(&csv)
+                .map_err(|e| Error::Source(format!("{}: {e}", csv.display())))?;
+            let mut map = std::collections::BTreeMap::new();
+            for (i, line) in text.lines().enumerate() {
+                let fields: Vec<&str> = line.split(',').map(str::trim).collect();
+                match fields.as_slice() {
+                    [name, stamp] => match stamp.parse::<u64>() {
+                        Ok(ns) => {
+                            map.insert(name.to_string(), ns);
+                        }
+                        Err(_) if i == 0 => {} // header line
+                        Err(_) => {
+                            return Err(Error::Source(format!(
+                                "{}: line {}: {stamp:?} is not nanoseconds",
+                                csv.display(),
+                                i + 1
+                            )));
+                        }
+                    },
+                    _ => {
+                        return Err(Error::Source(format!(
+                            "{}: line {}: expected `file,timestamp_ns`",
+                            csv.display(),
+                            i + 1
+                        )));
+                    }
+                }
+            }
+            files
+                .iter()
+                .map(|f| {
+                    let name = f.file_name().and_then(|n| n.to_str()).unwrap_or_default();
+                    map.get(name).copied().ok_or_else(|| {
+                        Error::Source(format!("{}: no timestamp for {name}", csv.display()))
+                    })
+                })
+                .collect::<Result<_>>()?
+        } else {
+            let from_names: Option<Vec<u64>> = files
+                .iter()
+                .map(|f| {
+                    f.file_stem()
+                        .and_then(|s| s.to_str())
+                        .and_then(|s| s.parse::<u64>().ok())
+                        .filter(|&ns| ns > 1_000_000_000)
+                })
+                .collect();
+            from_names.unwrap_or_else(|| {
+                (0..files.len())
+                    .map(|i| start_ns + (i as f64 * 1e9 / fps).round() as u64)
+                    .collect()
+            })
+        };
+        let mut files: Vec<(PathBuf, u64)> = files.into_iter().zip(stamps).collect();
+        files.sort_by_key(|(f, t)| (*t, f.clone()));
+        Ok(Self {
+            dir: dir.to_path_buf(),
+            files,
+            next: 0,
+        })
+    }
+}
+
+impl Source for FolderSource {
+    fn describe(&self) -> FlightInfo {
+        FlightInfo {
+            source: format!("images:{}", self.dir.display()),
+            vehicle: "unknown (open loop)".into(),
+            start_time_ns: self.files.first().map(|f| f.1).unwrap_or(0),
+            ..FlightInfo::default()
+        }
+    }
+
+    fn next_frame(&mut self) -> Result<Option<SourceFrame>> {
+        let Some((path, stamp)) = self.files.get(self.next).cloned() else {
+            return Ok(None);
+        };
+        let seq = self.next as u64;
+        self.next += 1;
+        let data =
+            std::fs::read(&path).map_err(|e| Error::Source(format!("{}: {e}", path.display())))?;
+        let is_png = path
+            .extension()
+            .and_then(|e| e.to_str())
+            .is_some_and(|e| e.eq_ignore_ascii_case("png"));
+        Ok(Some(SourceFrame {
+            seq,
+            capture_ns: stamp,
+            arrival_ns: stamp,
+            data,
+            format: if is_png { "png" } else { "jpeg" }.into(),
+            truth: None,
+        }))
+    }
+}

@@ -1,0 +1,347 @@
+//! `cbl fly`: a live flight recorded to MCAP. By default the simulator, closed loop, with the
+//! v1 sample models; or a ROS 2 bag or a folder of images, open loop.
+
+use std::path::{Path, PathBuf};
+use std::sync::atomic::Ordering;
+
+use anyhow::{Context, Result, bail};
+use flightlog::metadata::{FlightMetadata, RecorderInfo};
+use pilot::{Pilot, Runtime};
+use recorder::{
+    BagSource, FlyOptions, FolderSource, Recorder, RecorderOptions, SimSource, Source, TimeMode,
+    VirtualCompute,
+};
+use serde_json::json;
+use sim::{CorridorFamily, Pose, SimConfig};
+
+use crate::Outcome;
+use crate::output::{bytes, print_json};
+use crate::predict::controller_config;
+
+/// Arguments of `cbl fly`.
+#[derive(clap::Args)]
+pub struct Args {
+    /// Where frames come from: `sim` (closed loop), `bag:PATH.mcap` (a ROS 2 bag, with --topic)
+    /// or `images:DIR` (a folder of JPEG/PNG files).
+    #[arg(long, default_value = "sim")]
+    source: String,
+    /// Image topic of a bag source (sensor_msgs/msg/CompressedImage or sensor_msgs/msg/Image).
+    #[arg(long, default_value = "/camera/image/compressed")]
+    topic: String,
+    /// Frame rate of an image folder without timestamps.
+    #[arg(long, default_value_t = 30.0)]
+    fps: f64,
+    /// Corridor family seed (sim).
+    #[arg(long, default_value_t = 0)]
+    corridor_family: u64,
+    /// Corridor index in the family (sim; the default is one of the held-out test corridors).
+    #[arg(long, default_value_t = 15)]
+    corridor: u32,
+    /// Seed of the wind gusts, turbulence and link jitter (sim).
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Wind gust strength: standard deviation of the lateral gust velocity, m/s (sim).
+    #[arg(long, default_value_t = 0.1)]
+    wind: f64,
+    /// Start position along the corridor, m (sim).
+    #[arg(long, default_value_t = 1.0)]
+    start_x: f64,
+    /// Start lateral offset, m, > 0 left of the CBL (sim).
+    #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
+    start_y: f64,
+    /// Start yaw, degrees, > 0 turned left (sim).
+    #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
+    start_yaw_deg: f64,
+    /// Stop after this many seconds of flight time.
+    #[arg(long, default_value_t = 120.0)]
+    duration: f64,
+    /// Angle model (default: samples/models/angle_v1.onnx).
+    #[arg(long, value_name = "ONNX")]
+    angle_model: Option<PathBuf>,
+    /// Distance model (default: samples/models/distance_v1.onnx).
+    #[arg(long, value_name = "ONNX")]
+    distance_model: Option<PathBuf>,
+    /// Controller configuration (TOML).
+    #[arg(long, value_name = "TOML")]
+    config: Option<PathBuf>,
+    /// `virtual`: modelled compute time, deterministic; `measured`: this machine's.
+    #[arg(long, value_enum, default_value_t = Mode::Virtual)]
+    time_mode: Mode,
+    /// Modelled compute time of both networks together in virtual mode, s (the paper: 0.08).
+    #[arg(long, default_value_t = 0.08)]
+    compute: f64,
+    /// Pace the loop to the wall clock.
+    #[arg(long)]
+    realtime: bool,
+    /// In virtual mode, also record measured durations (the file is then not reproducible).
+    #[arg(long)]
+    record_measured: bool,
+    /// JPEG quality of recorded simulator frames.
+    #[arg(long, default_value_t = 90, value_parser = clap::value_parser!(u8).range(1..=100))]
+    jpeg_quality: u8,
+    /// Output file (default: flight-<id>.mcap; written as .part until finished).
+    #[arg(short, long)]
+    output: Option<PathBuf>,
+    /// Print the summary as JSON.
+    #[arg(long)]
+    json: bool,
+}
+
+#[derive(Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+enum Mode {
+    Virtual,
+    Measured,
+}
+
+/// `samples/` of the cbl source tree: beside the current directory, the binary, or where it was
+/// built.
+pub fn samples_dir() -> Option<PathBuf> {
+    let mut starts: Vec<PathBuf> = Vec::new();
+    if let Ok(cwd) = std::env::current_dir() {
+        starts.push(cwd);
+    }
+    if let Ok(exe) = std::env::current_exe() {
+        starts.push(exe);
+    }
+    starts.push(PathBuf::from(env!("CARGO_MANIFEST_DIR")));
+    starts
+        .iter()
+        .flat_map(|s| s.ancestors().map(|d| d.join("samples")).collect::<Vec<_>>())
+        .find(|d| d.join("models").is_dir())
+}
+
+fn default_model(name: &str) -> Result<PathBuf> {
+    let Some(dir) = samples_dir() else {
+        bail!(
+            "no samples/models directory found for the default {name}; pass --angle-model and --distance-model"
+        );
+    };
+    let path = dir.join("models").join(name);
+    if !path.is_file() {
+        bail!(
+            "{}: the default sample model is missing; pass --angle-model and --distance-model",
+            path.display()
+        );
+    }
+    Ok(path)
+}
+
+fn toolkit() -> RecorderInfo {
+    RecorderInfo {
+        toolkit_version: env!("CARGO_PKG_VERSION").into(),
+        git_revision: env!("CBL_GIT_REVISION").into(),
+        ..RecorderInfo::default()
+    }
+}
+
+/// Runs `cbl fly`.
+pub fn run(args: Args) -> Result<Outcome> {
+    if !(args.duration > 0.0 && args.duration.is_finite()) {
+        bail!("--duration must be a positive number of seconds");
+    }
+    let angle_model = match &args.angle_model {
+        Some(p) => p.clone(),
+        None => default_model("angle_v1.onnx")?,
+    };
+    let distance_model = match &args.distance_model {
+        Some(p) => p.clone(),
+        None => default_model("distance_v1.onnx")?,
+    };
+    let controller = controller_config(args.config.as_ref())?;
+    let runtime = Runtime::get()?;
+    let mut pilot = Pilot::load(runtime, &angle_model, Some(&distance_model), controller)?;
+
+    let (mut source, id): (Box<dyn Source>, String) = if args.source == "sim" {
+        let family = CorridorFamily {
+            seed: args.corridor_family,
+        };
+        let corridor = family.corridor(args.corridor);
+        if args.start_y.abs() >= corridor.width_m / 2.0
+            || args.start_x < 0.0
+            || args.start_x >= corridor.length_m
+        {
+            bail!(
+                "start x={} y={} is outside corridor {} ({:.2} m wide, {:.1} m long)",
+                args.start_x,
+                args.start_y,
+                args.corridor,
+                corridor.width_m,
+                corridor.length_m
+            );
+        }
+        let name = format!(
+            "family {} corridor {} (seed {}, {:.2} m wide, {:.1} m long)",
+            family.seed, args.corridor, corridor.seed, corridor.width_m, corridor.length_m
+        );
+        let mut config = SimConfig::new(corridor);
+        config.seed = args.seed;
+        config.vehicle.gust_sigma_mps = args.wind.max(0.0);
+        config.start = Pose {
+            x_m: args.start_x,
+            y_m: args.start_y,
+            yaw_rad: args.start_yaw_deg.to_radians(),
+        };
+        let mode = if args.time_mode == Mode::Virtual {
+            "v"
+        } else {
+            "m"
+        };
+        let id = format!(
+            "sim-f{}-c{}-s{}-{mode}",
+            family.seed, args.corridor, args.seed
+        );
+        (
+            Box::new(SimSource::new(config, name, args.jpeg_quality)),
+            id,
+        )
+    } else if let Some(path) = args.source.strip_prefix("bag:") {
+        let path = Path::new(path);
+        let stem = path
+            .file_stem()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_default();
+        (
+            Box::new(BagSource::open(path, &args.topic, args.jpeg_quality)?),
+            format!("bag-{stem}"),
+        )
+    } else if let Some(dir) = args.source.strip_prefix("images:") {
+        let dir = Path::new(dir);
+        let stem = dir
+            .file_name()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_default();
+        (
+            Box::new(FolderSource::open(dir, args.fps, sim::SIM_EPOCH_NS)?),
+            format!("images-{stem}"),
+        )
+    } else {
+        bail!(
+            "--source {:?}: use sim, bag:PATH or images:DIR",
+            args.source
+        );
+    };
+
+    let output = args
+        .output
+        .clone()
+        .unwrap_or_else(|| PathBuf::from(format!("flight-{id}.mcap")));
+    let mut flight = source.describe();
+    flight.id = id;
+    let metadata = FlightMetadata {
+        flight,
+        pilot: Some(pilot.metadata(runtime)),
+        recorder: toolkit(),
+        ..FlightMetadata::default()
+    };
+    let virtual_mode = args.time_mode == Mode::Virtual;
+    let options = RecorderOptions {
+        wall_clock_flush: !virtual_mode,
+        ..RecorderOptions::default()
+    };
+    let recorder = Recorder::start(&output, &metadata, options)?;
+    let stop = recorder::stop_on_signals()?;
+    let fly_options = FlyOptions {
+        time_mode: if virtual_mode {
+            let total = (args.compute.max(0.0) * 1e9) as u64;
+            let base = VirtualCompute::default();
+            let scale = |v: u64| (v as f64 * total as f64 / 80_000_000.0) as u64;
+            TimeMode::Virtual(VirtualCompute {
+                decode_ns: scale(base.decode_ns),
+                preprocess_ns: scale(base.preprocess_ns),
+                angle_ns: scale(base.angle_ns),
+                distance_ns: scale(base.distance_ns),
+                control_ns: scale(base.control_ns),
+            })
+        } else {
+            TimeMode::Measured
+        },
+        realtime: args.realtime,
+        max_duration_ns: (args.duration * 1e9) as u64,
+        record_measured: args.record_measured,
+    };
+
+    let bar = indicatif::ProgressBar::new_spinner();
+    bar.set_style(
+        indicatif::ProgressStyle::with_template("{spinner} {msg}").expect("static template"),
+    );
+    let mut last_draw = std::time::Instant::now();
+    let report = recorder::fly(
+        source.as_mut(),
+        &mut pilot,
+        &recorder,
+        &fly_options,
+        &stop,
+        &mut |p| {
+            if last_draw.elapsed().as_millis() >= 100 {
+                last_draw = std::time::Instant::now();
+                bar.set_message(format!(
+                    "t {:6.1} s  frames {:5}  processed {:5}  flown {}  command {}",
+                    p.flight_s,
+                    p.frames,
+                    p.processed,
+                    p.distance_flown_m
+                        .map(|d| format!("{d:5.1} m"))
+                        .unwrap_or_else(|| "-".into()),
+                    p.action.name()
+                ));
+                bar.tick();
+            }
+        },
+    );
+    bar.finish_and_clear();
+    // Finish the file whatever happened in the loop, then report the loop's error if any.
+    let summary = recorder.finish().context("finishing the flight log")?;
+    let report = report?;
+    let interrupted = stop.load(Ordering::Relaxed);
+
+    if args.json {
+        print_json(&json!({
+            "output": summary.file.path,
+            "frames": report.frames,
+            "processed": report.processed,
+            "dropped": summary.frames_dropped,
+            "bad_frames": report.bad_frames,
+            "ending": report.ending.describe(),
+            "crashed": matches!(report.ending, recorder::Ending::Crashed(_)),
+            "landed": report.ending == recorder::Ending::Landed,
+            "duration_s": report.duration_s,
+            "distance_flown_m": report.distance_flown_m,
+            "actions": report.actions,
+            "messages": summary.messages,
+            "file_bytes": summary.file.file_bytes,
+        }))?;
+    } else {
+        println!("{}", summary.file.path.display());
+        println!("  ending     {}", report.ending.describe());
+        println!(
+            "  frames     {} received, {} processed, {} dropped, {} undecodable",
+            report.frames, report.processed, summary.frames_dropped, report.bad_frames
+        );
+        println!(
+            "  flight     {:.1} s{}",
+            report.duration_s,
+            report
+                .distance_flown_m
+                .map(|d| format!(", {d:.1} m along the corridor"))
+                .unwrap_or_default()
+        );
+        let actions: Vec<String> = report
+            .actions
+            .iter()
+            .map(|(a, n)| format!("{a} {n}"))
+            .collect();
+        println!("  commands   {}", actions.join(", "));
+        println!(
+            "  file       {} messages, {}",
+            summary.messages,
+            bytes(summary.file.file_bytes as f64)
+        );
+    }
+    Ok(
+        if interrupted || summary.frames_dropped > 0 || report.bad_frames > 0 {
+            Outcome::DataLost
+        } else {
+            Outcome::Clean
+        },
+    )
+}

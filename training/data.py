@@ -1,0 +1,75 @@
+"""Reading a dataset written by `cbl sim dataset`, preprocessed exactly as the pilot does.
+
+DESIGN.md §4: resize to 320x180 (the simulator renders that size already), channels in BGR
+order, scaled to [0, 1], then (x - mean) / std per channel with the ImageNet statistics in BGR
+order, NCHW float32. The Rust pilot computes the same values (pilot/src/preprocess.rs; tested
+against NumPy to 1e-6).
+"""
+
+import csv
+import hashlib
+from pathlib import Path
+
+import numpy as np
+import torch
+from PIL import Image
+
+MEAN_BGR = (0.406, 0.456, 0.485)
+STD_BGR = (0.225, 0.224, 0.229)
+WIDTH, HEIGHT = 320, 180
+
+SUBSET_OF_TARGET = {"angle": "translation", "distance": "rotation"}
+LABEL_COLUMN = {"angle": "angle_rad", "distance": "distance"}
+
+
+def split_dir(root: Path, target: str, split: str) -> Path:
+    return root / SUBSET_OF_TARGET[target] / split
+
+
+def read_rows(root: Path, target: str, split: str):
+    with open(split_dir(root, target, split) / "labels.csv", newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def labels_sha256(root: Path, target: str, split: str) -> str:
+    return hashlib.sha256((split_dir(root, target, split) / "labels.csv").read_bytes()).hexdigest()
+
+
+def load_uint8(path: Path) -> np.ndarray:
+    """HxWx3 uint8 in BGR order at the network's size."""
+    image = Image.open(path).convert("RGB")
+    if image.size != (WIDTH, HEIGHT):
+        image = image.resize((WIDTH, HEIGHT), Image.BILINEAR)
+    return np.asarray(image, dtype=np.uint8)[..., ::-1]
+
+
+def normalise(batch_uint8: torch.Tensor) -> torch.Tensor:
+    """N x H x W x 3 uint8 (BGR) -> N x 3 x H x W float32, normalised."""
+    x = batch_uint8.permute(0, 3, 1, 2).float() / 255.0
+    mean = torch.tensor(MEAN_BGR).view(1, 3, 1, 1)
+    std = torch.tensor(STD_BGR).view(1, 3, 1, 1)
+    return (x - mean) / std
+
+
+class CorridorSet:
+    """Every image of one split in memory as uint8 (about 170 KiB per image), with labels."""
+
+    def __init__(self, root: Path, target: str, split: str, limit: int | None = None, seed: int = 0):
+        rows = read_rows(root, target, split)
+        if limit is not None and limit < len(rows):
+            order = np.random.default_rng(seed).permutation(len(rows))[:limit]
+            rows = [rows[i] for i in sorted(order)]
+        self.rows = rows
+        images = split_dir(root, target, split) / "images"
+        self.images = torch.from_numpy(np.stack([load_uint8(images / r["file"]) for r in rows]))
+        self.labels = torch.tensor([float(r[LABEL_COLUMN[target]]) for r in rows], dtype=torch.float32)
+        self.corridors = sorted({int(r["corridor"]) for r in rows})
+
+    def __len__(self):
+        return len(self.rows)
+
+    def batches(self, batch_size: int, shuffle: bool, generator: torch.Generator | None = None):
+        order = torch.randperm(len(self), generator=generator) if shuffle else torch.arange(len(self))
+        for start in range(0, len(self), batch_size):
+            idx = order[start : start + batch_size]
+            yield normalise(self.images[idx]), self.labels[idx]
