@@ -337,11 +337,16 @@ pub fn run(args: Args) -> Result<Outcome> {
             bytes(summary.file.file_bytes as f64)
         );
     }
-    Ok(
-        if interrupted || summary.frames_dropped > 0 || report.bad_frames > 0 {
-            Outcome::DataLost
-        } else {
-            Outcome::Clean
-        },
-    )
+    if interrupted {
+        eprintln!(
+            "cbl: interrupted; {} is complete up to the signal",
+            summary.file.path.display()
+        );
+    }
+    // An interrupted flight's file is complete; lost frames are what exit 3 reports.
+    Ok(if summary.frames_dropped > 0 || report.bad_frames > 0 {
+        Outcome::DataLost
+    } else {
+        Outcome::Clean
+    })
 }

@@ -1,0 +1,198 @@
+//! `cbl fly` end to end: a recorded flight, byte-identical virtual flights, and crash safety
+//! under SIGKILL and SIGINT.
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use flightlog::messages::{EventKind, FlightEvent};
+use flightlog::{FlightLog, Integrity};
+
+use crate::{cbl, stderr};
+
+fn fixture(name: &str) -> String {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("pilot/tests/fixtures")
+        .join(name)
+        .to_str()
+        .unwrap()
+        .to_string()
+}
+
+/// A controller that always pitches forward, so a flight lasts (the tiny test models would
+/// otherwise steer into a wall within seconds).
+fn straight_config(dir: &Path) -> String {
+    let path = dir.join("straight.toml");
+    std::fs::write(&path, "delta_theta_deg = 89.0\ndelta_d = 0.49\n").unwrap();
+    path.to_str().unwrap().to_string()
+}
+
+fn fly_args(out: &Path, extra: &[&str]) -> Vec<String> {
+    let mut args: Vec<String> = vec![
+        "fly".into(),
+        "--angle-model".into(),
+        fixture("angle_tiny.onnx"),
+        "--distance-model".into(),
+        fixture("distance_tiny.onnx"),
+        "-o".into(),
+        out.to_str().unwrap().into(),
+    ];
+    args.extend(extra.iter().map(|s| s.to_string()));
+    args
+}
+
+fn spawn(args: &[String]) -> Child {
+    Command::new(env!("CARGO_BIN_EXE_cbl"))
+        .args(args)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap()
+}
+
+#[test]
+fn records_a_flight_that_info_reports() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("flight.mcap");
+    let output = cbl(fly_args(&out, &["--duration", "4", "--json"]));
+    assert!(output.status.success(), "{}", stderr(&output));
+    let summary: serde_json::Value = serde_json::from_slice(&output.stdout).unwrap();
+    assert!(summary["frames"].as_u64().unwrap() > 60);
+    assert!(summary["processed"].as_u64().unwrap() > 30);
+    let info = cbl(["info", out.to_str().unwrap(), "--json"]);
+    assert!(info.status.success(), "{}", stderr(&info));
+    let info: serde_json::Value = serde_json::from_slice(&info.stdout).unwrap();
+    assert_eq!(info[0]["integrity"], "complete");
+    assert_eq!(info[0]["models"].as_array().unwrap().len(), 2);
+    assert_eq!(info[0]["metadata"]["cbl.flight"]["source"], "sim");
+    assert!(
+        info[0]["metadata"]["cbl.pilot"]["controller_toml"]
+            .as_str()
+            .unwrap()
+            .contains("delta_theta_deg")
+    );
+}
+
+#[test]
+fn same_seed_same_sha256() {
+    let dir = tempfile::tempdir().unwrap();
+    let config = straight_config(dir.path());
+    let hash = |name: &str, seed: &str| -> String {
+        let out: PathBuf = dir.path().join(name);
+        let output = cbl(fly_args(
+            &out,
+            &["--duration", "3", "--seed", seed, "--config", &config],
+        ));
+        assert!(output.status.success(), "{}", stderr(&output));
+        flightlog::sha256_file(&out).unwrap()
+    };
+    assert_eq!(hash("a.mcap", "7"), hash("b.mcap", "7"));
+    assert_ne!(hash("a.mcap", "7"), hash("c.mcap", "8"));
+}
+
+#[test]
+fn sigkill_keeps_every_frame_older_than_a_second() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("killed.mcap");
+    let config = straight_config(dir.path());
+    let args = fly_args(
+        &out,
+        &[
+            "--realtime",
+            "--duration",
+            "60",
+            "--wind",
+            "0",
+            "--config",
+            &config,
+        ],
+    );
+    let started = Instant::now();
+    let mut child = spawn(&args);
+    std::thread::sleep(Duration::from_millis(3500));
+    let wall_s = started.elapsed().as_secs_f64();
+    child.kill().unwrap(); // SIGKILL
+    child.wait().unwrap();
+    assert!(
+        !out.exists(),
+        "a killed flight never appears under the final name"
+    );
+    let part = dir.path().join("killed.mcap.part");
+    let log = FlightLog::open(&part).unwrap();
+    assert!(!log.integrity().is_complete());
+    let (rows, _) = log.frames(true).unwrap();
+    let images: Vec<_> = rows
+        .iter()
+        .filter_map(|r| r.image.as_ref().map(|i| (r.frame_seq, i)))
+        .collect();
+    assert!(!images.is_empty());
+    // No gaps: every frame up to the last recovered one is there.
+    for (i, (seq, _)) in images.iter().enumerate() {
+        assert_eq!(*seq, i as u64);
+    }
+    let start = images[0].1.message.header.stamp.as_ns();
+    let last = images.last().unwrap().1.log_time_ns;
+    let recovered_s = (last - start) as f64 * 1e-9;
+    // Flight time at the kill is at most the wall time since spawning (real-time pacing), and
+    // at least that minus start-up (< 1 s). A frame is logged at arrival (0.21 s after capture);
+    // at most one second of flight is unflushed.
+    assert!(recovered_s <= wall_s + 0.05, "{recovered_s} > {wall_s}");
+    assert!(
+        recovered_s >= wall_s - 1.0 - 1.0 - 0.3,
+        "recovered {recovered_s} s of {wall_s} s"
+    );
+
+    let fixed = dir.path().join("fixed.mcap");
+    let output = cbl([
+        "recover",
+        part.to_str().unwrap(),
+        "-o",
+        fixed.to_str().unwrap(),
+    ]);
+    assert_eq!(output.status.code(), Some(3), "{}", stderr(&output));
+    let fixed_log = FlightLog::open(&fixed).unwrap();
+    assert!(fixed_log.integrity().is_complete());
+    assert_eq!(fixed_log.frames(true).unwrap().0.len(), rows.len());
+}
+
+#[test]
+fn sigint_gives_a_complete_indexed_file() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("interrupted.mcap");
+    let config = straight_config(dir.path());
+    let args = fly_args(
+        &out,
+        &[
+            "--realtime",
+            "--duration",
+            "60",
+            "--wind",
+            "0",
+            "--config",
+            &config,
+        ],
+    );
+    let child = spawn(&args);
+    std::thread::sleep(Duration::from_millis(2500));
+    // SAFETY: sending a signal to our own child process.
+    unsafe {
+        libc::kill(child.id() as libc::pid_t, libc::SIGINT);
+    }
+    let output = child.wait_with_output().unwrap();
+    assert_eq!(
+        output.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    let log = FlightLog::open(&out).unwrap();
+    assert_eq!(log.integrity(), &Integrity::Complete);
+    assert!(log.is_indexed());
+    let events: Vec<EventKind> = log
+        .read::<FlightEvent>()
+        .unwrap()
+        .map(|e| e.unwrap().message.kind)
+        .collect();
+    assert_eq!(events.last(), Some(&EventKind::Interrupted));
+    assert!(!dir.path().join("interrupted.mcap.part").exists());
+}
