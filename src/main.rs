@@ -5,6 +5,7 @@
 //! 0 success, 1 error, 2 bad usage, 3 finished but data was lost or found damaged.
 
 mod cat;
+mod eval;
 mod fly;
 mod info;
 mod output;
@@ -50,6 +51,8 @@ enum Command {
     Predict(predict::Args),
     /// Fly and record: the simulator closed loop (default) or a bag / image folder open loop.
     Fly(fly::Args),
+    /// Model accuracy on a dataset's test split: the paper's MSE/MAE/MRE and more.
+    Eval(eval::Args),
 }
 
 /// How a command that did not fail ended.
@@ -95,6 +98,7 @@ fn main() -> ExitCode {
         Command::Sim(args) => sim_cmd::run(args),
         Command::Predict(args) => predict::run(args),
         Command::Fly(args) => fly::run(args),
+        Command::Eval(args) => eval::run(args),
     };
     match result {
         Ok(Outcome::Clean) => ExitCode::SUCCESS,

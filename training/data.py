@@ -8,6 +8,7 @@ against NumPy to 1e-6).
 
 import csv
 import hashlib
+import math
 from pathlib import Path
 
 import numpy as np
@@ -43,9 +44,12 @@ def load_uint8(path: Path) -> np.ndarray:
     return np.asarray(image, dtype=np.uint8)[..., ::-1]
 
 
-def normalise(batch_uint8: torch.Tensor) -> torch.Tensor:
-    """N x H x W x 3 uint8 (BGR) -> N x 3 x H x W float32, normalised."""
+def normalise(batch_uint8: torch.Tensor, gain: torch.Tensor | None = None) -> torch.Tensor:
+    """N x H x W x 3 uint8 (BGR) -> N x 3 x H x W float32, normalised; `gain` (N) scales the
+    brightness of each image before normalisation (augmentation)."""
     x = batch_uint8.permute(0, 3, 1, 2).float() / 255.0
+    if gain is not None:
+        x = (x * gain.view(-1, 1, 1, 1)).clamp(0.0, 1.0)
     mean = torch.tensor(MEAN_BGR).view(1, 3, 1, 1)
     std = torch.tensor(STD_BGR).view(1, 3, 1, 1)
     return (x - mean) / std
@@ -55,6 +59,7 @@ class CorridorSet:
     """Every image of one split in memory as uint8 (about 170 KiB per image), with labels."""
 
     def __init__(self, root: Path, target: str, split: str, limit: int | None = None, seed: int = 0):
+        self.target = target
         rows = read_rows(root, target, split)
         if limit is not None and limit < len(rows):
             order = np.random.default_rng(seed).permutation(len(rows))[:limit]
@@ -68,8 +73,20 @@ class CorridorSet:
     def __len__(self):
         return len(self.rows)
 
-    def batches(self, batch_size: int, shuffle: bool, generator: torch.Generator | None = None):
+    def batches(self, batch_size: int, shuffle: bool, generator: torch.Generator | None = None, augment: bool = False):
+        """Batches of (normalised images, labels). With `augment`, half the images are mirrored
+        left-right with their labels mirrored exactly (theta -> pi - theta, d -> 1 - d: the
+        camera's y and yaw change sign) and every image's brightness is scaled by 0.7-1.3."""
         order = torch.randperm(len(self), generator=generator) if shuffle else torch.arange(len(self))
         for start in range(0, len(self), batch_size):
             idx = order[start : start + batch_size]
-            yield normalise(self.images[idx]), self.labels[idx]
+            images, labels = self.images[idx], self.labels[idx].clone()
+            gain = None
+            if augment:
+                flip = torch.rand(len(idx), generator=generator) < 0.5
+                images = images.clone()
+                images[flip] = images[flip].flip(dims=[2])
+                mirrored = math.pi - labels if self.target == "angle" else 1.0 - labels
+                labels = torch.where(flip, mirrored, labels)
+                gain = 0.7 + 0.6 * torch.rand(len(idx), generator=generator)
+            yield normalise(images, gain), labels

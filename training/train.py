@@ -78,7 +78,7 @@ def export(model, args, report, test_set):
         "training_set": f"{args.data} ({report['train_images']} images of corridors "
         f"{report['train_corridors'][0]}..{report['train_corridors'][-1]}, labels sha256 {report['train_labels_sha256']})",
         "training": f"MAE, SGD momentum 0.9 lr {args.lr} weight decay {args.weight_decay}, "
-        f"{report['epochs']} epochs, seed {args.seed}",
+        f"{report['epochs']} epochs, seed {args.seed}{', mirror + brightness augmentation' if args.augment else ''}",
         "test_mae": f"{report['best_test']['mae']:.6f}",
     }
     del proto.metadata_props[:]
@@ -118,6 +118,7 @@ def main():
     ap.add_argument("--lr-floor", type=float, default=1e-6)
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--augment", action="store_true", help="mirror left-right (labels mirrored exactly) and jitter brightness")
     args = ap.parse_args()
     args.version = args.version or Path(args.out).stem
 
@@ -139,7 +140,7 @@ def main():
     best, best_state, history = None, None, []
     for epoch in range(1, args.max_epochs + 1):
         start, total, n = time.time(), 0.0, 0
-        for x, y in train.batches(args.batch, shuffle=True, generator=gen):
+        for x, y in train.batches(args.batch, shuffle=True, generator=gen, augment=args.augment):
             loss = loss_fn(model(x).squeeze(1), y)
             opt.zero_grad()
             loss.backward()

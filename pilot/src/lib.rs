@@ -29,6 +29,7 @@ use std::time::Instant;
 use image::RgbImage;
 
 mod controller;
+pub mod evaluation;
 mod model;
 mod preprocess;
 mod runtime;

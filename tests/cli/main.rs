@@ -1,6 +1,7 @@
 //! End-to-end tests of the `cbl` binary: one test binary, a module per theme.
 
 mod bad_input;
+mod eval;
 mod fly;
 mod info;
 mod predict;

@@ -1,0 +1,198 @@
+//! Model accuracy on a labelled dataset (the test splits of `cbl sim dataset`), with the
+//! paper's metrics (Tables 2 and 3: MSE, MAE, MRE) and more that say what they mean.
+
+use std::path::{Path, PathBuf};
+
+use crate::model::{Model, Role};
+use crate::preprocess::decode_image;
+use crate::{Error, Result};
+
+/// One labelled image.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Sample {
+    /// The image file.
+    pub file: PathBuf,
+    /// The label: θ in radians (angle) or d (distance).
+    pub label: f64,
+    /// The corridor it was taken in.
+    pub corridor: u32,
+}
+
+/// The labelled images of one split for `role` (angle: `translation/SPLIT`, distance:
+/// `rotation/SPLIT`).
+pub fn read_split(dataset: &Path, role: Role, split: &str) -> Result<Vec<Sample>> {
+    let subset = match role {
+        Role::Angle => "translation",
+        Role::Distance => "rotation",
+        Role::Both => {
+            return Err(Error::Config(
+                "evaluate the angle and distance targets separately".into(),
+            ));
+        }
+    };
+    let dir = dataset.join(subset).join(split);
+    let csv = dir.join("labels.csv");
+    let text = std::fs::read_to_string(&csv).map_err(|e| Error::io(&csv, e))?;
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().unwrap_or_default().split(',').collect();
+    let col = |name: &str| {
+        header.iter().position(|h| *h == name).ok_or_else(|| {
+            Error::Config(format!(
+                "{}: no {name:?} column; not a cbl dataset",
+                csv.display()
+            ))
+        })
+    };
+    let (file_col, corridor_col) = (col("file")?, col("corridor")?);
+    let label_col = col(match role {
+        Role::Angle => "angle_rad",
+        _ => "distance",
+    })?;
+    let mut samples = Vec::new();
+    for (i, line) in lines.enumerate() {
+        let fields: Vec<&str> = line.split(',').collect();
+        let bad = || Error::Config(format!("{}: line {} is malformed", csv.display(), i + 2));
+        let label: f64 = fields
+            .get(label_col)
+            .and_then(|v| v.parse().ok())
+            .ok_or_else(bad)?;
+        let corridor: u32 = fields
+            .get(corridor_col)
+            .and_then(|v| v.parse().ok())
+            .ok_or_else(bad)?;
+        let file = dir
+            .join("images")
+            .join(fields.get(file_col).ok_or_else(bad)?);
+        samples.push(Sample {
+            file,
+            label,
+            corridor,
+        });
+    }
+    if samples.is_empty() {
+        return Err(Error::Config(format!("{}: no samples", csv.display())));
+    }
+    Ok(samples)
+}
+
+/// Predictions of `model` for `samples`, in batches; `progress` gets the count done.
+pub fn predict(
+    model: &mut Model,
+    samples: &[Sample],
+    batch: usize,
+    progress: &mut dyn FnMut(usize),
+) -> Result<Vec<f64>> {
+    let mut out = Vec::with_capacity(samples.len());
+    let mut tensor = Vec::new();
+    for chunk in samples.chunks(batch.max(1)) {
+        tensor.clear();
+        for sample in chunk {
+            let bytes = std::fs::read(&sample.file).map_err(|e| Error::io(&sample.file, e))?;
+            let image = decode_image(&bytes, &sample.file.display().to_string())?;
+            model
+                .info()
+                .preprocessing
+                .append_tensor(&image, &mut tensor);
+        }
+        for p in model.run(&tensor, chunk.len())? {
+            let value = match model.info().role {
+                Role::Distance => p.distance,
+                _ => p.angle_rad,
+            };
+            out.push(value.map(f64::from).unwrap_or(f64::NAN));
+        }
+        progress(out.len());
+    }
+    Ok(out)
+}
+
+/// Accuracy figures of predictions against labels.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Metrics {
+    /// Samples.
+    pub n: usize,
+    /// Mean squared error.
+    pub mse: f64,
+    /// Mean absolute error.
+    pub mae: f64,
+    /// Mean relative error, |ŷ − y| / |y|.
+    pub mre: f64,
+    /// Root mean squared error.
+    pub rmse: f64,
+    /// Median absolute error.
+    pub median_ae: f64,
+    /// 95th percentile of the absolute error.
+    pub p95_ae: f64,
+    /// Share of samples with |ŷ − y| ≤ each threshold.
+    pub within: Vec<(f64, f64)>,
+    /// Non-finite predictions (counted as errors of infinite size in the shares).
+    pub non_finite: usize,
+}
+
+/// The metrics of `predicted` against `truth`, with the shares within `thresholds`.
+pub fn metrics(predicted: &[f64], truth: &[f64], thresholds: &[f64]) -> Metrics {
+    let n = predicted.len().min(truth.len());
+    let mut abs: Vec<f64> = Vec::with_capacity(n);
+    let (mut se, mut re, mut non_finite) = (0.0, 0.0, 0);
+    for (p, t) in predicted.iter().zip(truth) {
+        if !p.is_finite() {
+            non_finite += 1;
+            abs.push(f64::INFINITY);
+            continue;
+        }
+        let e = (p - t).abs();
+        abs.push(e);
+        se += e * e;
+        re += e / t.abs().max(1e-12);
+    }
+    let finite = (n - non_finite).max(1) as f64;
+    let mut sorted = abs.clone();
+    sorted.sort_by(f64::total_cmp);
+    let quantile = |q: f64| {
+        sorted
+            .get(((sorted.len() as f64 - 1.0) * q).round() as usize)
+            .copied()
+            .unwrap_or(f64::NAN)
+    };
+    let mse = se / finite;
+    Metrics {
+        n,
+        mse,
+        mae: abs.iter().filter(|e| e.is_finite()).sum::<f64>() / finite,
+        mre: re / finite,
+        rmse: mse.sqrt(),
+        median_ae: quantile(0.5),
+        p95_ae: quantile(0.95),
+        within: thresholds
+            .iter()
+            .map(|&t| {
+                (
+                    t,
+                    abs.iter().filter(|e| **e <= t).count() as f64 / n.max(1) as f64,
+                )
+            })
+            .collect(),
+        non_finite,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn metrics_by_hand() {
+        let m = metrics(
+            &[1.0, 2.0, 4.0, f64::NAN],
+            &[1.0, 1.0, 2.0, 1.0],
+            &[0.5, 1.0],
+        );
+        assert_eq!(m.n, 4);
+        assert_eq!(m.non_finite, 1);
+        assert!((m.mae - 1.0).abs() < 1e-12); // (0 + 1 + 2) / 3
+        assert!((m.mse - 5.0 / 3.0).abs() < 1e-12);
+        assert!((m.mre - (0.0 + 1.0 + 1.0) / 3.0).abs() < 1e-12);
+        assert_eq!(m.within, vec![(0.5, 0.25), (1.0, 0.5)]);
+        assert_eq!(m.median_ae, 2.0);
+    }
+}
