@@ -196,3 +196,66 @@ fn sigint_gives_a_complete_indexed_file() {
     assert_eq!(events.last(), Some(&EventKind::Interrupted));
     assert!(!dir.path().join("interrupted.mcap.part").exists());
 }
+
+#[test]
+fn an_image_folder_flies_open_loop_with_its_timestamps() {
+    let dir = tempfile::tempdir().unwrap();
+    let frames = dir.path().join("frames");
+    std::fs::create_dir(&frames).unwrap();
+    let mut csv = String::from("file,timestamp_ns\n");
+    for i in 0..12u64 {
+        let name = format!("img{i:03}.png");
+        let out = cbl([
+            "sim",
+            "frame",
+            "--x",
+            &format!("{}", 1.0 + i as f64 * 0.1),
+            "-o",
+            frames.join(&name).to_str().unwrap(),
+        ]);
+        assert!(out.status.success(), "{}", stderr(&out));
+        csv.push_str(&format!(
+            "{name},{}\n",
+            1_600_000_000_000_000_000u64 + i * 50_000_000
+        ));
+    }
+    std::fs::write(frames.join("timestamps.csv"), csv).unwrap();
+    let out = dir.path().join("folder.mcap");
+    let source = format!("images:{}", frames.display());
+    let output = cbl(fly_args(&out, &["--source", &source, "--json"]));
+    assert!(output.status.success(), "{}", stderr(&output));
+    let summary: serde_json::Value = serde_json::from_slice(&output.stdout).unwrap();
+    assert_eq!(summary["frames"], 12);
+    assert_eq!(summary["ending"], "source ended");
+    let log = FlightLog::open(&out).unwrap();
+    let (rows, _) = log.frames(true).unwrap();
+    let stamps: Vec<u64> = rows
+        .iter()
+        .map(|r| r.image.as_ref().unwrap().message.header.stamp.as_ns())
+        .collect();
+    assert_eq!(
+        stamps,
+        (0..12)
+            .map(|i| 1_600_000_000_000_000_000u64 + i * 50_000_000)
+            .collect::<Vec<_>>()
+    );
+    assert!(
+        rows.iter()
+            .all(|r| r.image.as_ref().unwrap().message.format == "png")
+    );
+    assert!(
+        rows.iter().all(|r| r.truth.is_none()),
+        "open loop: no ground truth"
+    );
+
+    let empty = dir.path().join("empty");
+    std::fs::create_dir(&empty).unwrap();
+    let source = format!("images:{}", empty.display());
+    let output = cbl(fly_args(&dir.path().join("x.mcap"), &["--source", &source]));
+    assert_eq!(output.status.code(), Some(1));
+    assert!(
+        stderr(&output).contains("no .jpg or .png images"),
+        "{}",
+        stderr(&output)
+    );
+}
