@@ -1,6 +1,6 @@
 //! Pilot latency, and its overhead over a bare `ort` session loop on the same inputs:
-//! `cargo run --release -p pilot --example pilot_bench -- [ANGLE.onnx DISTANCE.onnx] [FRAMES]`
-//! (default: the bench CNN fixture for both models, 300 frames).
+//! `cargo run --release -p pilot --example pilot_bench -- [ANGLE.onnx DISTANCE.onnx] [FRAMES] [ROUNDS]`
+//! (default: the bench CNN fixture for both models, 300 frames, 7 rounds).
 //!
 //! Per frame, single thread: JPEG decoding, preprocessing, one model run. Then, in alternating
 //! rounds so both see the same machine state:
@@ -51,18 +51,17 @@ fn median(mut v: Vec<f64>) -> f64 {
 fn main() {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let fixture = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/bench_cnn.onnx");
-    let (angle_path, distance_path, frames) = match args.as_slice() {
-        [a, d, rest @ ..] if !a.chars().all(|c| c.is_ascii_digit()) => (
-            PathBuf::from(a),
-            PathBuf::from(d),
-            rest.first().and_then(|n| n.parse().ok()).unwrap_or(300),
-        ),
-        rest => (
-            fixture.clone(),
-            fixture.clone(),
-            rest.first().and_then(|n| n.parse().ok()).unwrap_or(300),
-        ),
+    let numbers: Vec<usize> = args.iter().filter_map(|a| a.parse().ok()).collect();
+    let paths: Vec<&String> = args
+        .iter()
+        .filter(|a| a.parse::<usize>().is_err())
+        .collect();
+    let (angle_path, distance_path) = match paths.as_slice() {
+        [a, d, ..] => (PathBuf::from(a), PathBuf::from(d)),
+        _ => (fixture.clone(), fixture.clone()),
     };
+    let frames = numbers.first().copied().unwrap_or(300).max(1);
+    let rounds = numbers.get(1).copied().unwrap_or(7).max(1);
     let runtime = Runtime::get().expect("ONNX Runtime (run scripts/setup.sh)");
     println!(
         "models: {} / {}; {frames} frames 320x180; ONNX Runtime {}",
@@ -120,7 +119,6 @@ fn main() {
         model_angle.run(t, 1).expect("run");
     }
 
-    let rounds = 7;
     let (mut bare, mut model, mut step, mut bare_step) =
         (Vec::new(), Vec::new(), Vec::new(), Vec::new());
     let mut checksum = 0f64;
