@@ -53,7 +53,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             CblEstimate {
                 header: Header::new(capture, "camera"),
                 frame_seq: seq,
-                angle_rad: 1.5708,
+                angle_rad: std::f64::consts::FRAC_PI_2,
                 distance_evaluated: true,
                 distance: 0.5,
             },

@@ -282,7 +282,7 @@ impl Source for BagSource {
     }
 
     fn next_frame(&mut self) -> Result<Option<SourceFrame>> {
-        for item in self.messages.by_ref() {
+        if let Some(item) = self.messages.next() {
             let raw = item?;
             let place = || {
                 format!(
