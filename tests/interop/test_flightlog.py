@@ -68,7 +68,12 @@ def assert_same(ours, theirs, where):
         assert ours == theirs, f"{where}: {ours!r} vs {theirs!r}"
 
 
-def test_every_message_decodes_from_the_embedded_schemas(cbl_bin, sample_flight):
+SAMPLES = Path(__file__).resolve().parents[2] / "samples" / "flights"
+
+
+@pytest.mark.parametrize("name", ["synthetic.mcap", "sim-v1.mcap"])
+def test_every_message_decodes_from_the_embedded_schemas(cbl_bin, name):
+    sample_flight = SAMPLES / name
     theirs = python_messages(sample_flight)
     ours = cbl_messages(cbl_bin, sample_flight)
     assert len(theirs) == len(ours) > 0
@@ -133,7 +138,9 @@ def rerun(*args, **kw):
     return subprocess.run([str(exe), *map(str, args)], capture_output=True, text=True, env=env, **kw)
 
 
-def test_rerun_converts_the_flight_and_shows_the_camera(sample_flight, tmp_path):
+@pytest.mark.parametrize("name", ["synthetic.mcap", "sim-v1.mcap"])
+def test_rerun_converts_the_flight_and_shows_the_camera(name, tmp_path):
+    sample_flight = SAMPLES / name
     rrd = tmp_path / "flight.rrd"
     proc = rerun("mcap", "convert", sample_flight, "-o", rrd)
     assert proc.returncode == 0, proc.stderr
