@@ -265,8 +265,12 @@ pub fn export(
             let corridor = family.corridor(c);
             let mut rng = ChaCha8Rng::seed_from_u64(corridor.seed ^ (subset as u64 + 1) << 40);
             let n = share(total, corridors.len(), i);
-            for (pose, kind) in poses(config, &corridor, subset, n, &mut rng) {
-                let index = jobs.len();
+            // `index` counts within the corridor's share of this subset and split, so an image's
+            // name, pose and noise do not depend on how many images the other splits hold.
+            for (index, (pose, kind)) in poses(config, &corridor, subset, n, &mut rng)
+                .into_iter()
+                .enumerate()
+            {
                 jobs.push(Job {
                     subset,
                     split,
@@ -312,8 +316,9 @@ pub fn export(
         .par_iter()
         .map(|job| {
             let renderer = &renderers[job.corridor as usize];
-            let mut image = renderer.render(&camera, &job.pose, job.index as u64);
-            let name = format!("c{:02}_{:06}.{ext}", job.corridor, job.index);
+            let noise_seed = (job.index as u64) | (job.subset as u64) << 32;
+            let mut image = renderer.render(&camera, &job.pose, noise_seed);
+            let name = format!("c{:02}_{:05}.{ext}", job.corridor, job.index);
             let dir = part.join(job.subset.name()).join(job.split);
             let path = dir.join("images").join(&name);
             let mut bytes = save(&image, &path, config.format)?;

@@ -104,3 +104,34 @@ fn export_is_deterministic_and_refuses_to_overwrite() {
     }
     assert!(export(&config, &a, &|_| {}).is_err());
 }
+
+#[test]
+fn the_test_split_does_not_depend_on_the_training_size() {
+    let dir = tempfile::tempdir().unwrap();
+    let big = DatasetConfig {
+        translation_train: 60,
+        rotation_train: 30,
+        ..small()
+    };
+    let none = DatasetConfig {
+        translation_train: 0,
+        rotation_train: 0,
+        ..small()
+    };
+    let (a, b) = (dir.path().join("big"), dir.path().join("none"));
+    export(&big, &a, &|_| {}).unwrap();
+    export(&none, &b, &|_| {}).unwrap();
+    for subset in ["translation", "rotation"] {
+        let csv = |root: &std::path::Path| {
+            std::fs::read_to_string(root.join(subset).join("test/labels.csv")).unwrap()
+        };
+        assert_eq!(csv(&a), csv(&b));
+        for line in csv(&a).lines().skip(1).take(5) {
+            let file = line.split(',').next().unwrap();
+            let image = |root: &std::path::Path| {
+                std::fs::read(root.join(subset).join("test/images").join(file)).unwrap()
+            };
+            assert_eq!(image(&a), image(&b), "{subset}/{file}");
+        }
+    }
+}
