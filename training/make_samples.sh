@@ -3,7 +3,7 @@
 # Needs a virtualenv with training/requirements.txt outside the repository (TORCH_VENV) and a
 # built cbl. Takes about an hour and a half on 2 cores.
 #   v1: less data (8 000 images), 12 epochs, the paper's learning rate 0.001
-#   v2: all of it (35 000 / 21 000 images), mirror + brightness augmentation, 16 epochs,
+#   v2: all of it (35 000 / 21 000 images), mirror + brightness augmentation, 10 epochs,
 #       learning rate 0.005
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
@@ -15,5 +15,5 @@ cbl="${CBL:-$root/target/release/cbl}"
 train() { "$venv/bin/python" "$root/training/train.py" --data "$data" --threads 2 --seed 0 "$@"; }
 train --target angle    --backbone small-16 --train-limit 8000 --max-epochs 12 --out "$out/angle_v1.onnx"
 train --target distance --backbone small-16 --train-limit 8000 --max-epochs 12 --out "$out/distance_v1.onnx"
-train --target angle    --backbone small-16 --augment --lr 0.005 --max-epochs 16 --out "$out/angle_v2.onnx"
-train --target distance --backbone small-16 --augment --lr 0.005 --max-epochs 16 --out "$out/distance_v2.onnx"
+train --target angle    --backbone small-16 --augment --lr 0.005 --max-epochs 10 --out "$out/angle_v2.onnx"
+train --target distance --backbone small-16 --augment --lr 0.005 --max-epochs 10 --out "$out/distance_v2.onnx"
