@@ -1,7 +1,8 @@
 //! Recorder overhead: the time the flight loop spends per frame handing a frame and its
 //! messages to the recorder, and the writer's sustained throughput against writing the same
 //! messages with the bare `mcap` crate (same chunk size, zstd, one thread).
-//! `cargo run --release -p recorder --example recorder_bench -- [FRAMES]` (default 3000).
+//! `cargo run --release -p recorder --example recorder_bench -- [FRAMES] [ROUNDS]` (default 3000
+//! frames, 7 rounds; medians printed). Each round writes, and then deletes, one file per way.
 
 use std::collections::BTreeMap;
 use std::io::BufWriter;
@@ -93,10 +94,15 @@ fn main() {
     );
 
     let mut bare_s = Vec::new();
+    let mut direct_s = Vec::new();
     let mut recorder_s = Vec::new();
     let mut enqueue_us = Vec::new();
     let mut per_frame_us: Vec<f64> = Vec::new();
-    for round in 0..3 {
+    let rounds = std::env::args()
+        .nth(2)
+        .and_then(|a| a.parse().ok())
+        .unwrap_or(7);
+    for round in 0..rounds {
         // Bare mcap: the same messages, CDR-encoded in the loop, one writer.
         let path = dir.path().join(format!("bare-{round}.mcap"));
         let start = Instant::now();
@@ -155,7 +161,28 @@ fn main() {
             }
         }
         w.finish().expect("finish");
+        drop(w);
         bare_s.push(start.elapsed().as_secs_f64());
+        std::fs::remove_file(&path).ok();
+
+        // flightlog's writer alone, on this thread: the recorder minus the queue.
+        let path = dir.path().join(format!("direct-{round}.mcap"));
+        let start = Instant::now();
+        let mut fw =
+            flightlog::FlightWriter::create(&path, &FlightMetadata::default()).expect("writer");
+        for f in &frames {
+            fw.write_image(f.t, f.seq, &f.image).expect("write");
+            fw.write(f.t, &f.estimate).expect("write");
+            fw.write(f.t, &f.command).expect("write");
+            fw.write(f.t, &f.timing).expect("write");
+            fw.write(f.t, &f.truth).expect("write");
+            if f.seq % 30 == 29 {
+                fw.flush().expect("flush");
+            }
+        }
+        fw.finish().expect("finish");
+        direct_s.push(start.elapsed().as_secs_f64());
+        std::fs::remove_file(&path).ok();
 
         // The recorder: the loop enqueues, the writer thread encodes and writes.
         let path = dir.path().join(format!("recorder-{round}.mcap"));
@@ -182,14 +209,25 @@ fn main() {
         let summary = recorder.finish().expect("finish");
         assert_eq!(summary.frames_dropped, 0);
         recorder_s.push(start.elapsed().as_secs_f64());
+        std::fs::remove_file(&path).ok();
         enqueue_us.push(in_recorder / n as f64);
     }
     let median = |mut v: Vec<f64>| {
         v.sort_by(f64::total_cmp);
         v[v.len() / 2]
     };
-    let (bare, rec, enq) = (median(bare_s), median(recorder_s), median(enqueue_us));
+    let (bare, direct, rec, enq) = (
+        median(bare_s),
+        median(direct_s),
+        median(recorder_s),
+        median(enqueue_us),
+    );
     println!("bare mcap        {:8.0} frames/s", n as f64 / bare);
+    println!(
+        "FlightWriter     {:8.0} frames/s   ratio {:.2}",
+        n as f64 / direct,
+        bare / direct
+    );
     println!(
         "cbl recorder     {:8.0} frames/s   ratio {:.2}",
         n as f64 / rec,
