@@ -1102,6 +1102,47 @@ impl LinearWalk {
         self.finished = true;
         Some(WalkEvent::End(integrity))
     }
+
+    /// The offset of the next chunk record at or after `from` that is whole and decodes, if
+    /// any. Candidates are bytes 0x06 followed by a length that fits in the file; most random
+    /// bytes fail that test, so only a few candidates are read and decoded.
+    fn resync(&self, from: u64) -> Option<u64> {
+        const BLOCK: usize = 1 << 20;
+        let mut file = self.reader.get_ref().try_clone().ok()?;
+        let mut probe = file.try_clone().ok()?;
+        let mut block = vec![0u8; BLOCK + 8];
+        let mut start = from;
+        while start + 9 <= self.file_len {
+            file.seek(SeekFrom::Start(start)).ok()?;
+            let got = read_up_to(&mut file, &mut block).ok()?;
+            if got < 9 {
+                return None;
+            }
+            for i in 0..got.saturating_sub(8).min(BLOCK) {
+                if block[i] != op::CHUNK {
+                    continue;
+                }
+                let len = u64::from_le_bytes(block[i + 1..i + 9].try_into().ok()?);
+                let at = start + i as u64;
+                // A chunk header alone is 40 bytes; the record must end inside the file.
+                if len < 40 || len > self.file_len.saturating_sub(at + 9) || len > MAX_RECORD_BYTES
+                {
+                    continue;
+                }
+                probe.seek(SeekFrom::Start(at)).ok()?;
+                if let Framed::Record {
+                    opcode: op::CHUNK,
+                    body,
+                } = read_record(&mut probe, at, self.file_len)
+                    && decode_chunk(&body, at).is_ok()
+                {
+                    return Some(at);
+                }
+            }
+            start += BLOCK as u64;
+        }
+        None
+    }
 }
 
 impl Iterator for LinearWalk {
@@ -1126,7 +1167,25 @@ impl Iterator for LinearWalk {
                             .to_string(),
                     });
                 }
-                Framed::Cut { offset, reason } | Framed::Failed { offset, reason } => {
+                Framed::Cut { offset, reason } => match self.resync(offset + 1) {
+                    // Damage in the middle of the file: skip to the next intact chunk.
+                    Some(next) => {
+                        self.pending.push_back(WalkEvent::Problem(Problem {
+                            offset,
+                            what: format!(
+                                "{reason}; {} bytes up to the next intact chunk at byte {next} skipped",
+                                next - offset
+                            ),
+                        }));
+                        self.pos = next;
+                        if self.reader.seek(SeekFrom::Start(next)).is_err() {
+                            return self.end(Integrity::Truncated { offset, reason });
+                        }
+                        continue;
+                    }
+                    None => return self.end(Integrity::Truncated { offset, reason }),
+                },
+                Framed::Failed { offset, reason } => {
                     return self.end(Integrity::Truncated { offset, reason });
                 }
             };

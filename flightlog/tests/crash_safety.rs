@@ -270,3 +270,39 @@ fn same_flight_twice_gives_the_same_bytes() {
         flightlog::sha256_file(&b).unwrap()
     );
 }
+
+#[test]
+fn a_broken_record_header_is_skipped_to_the_next_chunk() {
+    let dir = tempfile::tempdir().unwrap();
+    let full_path = write_flight(dir.path());
+    let originals = all_messages(&FlightLog::open(&full_path).unwrap());
+    let chunks = chunks(&full_path);
+    let (victim, _) = chunks[chunks.len() / 3];
+    for (name, damage) in [("opcode", 0usize), ("length", 5)] {
+        let mut bytes = std::fs::read(&full_path).unwrap();
+        bytes[victim as usize + damage] = if damage == 0 { 0x00 } else { 0x7f };
+        let damaged = dir.path().join(format!("broken-{name}.mcap"));
+        std::fs::write(&damaged, &bytes).unwrap();
+        let fixed = dir.path().join(format!("fixed-{name}.mcap"));
+        let report = recover(&damaged, &fixed).unwrap();
+        let survivors = originals
+            .iter()
+            .filter(|m| m.record_offset != victim)
+            .count() as u64;
+        assert_eq!(
+            report.messages_recovered(),
+            survivors,
+            "{name}: every other chunk is kept"
+        );
+        assert_eq!(report.bytes_lost_at_end, 0, "{name}");
+        assert!(
+            report
+                .problems
+                .iter()
+                .any(|p| p.offset == victim && p.what.contains("skipped")),
+            "{name}: {:?}",
+            report.problems
+        );
+        assert!(FlightLog::open(&fixed).unwrap().integrity().is_complete());
+    }
+}
