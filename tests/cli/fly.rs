@@ -107,8 +107,18 @@ fn sigkill_keeps_every_frame_older_than_a_second() {
             &config,
         ],
     );
-    let started = Instant::now();
     let mut child = spawn(&args);
+    // The flight starts when the recorder creates its file: wait for that, then fly 3.5 s.
+    let part = dir.path().join("killed.mcap.part");
+    let waiting = Instant::now();
+    while !part.exists() {
+        assert!(
+            waiting.elapsed() < Duration::from_secs(30),
+            "cbl fly never started"
+        );
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    let started = Instant::now();
     std::thread::sleep(Duration::from_millis(3500));
     let wall_s = started.elapsed().as_secs_f64();
     child.kill().unwrap(); // SIGKILL
@@ -117,7 +127,6 @@ fn sigkill_keeps_every_frame_older_than_a_second() {
         !out.exists(),
         "a killed flight never appears under the final name"
     );
-    let part = dir.path().join("killed.mcap.part");
     let log = FlightLog::open(&part).unwrap();
     assert!(!log.integrity().is_complete());
     let (rows, _) = log.frames(true).unwrap();
@@ -133,12 +142,12 @@ fn sigkill_keeps_every_frame_older_than_a_second() {
     let start = images[0].1.message.header.stamp.as_ns();
     let last = images.last().unwrap().1.log_time_ns;
     let recovered_s = (last - start) as f64 * 1e-9;
-    // Flight time at the kill is at most the wall time since spawning (real-time pacing), and
-    // at least that minus start-up (< 1 s). A frame is logged at arrival (0.21 s after capture);
-    // at most one second of flight is unflushed.
-    assert!(recovered_s <= wall_s + 0.05, "{recovered_s} > {wall_s}");
+    // Real-time pacing: the flight clock ran about as long as the wall clock since the file
+    // appeared. A frame is logged when it arrives (0.21 s after capture), and at most one
+    // second of flight is unflushed, so everything older than that must be in the file.
+    assert!(recovered_s <= wall_s + 0.1, "{recovered_s} > {wall_s}");
     assert!(
-        recovered_s >= wall_s - 1.0 - 1.0 - 0.3,
+        recovered_s >= wall_s - 1.0 - 0.21 - 0.3,
         "recovered {recovered_s} s of {wall_s} s"
     );
 
