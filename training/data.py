@@ -58,9 +58,19 @@ def normalise(batch_uint8: torch.Tensor, gain: torch.Tensor | None = None) -> to
 class CorridorSet:
     """Every image of one split in memory as uint8 (about 170 KiB per image), with labels."""
 
-    def __init__(self, root: Path, target: str, split: str, limit: int | None = None, seed: int = 0):
+    def __init__(
+        self,
+        root: Path,
+        target: str,
+        split: str,
+        limit: int | None = None,
+        seed: int = 0,
+        corridors: set[int] | None = None,
+    ):
         self.target = target
         rows = read_rows(root, target, split)
+        if corridors is not None:
+            rows = [r for r in rows if int(r["corridor"]) in corridors]
         if limit is not None and limit < len(rows):
             order = np.random.default_rng(seed).permutation(len(rows))[:limit]
             rows = [rows[i] for i in sorted(order)]

@@ -6,8 +6,10 @@
 The paper's training (section 5): MAE loss; SGD with momentum 0.9 and learning rate 0.001; L2
 regularisation (weight decay); the learning rate divided by 5 when the training loss has not
 improved for 5 epochs; training stops when the learning rate reaches a floor (the paper: 1e-15;
-here --lr-floor, and a --max-epochs cap so a run fits on 2 CPU cores). Seeds are fixed. The
-held-out test corridors are evaluated after every epoch and the best epoch's weights exported.
+here --lr-floor, and a --max-epochs cap so a run fits on 2 CPU cores; --lr-drops adds fixed
+epochs at which the rate is divided by 5 too). Seeds are fixed. A few training corridors
+(--val-corridors) are held out for validation: the epoch with the best validation MAE is
+exported. The test corridors are evaluated after every epoch for the report only.
 
 Export: ONNX opset 17, input "image" [N, 3, 180, 320], output named after the target [N, 1],
 with metadata_props the pilot reads (target, input size, channel order, mean, std,
@@ -78,7 +80,8 @@ def export(model, args, report, test_set):
         "training_set": f"{args.data} ({report['train_images']} images of corridors "
         f"{report['train_corridors'][0]}..{report['train_corridors'][-1]}, labels sha256 {report['train_labels_sha256']})",
         "training": f"MAE, SGD momentum 0.9 lr {args.lr} weight decay {args.weight_decay}, "
-        f"{report['epochs']} epochs, seed {args.seed}{', mirror + brightness augmentation' if args.augment else ''}",
+        f"{report['epochs']} epochs (epoch {report['chosen_epoch']} kept: best on validation corridors "
+        f"{report['validation_corridors']}), seed {args.seed}{', mirror + brightness augmentation' if args.augment else ''}",
         "test_mae": f"{report['best_test']['mae']:.6f}",
     }
     del proto.metadata_props[:]
@@ -119,6 +122,8 @@ def main():
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--augment", action="store_true", help="mirror left-right (labels mirrored exactly) and jitter brightness")
+    ap.add_argument("--val-corridors", type=int, default=6, help="training corridors held out to choose the epoch")
+    ap.add_argument("--lr-drops", default="", help="comma-separated epochs after which the learning rate is divided by 5")
     args = ap.parse_args()
     args.version = args.version or Path(args.out).stem
 
@@ -128,13 +133,24 @@ def main():
     torch.set_num_threads(args.threads)
 
     t0 = time.time()
-    train = CorridorSet(args.data, args.target, "train", args.train_limit, args.seed)
+    from data import read_rows
+
+    train_corridors = sorted({int(r["corridor"]) for r in read_rows(args.data, args.target, "train")})
+    val_corridors = set(random.Random(args.seed).sample(train_corridors, args.val_corridors))
+    fit_corridors = set(train_corridors) - val_corridors
+    train = CorridorSet(args.data, args.target, "train", args.train_limit, args.seed, fit_corridors)
+    val = CorridorSet(args.data, args.target, "train", None, args.seed, val_corridors)
     test = CorridorSet(args.data, args.target, "test")
-    print(f"{len(train)} training images, {len(test)} test images, loaded in {time.time() - t0:.0f} s", flush=True)
+    print(
+        f"{len(train)} training images, {len(val)} validation images (corridors {sorted(val_corridors)}), "
+        f"{len(test)} test images, loaded in {time.time() - t0:.0f} s",
+        flush=True,
+    )
 
     model = CblNet(args.backbone, TARGET_MEAN[args.target])
     opt = torch.optim.SGD(model.parameters(), lr=args.lr, momentum=0.9, weight_decay=args.weight_decay)
     sched = torch.optim.lr_scheduler.ReduceLROnPlateau(opt, mode="min", factor=0.2, patience=5)
+    drops = {int(e) for e in args.lr_drops.split(",") if e.strip()}
     gen = torch.Generator().manual_seed(args.seed)
     loss_fn = torch.nn.L1Loss()
     best, best_state, history = None, None, []
@@ -149,18 +165,25 @@ def main():
             n += len(y)
         train_mae = total / n
         sched.step(train_mae)
+        if epoch in drops:
+            for group in opt.param_groups:
+                group["lr"] *= 0.2
+        _, val_metrics = evaluate(model, val)
         _, test_metrics = evaluate(model, test)
         lr = opt.param_groups[0]["lr"]
-        history.append({"epoch": epoch, "train_mae": train_mae, "test": test_metrics, "lr": lr, "seconds": time.time() - start})
+        history.append(
+            {"epoch": epoch, "train_mae": train_mae, "val": val_metrics, "test": test_metrics, "lr": lr, "seconds": time.time() - start}
+        )
         unit = "°" if args.target == "angle" else ""
         scale = 180 / math.pi if args.target == "angle" else 1
         print(
-            f"epoch {epoch:3d}  train MAE {train_mae * scale:.4f}{unit}  test MAE {test_metrics['mae'] * scale:.4f}{unit}  "
+            f"epoch {epoch:3d}  train MAE {train_mae * scale:.4f}{unit}  val MAE {val_metrics['mae'] * scale:.4f}{unit}  "
+            f"test MAE {test_metrics['mae'] * scale:.4f}{unit}  "
             f"lr {lr:.2e}  {time.time() - start:.0f} s",
             flush=True,
         )
-        if best is None or test_metrics["mae"] < best["mae"]:
-            best = test_metrics
+        if best is None or val_metrics["mae"] < best["val"]["mae"]:
+            best = {"epoch": epoch, "val": val_metrics, "test": test_metrics}
             best_state = {k: v.clone() for k, v in model.state_dict().items()}
         if lr < args.lr_floor:
             break
@@ -174,15 +197,20 @@ def main():
         "test_images": len(test),
         "test_corridors": test.corridors,
         "train_labels_sha256": labels_sha256(args.data, args.target, "train"),
+        "validation_corridors": sorted(val_corridors),
+        "validation_images": len(val),
         "epochs": len(history),
-        "best_test": best,
+        "chosen_epoch": best["epoch"],
+        "best_test": best["test"],
+        "best_val": best["val"],
         "history": history,
         "seconds": time.time() - t0,
         "args": {k: str(v) for k, v in vars(args).items()},
     }
     report["onnxruntime_vs_pytorch_max_abs_diff"] = export(model, args, report, test)
     Path(args.out).with_suffix(".json").write_text(json.dumps(report, indent=2))
-    print(f"wrote {args.out}: best test MAE {best['mae']:.6f}, ORT vs PyTorch max |diff| "
+    print(f"wrote {args.out}: epoch {best['epoch']} (best validation MAE {best['val']['mae']:.6f}), "
+          f"test MAE {best['test']['mae']:.6f}, ORT vs PyTorch max |diff| "
           f"{report['onnxruntime_vs_pytorch_max_abs_diff']:.2e}, {report['seconds'] / 60:.1f} min")
 
 
