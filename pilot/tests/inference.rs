@@ -19,6 +19,12 @@ fn runtime() -> &'static Runtime {
     Runtime::get().expect("ONNX Runtime in .ort/ (run scripts/setup.sh)")
 }
 
+/// The pilot with the tiny angle and distance models.
+fn tiny_pilot(config: ControllerConfig) -> Pilot {
+    let (angle, distance) = (fixture("angle_tiny.onnx"), fixture("distance_tiny.onnx"));
+    Pilot::load(runtime(), &angle, Some(&distance), config).unwrap()
+}
+
 fn frames(n: usize) -> Vec<image::RgbImage> {
     let family = CorridorFamily { seed: 1 };
     (0..n)
@@ -115,13 +121,7 @@ fn bad_models_are_refused_at_load_time() {
 fn same_frames_twice_give_the_same_bits_and_batches_match_singles() {
     let frames = frames(6);
     let run = || {
-        let mut pilot = Pilot::load(
-            runtime(),
-            &fixture("angle_tiny.onnx"),
-            Some(&fixture("distance_tiny.onnx")),
-            ControllerConfig::default(),
-        )
-        .unwrap();
+        let mut pilot = tiny_pilot(ControllerConfig::default());
         pilot.estimate_batch(&frames).unwrap()
     };
     let (a, b) = (run(), run());
@@ -148,13 +148,7 @@ fn same_frames_twice_give_the_same_bits_and_batches_match_singles() {
 #[test]
 fn combined_model_equals_the_two_models() {
     let frames = frames(3);
-    let mut two = Pilot::load(
-        runtime(),
-        &fixture("angle_tiny.onnx"),
-        Some(&fixture("distance_tiny.onnx")),
-        ControllerConfig::default(),
-    )
-    .unwrap();
+    let mut two = tiny_pilot(ControllerConfig::default());
     let mut one = Pilot::load(
         runtime(),
         &fixture("combined_tiny.onnx"),
@@ -201,13 +195,7 @@ fn preprocessing_matches_numpy() {
 
 #[test]
 fn pilot_step_gates_the_distance_model_and_decides() {
-    let mut pilot = Pilot::load(
-        runtime(),
-        &fixture("angle_tiny.onnx"),
-        Some(&fixture("distance_tiny.onnx")),
-        ControllerConfig::default(),
-    )
-    .unwrap();
+    let mut pilot = tiny_pilot(ControllerConfig::default());
     let frame = &frames(1)[0];
     let jpeg = {
         let mut out = std::io::Cursor::new(Vec::new());
@@ -230,13 +218,7 @@ fn pilot_step_gates_the_distance_model_and_decides() {
         delta_theta_deg: 0.0,
         ..ControllerConfig::default()
     };
-    let mut never = Pilot::load(
-        runtime(),
-        &fixture("angle_tiny.onnx"),
-        Some(&fixture("distance_tiny.onnx")),
-        strict,
-    )
-    .unwrap();
+    let mut never = tiny_pilot(strict);
     let step = never.step(FrameData::Rgb(frame), 0).unwrap();
     assert_eq!(
         step.distance, None,
@@ -251,13 +233,7 @@ fn pilot_step_gates_the_distance_model_and_decides() {
         delta_theta_deg: 0.0,
         ..ControllerConfig::default()
     };
-    let mut both = Pilot::load(
-        runtime(),
-        &fixture("angle_tiny.onnx"),
-        Some(&fixture("distance_tiny.onnx")),
-        always,
-    )
-    .unwrap();
+    let mut both = tiny_pilot(always);
     assert!(
         both.step(FrameData::Rgb(frame), 0)
             .unwrap()

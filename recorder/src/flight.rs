@@ -285,18 +285,20 @@ pub fn fly(
             (Some(_), None) => true,
             _ => false,
         };
+        // The next event is the pilot finishing or the next frame arriving, whichever is first.
+        let next_event_ns = if pilot_first { done_at } else { arrival };
+        if next_event_ns.is_some_and(|t| t > deadline_ns) {
+            now_ns = deadline_ns;
+            recorder.event(
+                now_ns,
+                event(now_ns, EventKind::Timeout, None, String::new()),
+            );
+            report.ending = Ending::Timeout;
+            break;
+        }
         if pilot_first {
             let Some(b) = busy.take() else { break };
             let t = b.start_ns + b.stages.decided;
-            if t > deadline_ns {
-                now_ns = deadline_ns;
-                recorder.event(
-                    now_ns,
-                    event(now_ns, EventKind::Timeout, None, String::new()),
-                );
-                report.ending = Ending::Timeout;
-                break;
-            }
             pace(t);
             now_ns = t;
             let landed = finish_processing(&b, source, recorder, options, &mut report);
@@ -329,15 +331,6 @@ pub fn fly(
             report.ending = Ending::SourceEnded;
             break;
         };
-        if frame.arrival_ns > deadline_ns {
-            now_ns = deadline_ns;
-            recorder.event(
-                now_ns,
-                event(now_ns, EventKind::Timeout, None, String::new()),
-            );
-            report.ending = Ending::Timeout;
-            break;
-        }
         pace(frame.arrival_ns);
         now_ns = now_ns.max(frame.arrival_ns);
         report.frames += 1;

@@ -2,16 +2,7 @@
 
 use std::path::Path;
 
-use crate::{cbl, stderr};
-
-fn fixture(name: &str) -> String {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("pilot/tests/fixtures")
-        .join(name)
-        .to_str()
-        .unwrap()
-        .to_string()
-}
+use crate::{cbl, fixture, stderr};
 
 #[test]
 fn evaluates_models_against_the_constant_baseline() {

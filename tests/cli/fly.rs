@@ -8,16 +8,7 @@ use std::time::{Duration, Instant};
 use flightlog::messages::{EventKind, FlightEvent};
 use flightlog::{FlightLog, Integrity};
 
-use crate::{cbl, stderr};
-
-fn fixture(name: &str) -> String {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("pilot/tests/fixtures")
-        .join(name)
-        .to_str()
-        .unwrap()
-        .to_string()
-}
+use crate::{cbl, fixture, stderr};
 
 /// A controller that always pitches forward, so a flight lasts (the tiny test models would
 /// otherwise steer into a wall within seconds).

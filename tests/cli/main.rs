@@ -29,6 +29,16 @@ where
         .expect("the cbl binary runs")
 }
 
+/// A pilot test fixture (tiny ONNX models and images), as a path string.
+pub fn fixture(name: &str) -> String {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("pilot/tests/fixtures")
+        .join(name)
+        .to_str()
+        .expect("fixture paths are UTF-8")
+        .to_string()
+}
+
 /// stderr as text.
 pub fn stderr(output: &Output) -> String {
     String::from_utf8_lossy(&output.stderr).into_owned()

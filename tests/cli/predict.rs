@@ -6,9 +6,7 @@ use std::process::Command;
 use crate::{cbl, stderr};
 
 fn fixture(name: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("pilot/tests/fixtures")
-        .join(name)
+    PathBuf::from(crate::fixture(name))
 }
 
 fn frame(dir: &Path, name: &str, y: &str) -> PathBuf {
