@@ -41,6 +41,21 @@ fn spawn(args: &[String]) -> Child {
         .unwrap()
 }
 
+/// Starts a 60 s real-time flight that flies straight in still air, recording to `out`.
+fn spawn_long_flight(dir: &Path, out: &Path) -> Child {
+    let config = straight_config(dir);
+    let extra = [
+        "--realtime",
+        "--duration",
+        "60",
+        "--wind",
+        "0",
+        "--config",
+        &config,
+    ];
+    spawn(&fly_args(out, &extra))
+}
+
 #[test]
 fn records_a_flight_that_info_reports() {
     let dir = tempfile::tempdir().unwrap();
@@ -85,20 +100,7 @@ fn same_seed_same_sha256() {
 fn sigkill_keeps_every_frame_older_than_a_second() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("killed.mcap");
-    let config = straight_config(dir.path());
-    let args = fly_args(
-        &out,
-        &[
-            "--realtime",
-            "--duration",
-            "60",
-            "--wind",
-            "0",
-            "--config",
-            &config,
-        ],
-    );
-    let mut child = spawn(&args);
+    let mut child = spawn_long_flight(dir.path(), &out);
     // The flight starts when the recorder creates its file: wait for that, then fly 3.5 s.
     let part = dir.path().join("killed.mcap.part");
     let waiting = Instant::now();
@@ -159,20 +161,7 @@ fn sigkill_keeps_every_frame_older_than_a_second() {
 fn sigint_gives_a_complete_indexed_file() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("interrupted.mcap");
-    let config = straight_config(dir.path());
-    let args = fly_args(
-        &out,
-        &[
-            "--realtime",
-            "--duration",
-            "60",
-            "--wind",
-            "0",
-            "--config",
-            &config,
-        ],
-    );
-    let child = spawn(&args);
+    let child = spawn_long_flight(dir.path(), &out);
     std::thread::sleep(Duration::from_millis(2500));
     // SAFETY: sending a signal to our own child process.
     unsafe {
