@@ -1,0 +1,1 @@
+//! Rerun timeline export of cbl flights (issue 11): being built.
