@@ -1,7 +1,9 @@
 #!/usr/bin/env bash
 # Checks the layer rules of ARCHITECTURE.md with `cargo tree` (no build needed):
-#   flightlog depends on no workspace crate; analysis never on sim;
-#   polars only in analysis, rerun only in timeline; ort only in pilot.
+#   flightlog depends on no workspace crate; recorder on flightlog alone (embeddable without
+#   ONNX Runtime or the simulator); replay never on analysis or timeline; analysis and timeline
+#   never on sim, pilot or flightloop; polars only in analysis, rerun only in timeline; ort only
+#   in pilot.
 set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/.."
 fail=0
@@ -14,11 +16,14 @@ deps() {
 forbid() { # crate, forbidden dependency, reason, [all]
   if deps "$1" "${4:-}" | grep -qx "$2"; then echo "layer rule broken: $1 depends on $2 ($3)" >&2; fail=1; fi
 }
-for crate in pilot sim recorder replay analysis timeline; do forbid flightlog "$crate" "flightlog depends on no workspace crate"; done
-forbid analysis sim "analysis never depends on sim" all
-forbid timeline sim "timeline never depends on sim" all
-for crate in flightlog pilot sim recorder replay timeline cbl; do forbid "$crate" polars "polars only in analysis"; done
-for crate in flightlog pilot sim recorder replay analysis cbl; do forbid "$crate" rerun "rerun only in timeline"; done
-for crate in flightlog sim recorder analysis timeline; do forbid "$crate" ort "ort only in pilot"; done
+for crate in pilot sim recorder flightloop replay analysis timeline; do forbid flightlog "$crate" "flightlog depends on no workspace crate"; done
+for dep in pilot sim flightloop ort polars rerun; do forbid recorder "$dep" "the recorder library needs flightlog alone" all; done
+for dep in analysis timeline polars rerun; do forbid replay "$dep" "replay does not analyse" all; done
+for crate in analysis timeline; do
+  for dep in sim pilot flightloop replay ort; do forbid "$crate" "$dep" "analysis reads flight logs, it does not fly" all; done
+done
+for crate in flightlog pilot sim recorder flightloop replay timeline cbl; do forbid "$crate" polars "polars only in analysis"; done
+for crate in flightlog pilot sim recorder flightloop replay analysis cbl; do forbid "$crate" rerun "rerun only in timeline"; done
+for crate in flightlog sim recorder flightloop replay analysis timeline; do forbid "$crate" ort "ort only in pilot"; done
 if [[ $fail -eq 0 ]]; then echo "layer rules hold"; fi
 exit $fail

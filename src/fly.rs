@@ -6,13 +6,14 @@ use std::sync::atomic::Ordering;
 
 use anyhow::{Context, Result, bail};
 use flightlog::metadata::{FlightMetadata, RecorderInfo};
-use pilot::{Pilot, Runtime};
-use recorder::{
-    BagSource, FlyOptions, FolderSource, Recorder, RecorderOptions, SimSource, Source, TimeMode,
-    VirtualCompute,
+use flightloop::sim_record::SimSetup;
+use flightloop::{
+    BagSource, FlyOptions, FolderSource, SimSource, Source, TimeMode, VirtualCompute,
 };
+use pilot::{Pilot, Runtime};
+use recorder::{DirectRecorder, FlightSink, Recorder, RecorderOptions};
 use serde_json::json;
-use sim::{CorridorFamily, Pose, SimConfig};
+use sim::Pose;
 
 use crate::Outcome;
 use crate::output::{bytes, print_json};
@@ -126,7 +127,8 @@ fn default_model(name: &str) -> Result<PathBuf> {
     Ok(path)
 }
 
-fn toolkit() -> RecorderInfo {
+/// The `cbl.recorder` record of this toolkit.
+pub fn toolkit() -> RecorderInfo {
     RecorderInfo {
         toolkit_version: env!("CARGO_PKG_VERSION").into(),
         git_revision: env!("CBL_GIT_REVISION").into(),
@@ -151,11 +153,10 @@ pub fn run(args: Args) -> Result<Outcome> {
     let runtime = Runtime::get()?;
     let mut pilot = Pilot::load(runtime, &angle_model, Some(&distance_model), controller)?;
 
+    let mut sim_setup = None;
     let (mut source, id): (Box<dyn Source>, String) = if args.source == "sim" {
-        let family = CorridorFamily {
-            seed: args.corridor_family,
-        };
-        let corridor = family.corridor(args.corridor);
+        let mut setup = SimSetup::new(args.corridor_family, args.corridor, args.jpeg_quality);
+        let corridor = &setup.config.corridor;
         if args.start_y.abs() >= corridor.width_m / 2.0
             || args.start_x < 0.0
             || args.start_x >= corridor.length_m
@@ -169,14 +170,9 @@ pub fn run(args: Args) -> Result<Outcome> {
                 corridor.length_m
             );
         }
-        let name = format!(
-            "family {} corridor {} (seed {}, {:.2} m wide, {:.1} m long)",
-            family.seed, args.corridor, corridor.seed, corridor.width_m, corridor.length_m
-        );
-        let mut config = SimConfig::new(corridor);
-        config.seed = args.seed;
-        config.vehicle.gust_sigma_mps = args.wind.max(0.0);
-        config.start = Pose {
+        setup.config.seed = args.seed;
+        setup.config.vehicle.gust_sigma_mps = args.wind.max(0.0);
+        setup.config.start = Pose {
             x_m: args.start_x,
             y_m: args.start_y,
             yaw_rad: args.start_yaw_deg.to_radians(),
@@ -188,12 +184,11 @@ pub fn run(args: Args) -> Result<Outcome> {
         };
         let id = format!(
             "sim-f{}-c{}-s{}-{mode}",
-            family.seed, args.corridor, args.seed
+            args.corridor_family, args.corridor, args.seed
         );
-        (
-            Box::new(SimSource::new(config, name, args.jpeg_quality)),
-            id,
-        )
+        let source = SimSource::from_setup(&setup);
+        sim_setup = Some(setup);
+        (Box::new(source), id)
     } else if let Some(path) = args.source.strip_prefix("bag:") {
         let path = Path::new(path);
         let stem = path
@@ -225,50 +220,57 @@ pub fn run(args: Args) -> Result<Outcome> {
         .output
         .clone()
         .unwrap_or_else(|| PathBuf::from(format!("flight-{id}.mcap")));
-    let mut flight = source.describe();
-    flight.id = id;
-    let metadata = FlightMetadata {
-        flight,
-        pilot: Some(pilot.metadata(runtime)),
-        recorder: toolkit(),
-        ..FlightMetadata::default()
-    };
     let virtual_mode = args.time_mode == Mode::Virtual;
-    let options = RecorderOptions {
-        wall_clock_flush: !virtual_mode,
-        ..RecorderOptions::default()
-    };
-    let recorder = Recorder::start(&output, &metadata, options)?;
-    let stop = recorder::stop_on_signals()?;
     let fly_options = FlyOptions {
         time_mode: if virtual_mode {
-            let total = (args.compute.max(0.0) * 1e9) as u64;
-            let base = VirtualCompute::default();
-            let scale = |v: u64| (v as f64 * total as f64 / 80_000_000.0) as u64;
-            TimeMode::Virtual(VirtualCompute {
-                decode_ns: scale(base.decode_ns),
-                preprocess_ns: scale(base.preprocess_ns),
-                angle_ns: scale(base.angle_ns),
-                distance_ns: scale(base.distance_ns),
-                control_ns: scale(base.control_ns),
-            })
+            TimeMode::Virtual(VirtualCompute::scaled_to(
+                (args.compute.max(0.0) * 1e9) as u64,
+            ))
         } else {
             TimeMode::Measured
         },
         realtime: args.realtime,
         max_duration_ns: (args.duration * 1e9) as u64,
         record_measured: args.record_measured,
+        selection: flightloop::Selection::Newest,
     };
+    let mut flight = source.describe();
+    flight.id = id;
+    flight.time_mode = fly_options.time_mode.name().into();
+    if let TimeMode::Virtual(compute) = &fly_options.time_mode {
+        flight.compute = Some(*compute);
+    }
+    flight.duration_limit_ns = Some(fly_options.max_duration_ns);
+    let metadata = FlightMetadata {
+        flight,
+        pilot: Some(pilot.metadata(runtime)),
+        recorder: toolkit(),
+        sim: sim_setup.as_ref().map(SimSetup::to_record),
+        ..FlightMetadata::default()
+    };
+    // A virtual flight that is not paced writes in the loop's thread: nothing is dropped and
+    // the file is a function of the seed. Live-paced flights write on a background thread.
+    let direct = virtual_mode && !args.realtime;
+    let options = RecorderOptions {
+        wall_clock_flush: !virtual_mode,
+        ..RecorderOptions::default()
+    };
+    let mut sink: Box<dyn FlightSink> = if direct {
+        Box::new(DirectRecorder::create(&output, &metadata, &options)?)
+    } else {
+        Box::new(Recorder::start(&output, &metadata, options)?)
+    };
+    let stop = flightloop::stop_on_signals()?;
 
     let bar = indicatif::ProgressBar::new_spinner();
     bar.set_style(
         indicatif::ProgressStyle::with_template("{spinner} {msg}").expect("static template"),
     );
     let mut last_draw = std::time::Instant::now();
-    let report = recorder::fly(
+    let report = flightloop::fly(
         source.as_mut(),
         &mut pilot,
-        &recorder,
+        sink.as_mut(),
         &fly_options,
         &stop,
         &mut |p| {
@@ -290,7 +292,7 @@ pub fn run(args: Args) -> Result<Outcome> {
     );
     bar.finish_and_clear();
     // Finish the file whatever happened in the loop, then report the loop's error if any.
-    let summary = recorder.finish().context("finishing the flight log")?;
+    let summary = sink.close().context("finishing the flight log")?;
     let report = report?;
     let interrupted = stop.load(Ordering::Relaxed);
 
@@ -302,8 +304,8 @@ pub fn run(args: Args) -> Result<Outcome> {
             "dropped": summary.frames_dropped,
             "bad_frames": report.bad_frames,
             "ending": report.ending.describe(),
-            "crashed": matches!(report.ending, recorder::Ending::Crashed(_)),
-            "landed": report.ending == recorder::Ending::Landed,
+            "crashed": matches!(report.ending, flightloop::Ending::Crashed(_)),
+            "landed": report.ending == flightloop::Ending::Landed,
             "duration_s": report.duration_s,
             "distance_flown_m": report.distance_flown_m,
             "actions": report.actions,

@@ -11,6 +11,7 @@ mod info;
 mod output;
 mod predict;
 mod recover;
+mod replay_cmd;
 mod sim_cmd;
 
 use std::process::ExitCode;
@@ -53,6 +54,10 @@ enum Command {
     Fly(fly::Args),
     /// Model accuracy on a dataset's test split: the paper's MSE/MAE/MRE and more.
     Eval(eval::Args),
+    /// Re-run recorded flights through new models or thresholds, deterministically.
+    Replay(replay_cmd::Args),
+    /// Fly simulated flights again closed loop (same corridor, seed, start), with a new pilot.
+    Refly(replay_cmd::ReflyArgs),
 }
 
 /// How a command that did not fail ended.
@@ -99,6 +104,8 @@ fn main() -> ExitCode {
         Command::Predict(args) => predict::run(args),
         Command::Fly(args) => fly::run(args),
         Command::Eval(args) => eval::run(args),
+        Command::Replay(args) => replay_cmd::run(args),
+        Command::Refly(args) => replay_cmd::run_refly(args),
     };
     match result {
         Ok(Outcome::Clean) => ExitCode::SUCCESS,

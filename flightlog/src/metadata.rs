@@ -1,5 +1,5 @@
-//! The MCAP metadata records of a flight (DESIGN.md §5): `cbl.flight`, `cbl.pilot`,
-//! `cbl.recorder` and, for replays, `cbl.replay`.
+//! The MCAP metadata records of a flight (docs/FORMAT.md): `cbl.flight`, `cbl.pilot`,
+//! `cbl.recorder`, for simulated flights `cbl.sim`, and for replays `cbl.replay`.
 //!
 //! MCAP metadata is a map of strings; each record here is a typed view of one such map, so the
 //! keys are written down once. Unknown keys are kept (`extra`) so a newer file round-trips.
@@ -14,6 +14,98 @@ pub const PILOT: &str = "cbl.pilot";
 pub const RECORDER: &str = "cbl.recorder";
 /// Name of the replay record.
 pub const REPLAY: &str = "cbl.replay";
+/// Name of the simulation record.
+pub const SIM: &str = "cbl.sim";
+
+/// Modelled stage durations of the pilot in virtual time, ns. The defaults add up to the
+/// paper's 0.08 s for both networks.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct VirtualCompute {
+    /// JPEG decoding.
+    pub decode_ns: u64,
+    /// Preprocessing.
+    pub preprocess_ns: u64,
+    /// The angle network.
+    pub angle_ns: u64,
+    /// The distance network (when it runs).
+    pub distance_ns: u64,
+    /// The controller.
+    pub control_ns: u64,
+}
+
+impl Default for VirtualCompute {
+    fn default() -> Self {
+        Self {
+            decode_ns: 4_000_000,
+            preprocess_ns: 4_000_000,
+            angle_ns: 35_000_000,
+            distance_ns: 35_000_000,
+            control_ns: 2_000_000,
+        }
+    }
+}
+
+impl VirtualCompute {
+    /// The defaults scaled so that all five stages add up to `total_ns`.
+    pub fn scaled_to(total_ns: u64) -> Self {
+        let base = Self::default();
+        let scale = |v: u64| (v as f64 * total_ns as f64 / base.total_ns() as f64) as u64;
+        Self {
+            decode_ns: scale(base.decode_ns),
+            preprocess_ns: scale(base.preprocess_ns),
+            angle_ns: scale(base.angle_ns),
+            distance_ns: scale(base.distance_ns),
+            control_ns: scale(base.control_ns),
+        }
+    }
+
+    /// All five stages, ns.
+    pub fn total_ns(&self) -> u64 {
+        self.decode_ns + self.preprocess_ns + self.angle_ns + self.distance_ns + self.control_ns
+    }
+
+    const KEYS: [&'static str; 5] = [
+        "compute.decode_ns",
+        "compute.preprocess_ns",
+        "compute.angle_ns",
+        "compute.distance_ns",
+        "compute.control_ns",
+    ];
+
+    fn values(&self) -> [u64; 5] {
+        [
+            self.decode_ns,
+            self.preprocess_ns,
+            self.angle_ns,
+            self.distance_ns,
+            self.control_ns,
+        ]
+    }
+
+    fn insert_into(&self, map: &mut BTreeMap<String, String>) {
+        for (key, value) in Self::KEYS.iter().zip(self.values()) {
+            map.insert(key.to_string(), value.to_string());
+        }
+    }
+
+    /// Takes the five keys out of `map`; `None` unless all are there and are numbers.
+    fn take_from(map: &mut BTreeMap<String, String>) -> Option<Self> {
+        let values: Vec<Option<u64>> = Self::KEYS
+            .iter()
+            .map(|k| map.remove(*k).and_then(|v| v.parse().ok()))
+            .collect();
+        match values.as_slice() {
+            [Some(d), Some(p), Some(a), Some(dist), Some(c)] => Some(Self {
+                decode_ns: *d,
+                preprocess_ns: *p,
+                angle_ns: *a,
+                distance_ns: *dist,
+                control_ns: *c,
+            }),
+            _ => None,
+        }
+    }
+}
 
 /// Takes `key` out of `map`, or an empty string.
 fn take(map: &mut BTreeMap<String, String>, key: &str) -> String {
@@ -35,6 +127,13 @@ pub struct FlightInfo {
     pub seed: String,
     /// Start of the flight on the flight clock, nanoseconds.
     pub start_time_ns: u64,
+    /// `virtual` (modelled compute time, deterministic) or `measured`; empty in files written
+    /// before it was recorded.
+    pub time_mode: String,
+    /// The modelled stage durations of a virtual-time flight.
+    pub compute: Option<VirtualCompute>,
+    /// The flight's time limit, ns, when it had one.
+    pub duration_limit_ns: Option<u64>,
     /// Keys this version does not know.
     pub extra: BTreeMap<String, String>,
 }
@@ -49,6 +148,15 @@ impl FlightInfo {
         map.insert("corridor".into(), self.corridor.clone());
         map.insert("seed".into(), self.seed.clone());
         map.insert("start_time_ns".into(), self.start_time_ns.to_string());
+        if !self.time_mode.is_empty() {
+            map.insert("time_mode".into(), self.time_mode.clone());
+        }
+        if let Some(compute) = &self.compute {
+            compute.insert_into(&mut map);
+        }
+        if let Some(limit) = self.duration_limit_ns {
+            map.insert("duration_limit_ns".into(), limit.to_string());
+        }
         map
     }
 
@@ -62,6 +170,9 @@ impl FlightInfo {
             corridor: take(&mut map, "corridor"),
             seed: take(&mut map, "seed"),
             start_time_ns: take(&mut map, "start_time_ns").parse().unwrap_or(0),
+            time_mode: take(&mut map, "time_mode"),
+            compute: VirtualCompute::take_from(&mut map),
+            duration_limit_ns: map.remove("duration_limit_ns").and_then(|v| v.parse().ok()),
             extra: map,
         }
     }
@@ -176,6 +287,173 @@ impl RecorderInfo {
     }
 }
 
+/// `cbl.sim`: everything a re-fly of a simulated flight needs. Numbers are written in their
+/// shortest round-trip form, so they read back bit for bit.
+#[derive(Debug, Clone, PartialEq, Eq, Default)]
+pub struct SimInfo {
+    /// Corridor family seed.
+    pub corridor_family: String,
+    /// Corridor index in the family.
+    pub corridor_index: String,
+    /// Seed of the disturbances (wind gusts, turbulence) and the link jitter.
+    pub seed: String,
+    /// Wind gust strength (standard deviation of the lateral gust velocity), m/s.
+    pub wind_mps: String,
+    /// Start pose: x along the corridor, m.
+    pub start_x_m: String,
+    /// Start pose: lateral offset, m, > 0 left of the CBL.
+    pub start_y_m: String,
+    /// Start pose: yaw, rad, > 0 turned left.
+    pub start_yaw_rad: String,
+    /// Camera frame rate, Hz.
+    pub fps: String,
+    /// JPEG quality of the recorded frames.
+    pub jpeg_quality: String,
+    /// The simulation parameters (camera, vehicle, link, start, clock, seeds) as TOML: what a
+    /// re-fly rebuilds the simulation from, with the corridor regenerated from its family and
+    /// index.
+    pub config_toml: String,
+    /// Keys this version does not know.
+    pub extra: BTreeMap<String, String>,
+}
+
+impl SimInfo {
+    const KEYS: [&'static str; 10] = [
+        "corridor_family",
+        "corridor_index",
+        "seed",
+        "wind_mps",
+        "start_x_m",
+        "start_y_m",
+        "start_yaw_rad",
+        "fps",
+        "jpeg_quality",
+        "config_toml",
+    ];
+
+    fn fields(&self) -> [&String; 10] {
+        [
+            &self.corridor_family,
+            &self.corridor_index,
+            &self.seed,
+            &self.wind_mps,
+            &self.start_x_m,
+            &self.start_y_m,
+            &self.start_yaw_rad,
+            &self.fps,
+            &self.jpeg_quality,
+            &self.config_toml,
+        ]
+    }
+
+    /// The record's map.
+    pub fn to_map(&self) -> BTreeMap<String, String> {
+        let mut map = self.extra.clone();
+        for (key, value) in Self::KEYS.iter().zip(self.fields()) {
+            map.insert(key.to_string(), value.clone());
+        }
+        map
+    }
+
+    /// Reads the record from its map.
+    pub fn from_map(map: &BTreeMap<String, String>) -> Self {
+        let mut map = map.clone();
+        Self {
+            corridor_family: take(&mut map, "corridor_family"),
+            corridor_index: take(&mut map, "corridor_index"),
+            seed: take(&mut map, "seed"),
+            wind_mps: take(&mut map, "wind_mps"),
+            start_x_m: take(&mut map, "start_x_m"),
+            start_y_m: take(&mut map, "start_y_m"),
+            start_yaw_rad: take(&mut map, "start_yaw_rad"),
+            fps: take(&mut map, "fps"),
+            jpeg_quality: take(&mut map, "jpeg_quality"),
+            config_toml: take(&mut map, "config_toml"),
+            extra: map,
+        }
+    }
+}
+
+/// `cbl.replay`: where a replayed or re-flown flight came from and what differed.
+#[derive(Debug, Clone, PartialEq, Eq, Default)]
+pub struct ReplayInfo {
+    /// `replay` (open loop through the pilot), `controller-only` (Algorithm 1 on the recorded
+    /// estimates) or `refly` (closed loop in the simulator).
+    pub mode: String,
+    /// Which frames were processed: `recorded`, `schedule` or `every-frame` (replay only).
+    pub selection: String,
+    /// The source flight's file name.
+    pub source_file: String,
+    /// sha256 of the source flight file.
+    pub source_sha256: String,
+    /// The source flight's id.
+    pub source_flight_id: String,
+    /// Whether the camera images are in this file (`false`: they are in the source file).
+    pub frames_included: bool,
+    /// Everything that was overridden, `key=value`, in the order given.
+    pub overrides: Vec<String>,
+    /// Defaults assumed for values the source flight did not record.
+    pub assumed: Vec<String>,
+    /// The models that actually ran (file and sha256 of the bytes loaded).
+    pub models: Vec<ModelInfo>,
+    /// Keys this version does not know.
+    pub extra: BTreeMap<String, String>,
+}
+
+impl ReplayInfo {
+    /// The record's map; lists are one entry per line.
+    pub fn to_map(&self) -> BTreeMap<String, String> {
+        let mut map = self.extra.clone();
+        map.insert("mode".into(), self.mode.clone());
+        map.insert("selection".into(), self.selection.clone());
+        map.insert("source_file".into(), self.source_file.clone());
+        map.insert("source_sha256".into(), self.source_sha256.clone());
+        map.insert("source_flight_id".into(), self.source_flight_id.clone());
+        map.insert("frames_included".into(), self.frames_included.to_string());
+        map.insert("overrides".into(), self.overrides.join("\n"));
+        map.insert("assumed".into(), self.assumed.join("\n"));
+        map.insert("model_count".into(), self.models.len().to_string());
+        for (i, model) in self.models.iter().enumerate() {
+            map.insert(format!("model.{i}.role"), model.role.clone());
+            map.insert(format!("model.{i}.file"), model.file.clone());
+            map.insert(format!("model.{i}.sha256"), model.sha256.clone());
+        }
+        map
+    }
+
+    /// Reads the record from its map.
+    pub fn from_map(map: &BTreeMap<String, String>) -> Self {
+        let mut map = map.clone();
+        let lines = |text: String| -> Vec<String> {
+            text.lines()
+                .filter(|l| !l.is_empty())
+                .map(str::to_string)
+                .collect()
+        };
+        let count: usize = take(&mut map, "model_count").parse().unwrap_or(0);
+        let models = (0..count.min(64))
+            .map(|i| ModelInfo {
+                role: take(&mut map, &format!("model.{i}.role")),
+                file: take(&mut map, &format!("model.{i}.file")),
+                sha256: take(&mut map, &format!("model.{i}.sha256")),
+                ..ModelInfo::default()
+            })
+            .collect();
+        Self {
+            mode: take(&mut map, "mode"),
+            selection: take(&mut map, "selection"),
+            source_file: take(&mut map, "source_file"),
+            source_sha256: take(&mut map, "source_sha256"),
+            source_flight_id: take(&mut map, "source_flight_id"),
+            frames_included: take(&mut map, "frames_included") != "false",
+            overrides: lines(take(&mut map, "overrides")),
+            assumed: lines(take(&mut map, "assumed")),
+            models,
+            extra: map,
+        }
+    }
+}
+
 /// The metadata a flight log opens with.
 #[derive(Debug, Clone, PartialEq, Eq, Default)]
 pub struct FlightMetadata {
@@ -185,7 +463,11 @@ pub struct FlightMetadata {
     pub pilot: Option<PilotInfo>,
     /// `cbl.recorder`.
     pub recorder: RecorderInfo,
-    /// Further records (e.g. `cbl.replay`), by name.
+    /// `cbl.sim`, for simulated flights.
+    pub sim: Option<SimInfo>,
+    /// `cbl.replay`, for replayed and re-flown flights.
+    pub replay: Option<ReplayInfo>,
+    /// Further records, by name.
     pub other: BTreeMap<String, BTreeMap<String, String>>,
 }
 
@@ -197,6 +479,12 @@ impl FlightMetadata {
             records.push((PILOT.to_string(), pilot.to_map()));
         }
         records.push((RECORDER.to_string(), self.recorder.to_map()));
+        if let Some(sim) = &self.sim {
+            records.push((SIM.to_string(), sim.to_map()));
+        }
+        if let Some(replay) = &self.replay {
+            records.push((REPLAY.to_string(), replay.to_map()));
+        }
         records.extend(self.other.iter().map(|(k, v)| (k.clone(), v.clone())));
         records
     }
@@ -209,6 +497,8 @@ impl FlightMetadata {
                 FLIGHT => meta.flight = FlightInfo::from_map(map),
                 PILOT => meta.pilot = Some(PilotInfo::from_map(map)),
                 RECORDER => meta.recorder = RecorderInfo::from_map(map),
+                SIM => meta.sim = Some(SimInfo::from_map(map)),
+                REPLAY => meta.replay = Some(ReplayInfo::from_map(map)),
                 _ => {
                     meta.other.insert(name.clone(), map.clone());
                 }
@@ -232,6 +522,9 @@ mod tests {
                 corridor: "family 0 / seed 7".into(),
                 seed: "7".into(),
                 start_time_ns: 1_577_836_800_000_000_000,
+                time_mode: "virtual".into(),
+                compute: Some(VirtualCompute::default()),
+                duration_limit_ns: Some(40_000_000_000),
                 extra: [("wind".to_string(), "0.3".to_string())].into(),
             },
             pilot: Some(PilotInfo {
@@ -255,7 +548,25 @@ mod tests {
                 git_revision: String::new(),
                 extra: BTreeMap::new(),
             },
-            other: [(REPLAY.to_string(), BTreeMap::new())].into(),
+            sim: Some(SimInfo {
+                corridor_family: "0".into(),
+                config_toml: "{}".into(),
+                ..SimInfo::default()
+            }),
+            replay: Some(ReplayInfo {
+                mode: "replay".into(),
+                frames_included: false,
+                overrides: vec!["delta_theta_deg=3".into(), "roll=0.2".into()],
+                assumed: vec!["time mode: virtual".into()],
+                models: vec![ModelInfo {
+                    role: "angle".into(),
+                    file: "a.onnx".into(),
+                    sha256: "ab".into(),
+                    ..ModelInfo::default()
+                }],
+                ..ReplayInfo::default()
+            }),
+            other: [("my.record".to_string(), BTreeMap::new())].into(),
         };
         assert_eq!(FlightMetadata::from_records(&meta.records()), meta);
     }

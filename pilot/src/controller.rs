@@ -97,6 +97,64 @@ impl ControllerConfig {
         Ok(config)
     }
 
+    /// The keys `--set` accepts, with dots for the hysteresis table (`hysteresis.min_dwell_s`).
+    pub fn keys() -> Vec<String> {
+        let mut keys = Vec::new();
+        if let Ok(toml::Value::Table(table)) = toml::Value::try_from(Self::default()) {
+            for (key, value) in table {
+                match value {
+                    toml::Value::Table(inner) => {
+                        keys.extend(inner.keys().map(|k| format!("{key}.{k}")));
+                    }
+                    _ => keys.push(key),
+                }
+            }
+        }
+        keys
+    }
+
+    /// This configuration with one value replaced: `key` as in the TOML file (dots into the
+    /// hysteresis table), `value` parsed as that key's type. Unknown keys, values of the wrong
+    /// type and configurations that fail [`Self::validate`] are errors.
+    pub fn with_override(&self, key: &str, value: &str) -> Result<Self, String> {
+        let unknown = || {
+            format!(
+                "unknown controller key {key:?} (known: {})",
+                Self::keys().join(", ")
+            )
+        };
+        let mut root = toml::Value::try_from(self.clone()).map_err(|e| e.to_string())?;
+        let mut slot = &mut root;
+        for part in key.split('.') {
+            slot = slot
+                .as_table_mut()
+                .and_then(|t| t.get_mut(part))
+                .ok_or_else(unknown)?;
+        }
+        *slot = match slot {
+            toml::Value::Float(_) => toml::Value::Float(
+                value
+                    .trim()
+                    .parse::<f64>()
+                    .map_err(|_| format!("{key} = {value:?}: a number is expected"))?,
+            ),
+            toml::Value::Boolean(_) => toml::Value::Boolean(
+                value
+                    .trim()
+                    .parse::<bool>()
+                    .map_err(|_| format!("{key} = {value:?}: true or false is expected"))?,
+            ),
+            _ => return Err(unknown()),
+        };
+        let config: Self = root
+            .try_into()
+            .map_err(|e: toml::de::Error| e.to_string().replace('\n', " "))?;
+        config
+            .validate()
+            .map_err(|e| format!("{key} = {value}: {e}"))?;
+        Ok(config)
+    }
+
     /// The configuration as TOML (for the flight log's `cbl.pilot` record).
     pub fn to_toml(&self) -> String {
         toml::to_string(self).unwrap_or_default()
@@ -322,6 +380,40 @@ mod tests {
 
     fn paper() -> Controller {
         Controller::new(ControllerConfig::default())
+    }
+
+    #[test]
+    fn overrides_by_key() {
+        let c = ControllerConfig::default();
+        let changed = c.with_override("delta_theta_deg", "3").unwrap();
+        assert_eq!(changed.delta_theta_deg, 3.0);
+        assert!(
+            c.with_override("hysteresis.enabled", "true")
+                .unwrap()
+                .hysteresis
+                .enabled
+        );
+        assert!(
+            c.with_override("delta_theta", "3")
+                .unwrap_err()
+                .contains("unknown controller key")
+        );
+        assert!(
+            c.with_override("hysteresis", "3")
+                .unwrap_err()
+                .contains("unknown")
+        );
+        assert!(
+            c.with_override("roll", "fast")
+                .unwrap_err()
+                .contains("a number")
+        );
+        assert!(
+            c.with_override("roll", "1.5")
+                .unwrap_err()
+                .contains("outside [0, 1]")
+        );
+        assert!(ControllerConfig::keys().contains(&"hysteresis.min_dwell_s".to_string()));
     }
 
     #[test]

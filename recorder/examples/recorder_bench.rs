@@ -10,8 +10,8 @@ use std::time::Instant;
 
 use flightlog::messages::*;
 use flightlog::metadata::FlightMetadata;
-use recorder::{Recorder, RecorderOptions, encode_jpeg};
-use sim::{Camera, CorridorFamily, Pose, Renderer};
+use recorder::{Recorder, RecorderOptions};
+use sim::{Camera, CorridorFamily, Pose, Renderer, encode_jpeg};
 
 struct Frame {
     seq: u64,

@@ -7,15 +7,17 @@
 //! the compute time (the paper's 0.08 s by default), so the same seed gives the same file;
 //! *measured* uses the real compute time of this machine (and records it).
 
+use std::collections::BTreeMap;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use flightlog::messages::*;
+pub use flightlog::metadata::VirtualCompute;
 use pilot::{FrameData, MeasuredStages, Pilot, Step};
+use recorder::FlightSink;
 
 use crate::Result;
 use crate::sources::{Source, SourceFrame, SourceStatus};
-use crate::writer::Recorder;
 
 /// How the pilot's compute time is decided.
 #[derive(Debug, Clone, PartialEq)]
@@ -26,30 +28,41 @@ pub enum TimeMode {
     Measured,
 }
 
-/// Modelled stage durations, ns. The defaults add up to the paper's 0.08 s for both networks.
-#[derive(Debug, Clone, PartialEq)]
-pub struct VirtualCompute {
-    /// JPEG decoding.
-    pub decode_ns: u64,
-    /// Preprocessing.
-    pub preprocess_ns: u64,
-    /// The angle network.
-    pub angle_ns: u64,
-    /// The distance network (when it runs).
-    pub distance_ns: u64,
-    /// The controller.
-    pub control_ns: u64,
+impl TimeMode {
+    /// `virtual` or `measured`, as in `cbl.flight`.
+    pub fn name(&self) -> &'static str {
+        match self {
+            TimeMode::Virtual(_) => "virtual",
+            TimeMode::Measured => "measured",
+        }
+    }
 }
 
-impl Default for VirtualCompute {
-    fn default() -> Self {
-        Self {
-            decode_ns: 4_000_000,
-            preprocess_ns: 4_000_000,
-            angle_ns: 35_000_000,
-            distance_ns: 35_000_000,
-            control_ns: 2_000_000,
-        }
+/// Which frames the pilot processes, and when it starts on each.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Selection {
+    /// As a live ground station: one frame at a time; a frame that arrives while the pilot is
+    /// busy waits, and a newer one replaces it.
+    Newest,
+    /// Exactly these frames (by `frame_seq`), each started at the given flight time (never
+    /// before it arrives): what a recorded flight processed, for a frame-for-frame replay.
+    Given(BTreeMap<u64, u64>),
+    /// Every frame, each started as it arrives (as if the pilot were never busy).
+    Every,
+}
+
+/// What runs on a frame: the pilot, or a stand-in in tests.
+pub trait FrameProcessor {
+    /// Processes one frame, at flight time `capture_ns`; an error is the reason the frame could
+    /// not be processed (recorded as a warning, the flight goes on).
+    fn process(&mut self, frame: &SourceFrame) -> std::result::Result<Step, String>;
+}
+
+impl FrameProcessor for Pilot {
+    fn process(&mut self, frame: &SourceFrame) -> std::result::Result<Step, String> {
+        let name = format!("frame {}", frame.seq);
+        self.step(FrameData::Encoded(&frame.data, &name), frame.capture_ns)
+            .map_err(|e| e.to_string())
     }
 }
 
@@ -65,6 +78,8 @@ pub struct FlyOptions {
     /// Record the measured stage durations (always on in measured mode; off by default in
     /// virtual mode so the file stays byte-identical).
     pub record_measured: bool,
+    /// Which frames are processed.
+    pub selection: Selection,
 }
 
 impl Default for FlyOptions {
@@ -74,6 +89,7 @@ impl Default for FlyOptions {
             realtime: false,
             max_duration_ns: 120_000_000_000,
             record_measured: false,
+            selection: Selection::Newest,
         }
     }
 }
@@ -153,6 +169,12 @@ struct Busy {
     stages: Stages,
 }
 
+impl Busy {
+    fn done_ns(&self) -> u64 {
+        self.start_ns + self.stages.decided
+    }
+}
+
 #[derive(Clone, Copy)]
 struct Stages {
     decode: u64,
@@ -207,11 +229,14 @@ fn ns(t: u64) -> i64 {
 }
 
 /// Flies until the vehicle lands, crashes or reaches the end, the source ends, the time limit
-/// passes, or `stop` is set (SIGINT/SIGTERM). Everything goes to `recorder`.
+/// passes, or `stop` is set (SIGINT/SIGTERM). Everything goes to `sink`.
+///
+/// The same function runs live flights, replays and re-flies: only the source, the sink, the
+/// processor and [`FlyOptions::selection`] differ.
 pub fn fly(
     source: &mut dyn Source,
-    pilot: &mut Pilot,
-    recorder: &Recorder,
+    processor: &mut dyn FrameProcessor,
+    sink: &mut dyn FlightSink,
     options: &FlyOptions,
     stop: &AtomicBool,
     progress: &mut dyn FnMut(&Progress),
@@ -233,11 +258,12 @@ pub fn fly(
     let start_ns = first.capture_ns;
     let deadline_ns = start_ns.saturating_add(options.max_duration_ns);
     let wall_start = Instant::now();
-    recorder.event(
+    sink.event(
         start_ns,
         event(start_ns, EventKind::Takeoff, None, source.describe().source),
     );
-    let mut busy: Option<Busy> = None;
+    // Frames being processed, soonest finished first (at most one with `Selection::Newest`).
+    let mut in_flight: Vec<Busy> = Vec::new();
     let mut pending: Option<SourceFrame> = None;
     let mut last_action = Action::Hover;
     let mut now_ns = start_ns;
@@ -250,23 +276,26 @@ pub fn fly(
         }
     };
 
-    let start_processing = |frame: SourceFrame, at_ns: u64, pilot: &mut Pilot| -> Busy {
-        let name = format!("frame {}", frame.seq);
-        let step = pilot
-            .step(FrameData::Encoded(&frame.data, &name), frame.capture_ns)
-            .map_err(|e| e.to_string());
-        let measured = step.as_ref().map(|s| s.measured).unwrap_or_default();
-        Busy {
-            stages: stages(&options.time_mode, &measured),
-            frame,
-            start_ns: at_ns,
-            step,
-        }
+    let start_processing =
+        |frame: SourceFrame, at_ns: u64, processor: &mut dyn FrameProcessor| -> Busy {
+            let step = processor.process(&frame);
+            let measured = step.as_ref().map(|s| s.measured).unwrap_or_default();
+            Busy {
+                stages: stages(&options.time_mode, &measured),
+                frame,
+                start_ns: at_ns,
+                step,
+            }
+        };
+    let insert = |in_flight: &mut Vec<Busy>, busy: Busy| {
+        let key = |b: &Busy| (b.done_ns(), b.frame.seq);
+        let index = in_flight.partition_point(|b| key(b) <= key(&busy));
+        in_flight.insert(index, busy);
     };
 
     loop {
         if stop.load(Ordering::Relaxed) {
-            recorder.event(
+            sink.event(
                 now_ns,
                 event(
                     now_ns,
@@ -278,7 +307,7 @@ pub fn fly(
             report.ending = Ending::Interrupted;
             break;
         }
-        let done_at = busy.as_ref().map(|b| b.start_ns + b.stages.decided);
+        let done_at = in_flight.first().map(Busy::done_ns);
         let arrival = next.as_ref().map(|f| f.arrival_ns);
         let pilot_first = match (done_at, arrival) {
             (Some(d), Some(a)) => d <= a,
@@ -289,7 +318,7 @@ pub fn fly(
         let next_event_ns = if pilot_first { done_at } else { arrival };
         if next_event_ns.is_some_and(|t| t > deadline_ns) {
             now_ns = deadline_ns;
-            recorder.event(
+            sink.event(
                 now_ns,
                 event(now_ns, EventKind::Timeout, None, String::new()),
             );
@@ -297,16 +326,16 @@ pub fn fly(
             break;
         }
         if pilot_first {
-            let Some(b) = busy.take() else { break };
-            let t = b.start_ns + b.stages.decided;
+            let b = in_flight.remove(0);
+            let t = b.done_ns();
             pace(t);
             now_ns = t;
-            let landed = finish_processing(&b, source, recorder, options, &mut report);
+            let landed = finish_processing(&b, source, sink, options, &mut report);
             if let Ok(step) = &b.step {
                 last_action = step.decision.action;
             }
             if landed {
-                recorder.event(
+                sink.event(
                     t,
                     event(
                         t,
@@ -319,12 +348,13 @@ pub fn fly(
                 break;
             }
             if let Some(p) = pending.take() {
-                busy = Some(start_processing(p, t, pilot));
+                let busy = start_processing(p, t, processor);
+                insert(&mut in_flight, busy);
             }
             continue;
         }
         let Some(frame) = next.take() else {
-            recorder.event(
+            sink.event(
                 now_ns,
                 event(now_ns, EventKind::SourceEnded, None, String::new()),
             );
@@ -339,27 +369,27 @@ pub fn fly(
             format: frame.format.clone(),
             data: frame.data.clone(),
         };
-        if !recorder.image(frame.arrival_ns, frame.seq, image) {
+        if !sink.image(frame.arrival_ns, frame.seq, image) {
             report.dropped += 1;
         }
         if let Some(truth) = &frame.truth {
-            recorder.truth(frame.arrival_ns, truth.clone());
+            sink.truth(frame.arrival_ns, truth.clone());
         }
         match source.status() {
             SourceStatus::Flying => {}
             SourceStatus::Crashed(why) => {
                 let t = frame.capture_ns.max(now_ns);
-                recorder.event(t, event(t, EventKind::Crash, Some(frame.seq), why.clone()));
+                sink.event(t, event(t, EventKind::Crash, Some(frame.seq), why.clone()));
                 report.ending = Ending::Crashed(why);
                 break;
             }
             SourceStatus::EndOfCorridor => {
                 let t = frame.capture_ns.max(now_ns);
-                recorder.event(
+                sink.event(
                     t,
                     event(t, EventKind::EndOfCorridor, Some(frame.seq), String::new()),
                 );
-                recorder.event(
+                sink.event(
                     t,
                     event(
                         t,
@@ -372,12 +402,27 @@ pub fn fly(
                 break;
             }
         }
-        if busy.is_none() {
-            let at = frame.arrival_ns;
-            busy = Some(start_processing(frame, at, pilot));
-        } else {
-            // Busy: this frame waits; an older waiting frame is superseded (recorded, never processed).
-            pending = Some(frame);
+        match &options.selection {
+            Selection::Newest if in_flight.is_empty() => {
+                let at = frame.arrival_ns;
+                let busy = start_processing(frame, at, processor);
+                insert(&mut in_flight, busy);
+            }
+            // Busy: this frame waits; an older waiting frame is superseded (recorded, never
+            // processed).
+            Selection::Newest => pending = Some(frame),
+            Selection::Every => {
+                let at = frame.arrival_ns;
+                let busy = start_processing(frame, at, processor);
+                insert(&mut in_flight, busy);
+            }
+            Selection::Given(starts) => {
+                if let Some(&start) = starts.get(&frame.seq) {
+                    let at = start.max(frame.arrival_ns);
+                    let busy = start_processing(frame, at, processor);
+                    insert(&mut in_flight, busy);
+                }
+            }
         }
         next = source.next_frame()?;
         progress(&Progress {
@@ -390,7 +435,7 @@ pub fn fly(
     }
     report.duration_s = now_ns.saturating_sub(start_ns) as f64 * 1e-9;
     report.distance_flown_m = source.distance_flown_m();
-    report.dropped = recorder.frames_dropped();
+    report.dropped = sink.frames_dropped();
     Ok(report)
 }
 
@@ -398,7 +443,7 @@ pub fn fly(
 fn finish_processing(
     b: &Busy,
     source: &mut dyn Source,
-    recorder: &Recorder,
+    sink: &mut dyn FlightSink,
     options: &FlyOptions,
     report: &mut FlightReport,
 ) -> bool {
@@ -408,7 +453,7 @@ fn finish_processing(
         Err(why) => {
             report.bad_frames += 1;
             let t = b.start_ns + b.stages.decided;
-            recorder.event(
+            sink.event(
                 t,
                 event(
                     t,
@@ -424,7 +469,7 @@ fn finish_processing(
     let s = b.stages;
     let at = |offset: u64| b.start_ns + offset;
     let estimate_t = at(s.distance.unwrap_or(s.angle));
-    recorder.estimate(
+    sink.estimate(
         estimate_t,
         CblEstimate {
             header: Header::new(b.frame.capture_ns, "camera"),
@@ -436,7 +481,7 @@ fn finish_processing(
     );
     let d = step.decision;
     let decided = at(s.decided);
-    recorder.command(
+    sink.command(
         decided,
         ControlCommand {
             header: Header::new(decided, "base_link"),
@@ -452,7 +497,7 @@ fn finish_processing(
     let record_measured = options.record_measured || options.time_mode == TimeMode::Measured;
     let m = step.measured;
     let measured = |v: u64| if record_measured { ns(v) } else { -1 };
-    recorder.timing(
+    sink.timing(
         decided,
         StageTiming {
             header: Header::new(decided, ""),

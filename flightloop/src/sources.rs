@@ -6,10 +6,11 @@ use std::path::{Path, PathBuf};
 use flightlog::FlightLog;
 use flightlog::messages::{self, CompressedImage, Header, TruthState};
 use flightlog::metadata::FlightInfo;
-use image::{ImageEncoder, RgbImage};
+use image::RgbImage;
 use pilot::Decision;
 use sim::{Contact, Setpoint, SimConfig, Simulation};
 
+use crate::sim_record::SimSetup;
 use crate::{Error, Result};
 
 /// A frame as the ground station receives it.
@@ -64,16 +65,8 @@ pub trait Source {
 
 /// JPEG bytes of an RGB frame.
 pub fn encode_jpeg(image: &RgbImage, quality: u8) -> Result<Vec<u8>> {
-    let mut out = Vec::with_capacity(32 * 1024);
-    image::codecs::jpeg::JpegEncoder::new_with_quality(&mut out, quality)
-        .write_image(
-            image.as_raw(),
-            image.width(),
-            image.height(),
-            image::ExtendedColorType::Rgb8,
-        )
-        .map_err(|e| Error::Source(format!("JPEG encoding failed: {e}")))?;
-    Ok(out)
+    sim::encode_jpeg(image, quality)
+        .map_err(|e| Error::Source(format!("JPEG encoding failed: {e}")))
 }
 
 /// The simulator, closed loop.
@@ -96,6 +89,15 @@ impl SimSource {
             start_x_m,
             last_x_m: start_x_m,
         }
+    }
+
+    /// The simulation of a [`SimSetup`] (what `cbl.sim` records).
+    pub fn from_setup(setup: &SimSetup) -> Self {
+        Self::new(
+            setup.config.clone(),
+            setup.corridor_name(),
+            setup.jpeg_quality,
+        )
     }
 
     /// The simulation.

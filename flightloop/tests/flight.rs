@@ -1,0 +1,144 @@
+//! The flight loop: determinism, what a flight log holds, the frame selections.
+
+use std::path::{Path, PathBuf};
+use std::sync::atomic::AtomicBool;
+
+use flightlog::messages::*;
+use flightlog::metadata::FlightMetadata;
+use flightlog::{FlightLog, sha256_file};
+use flightloop::{Ending, FlyOptions, SimSource, fly};
+use pilot::{ControllerConfig, Pilot, Runtime};
+use recorder::{Recorder, RecorderOptions};
+use sim::{CorridorFamily, SimConfig};
+
+fn fixture(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../pilot/tests/fixtures")
+        .join(name)
+}
+
+fn pilot() -> Pilot {
+    let runtime = Runtime::get().expect("ONNX Runtime in .ort/ (scripts/setup.sh)");
+    Pilot::load(
+        runtime,
+        &fixture("angle_tiny.onnx"),
+        Some(&fixture("distance_tiny.onnx")),
+        ControllerConfig::default(),
+    )
+    .unwrap()
+}
+
+fn simulated(seed: u64) -> SimSource {
+    let mut config = SimConfig::new(CorridorFamily { seed: 0 }.corridor(15));
+    config.seed = seed;
+    SimSource::new(config, "test corridor".into(), 85)
+}
+
+fn record_flight(path: &Path, seed: u64, max_s: u64) -> flightloop::FlightReport {
+    let mut recorder = Recorder::start(
+        path,
+        &FlightMetadata::default(),
+        RecorderOptions {
+            wall_clock_flush: false,
+            ..RecorderOptions::default()
+        },
+    )
+    .unwrap();
+    let options = FlyOptions {
+        max_duration_ns: max_s * 1_000_000_000,
+        ..FlyOptions::default()
+    };
+    let report = fly(
+        &mut simulated(seed),
+        &mut pilot(),
+        &mut recorder,
+        &options,
+        &AtomicBool::new(false),
+        &mut |_| {},
+    )
+    .unwrap();
+    recorder.finish().unwrap();
+    report
+}
+
+#[test]
+fn virtual_flights_with_the_same_seed_are_byte_identical() {
+    let dir = tempfile::tempdir().unwrap();
+    let (a, b, c) = (
+        dir.path().join("a.mcap"),
+        dir.path().join("b.mcap"),
+        dir.path().join("c.mcap"),
+    );
+    record_flight(&a, 3, 4);
+    record_flight(&b, 3, 4);
+    record_flight(&c, 4, 4);
+    assert_eq!(sha256_file(&a).unwrap(), sha256_file(&b).unwrap());
+    assert_ne!(
+        sha256_file(&a).unwrap(),
+        sha256_file(&c).unwrap(),
+        "the seed drives wind and jitter"
+    );
+}
+
+#[test]
+fn a_flight_log_joins_up() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("f.mcap");
+    let report = record_flight(&path, 1, 3);
+    let log = FlightLog::open(&path).unwrap();
+    assert!(log.integrity().is_complete());
+    let (rows, problems) = log.frames(true).unwrap();
+    assert!(problems.is_empty());
+    assert_eq!(rows.len() as u64, report.frames);
+    let processed: Vec<_> = rows.iter().filter(|r| r.estimate.is_some()).collect();
+    assert_eq!(processed.len() as u64, report.processed);
+    assert!(
+        report.processed < report.frames,
+        "frames arriving while the pilot is busy are not processed"
+    );
+    for row in &rows {
+        let image = row.image.as_ref().expect("no drops in this flight");
+        let truth = row.truth.as_ref().unwrap();
+        assert_eq!(
+            image.message.header.stamp, truth.message.header.stamp,
+            "stamp = capture time"
+        );
+        if let (Some(timing), Some(command)) = (&row.timing, &row.command) {
+            let t = &timing.message;
+            assert_eq!(t.capture_ns as u64, truth.message.header.stamp.as_ns());
+            assert!(t.capture_ns < t.receive_ns && t.receive_ns <= t.decode_done_ns);
+            assert!(
+                t.decode_done_ns < t.preprocess_done_ns && t.preprocess_done_ns < t.angle_done_ns
+            );
+            assert!(t.angle_done_ns < t.decided_ns && t.decided_ns <= t.sent_ns);
+            assert_eq!(
+                t.measured_angle_ns, -1,
+                "virtual time: no wall-clock values in the file"
+            );
+            assert_eq!(command.message.header.stamp.as_ns(), t.decided_ns as u64);
+            assert_eq!(
+                row.estimate.as_ref().unwrap().message.distance_evaluated,
+                t.distance_done_ns >= 0
+            );
+        }
+    }
+    // The delay model: ≈0.21 s from capture to arrival.
+    let delays: Vec<f64> = rows
+        .iter()
+        .filter_map(|r| r.timing.as_ref())
+        .map(|t| (t.message.receive_ns - t.message.capture_ns) as f64 * 1e-9)
+        .collect();
+    let mean = delays.iter().sum::<f64>() / delays.len() as f64;
+    assert!((mean - 0.21).abs() < 0.02, "{mean}");
+    let events: Vec<EventKind> = log
+        .read::<FlightEvent>()
+        .unwrap()
+        .map(|e| e.unwrap().message.kind)
+        .collect();
+    assert_eq!(events.first(), Some(&EventKind::Takeoff));
+    match report.ending {
+        Ending::Timeout => assert_eq!(events.last(), Some(&EventKind::Timeout)),
+        Ending::Crashed(_) => assert_eq!(events.last(), Some(&EventKind::Crash)),
+        ref other => panic!("unexpected ending {other:?}"),
+    }
+}

@@ -1,0 +1,307 @@
+//! A recorded flight as a frame source: its frames on their recorded timeline, with their
+//! truth, and what the original pilot did with them.
+
+use std::collections::{BTreeMap, BTreeSet};
+use std::path::{Path, PathBuf};
+
+use flightlog::messages::*;
+use flightlog::metadata::{FlightMetadata, VirtualCompute};
+use flightlog::{FlightLog, Messages, Stamped};
+use flightloop::{Source, SourceFrame, SourceStatus};
+
+use crate::{Error, Result};
+
+/// Everything of a recorded flight but its images, read once.
+pub struct RecordedFlight {
+    /// The file.
+    pub path: PathBuf,
+    /// Its sha256.
+    pub sha256: String,
+    /// Its metadata.
+    pub metadata: FlightMetadata,
+    /// Estimates, in file order.
+    pub estimates: Vec<Stamped<CblEstimate>>,
+    /// Commands, in file order.
+    pub commands: Vec<Stamped<ControlCommand>>,
+    /// Timings, in file order.
+    pub timings: Vec<Stamped<StageTiming>>,
+    /// Events, in file order.
+    pub events: Vec<Stamped<FlightEvent>>,
+    /// Truth by frame, with its log time (the frame's arrival).
+    pub truth: BTreeMap<u64, Stamped<TruthState>>,
+    /// Frames with an image in the file.
+    pub image_count: u64,
+    /// What was found damaged (the flight is read as far as it goes).
+    pub problems: Vec<String>,
+    log: FlightLog,
+}
+
+fn collect<M: FlightMessage>(
+    log: &FlightLog,
+    problems: &mut Vec<String>,
+) -> Result<Vec<Stamped<M>>> {
+    let mut out = Vec::new();
+    for item in log.read::<M>()? {
+        match item {
+            Ok(m) => out.push(m),
+            Err(e @ flightlog::Error::At { .. }) => problems.push(e.to_string()),
+            Err(e) => return Err(e.into()),
+        }
+    }
+    Ok(out)
+}
+
+impl RecordedFlight {
+    /// Reads `path` (all but the images). A damaged file is read as far as it goes and its
+    /// problems listed; a file that is not a flight log is an error.
+    pub fn open(path: &Path) -> Result<Self> {
+        let log = FlightLog::open(path)?;
+        let sha256 = flightlog::sha256_file(path)?;
+        let mut problems: Vec<String> = log
+            .problems()
+            .iter()
+            .map(|p| format!("byte {}: {}", p.offset, p.what))
+            .collect();
+        if !log.integrity().is_complete() && problems.is_empty() {
+            problems.push(format!("{:?}", log.integrity()));
+        }
+        let metadata = log.metadata();
+        let estimates = collect::<CblEstimate>(&log, &mut problems)?;
+        let commands = collect::<ControlCommand>(&log, &mut problems)?;
+        let timings = collect::<StageTiming>(&log, &mut problems)?;
+        let events = collect::<FlightEvent>(&log, &mut problems)?;
+        let truth = collect::<TruthState>(&log, &mut problems)?
+            .into_iter()
+            .map(|m| (m.message.frame_seq, m))
+            .collect();
+        let image_count = log
+            .channel_by_topic(TOPIC_IMAGE)
+            .and_then(|c| log.message_counts().get(&c.id).copied())
+            .unwrap_or(0);
+        problems.sort();
+        problems.dedup();
+        Ok(Self {
+            path: path.to_path_buf(),
+            sha256,
+            metadata,
+            estimates,
+            commands,
+            timings,
+            events,
+            truth,
+            image_count,
+            problems,
+            log,
+        })
+    }
+
+    /// Whether the file has camera images to run models on.
+    pub fn has_images(&self) -> bool {
+        self.image_count > 0
+    }
+
+    /// The frames the original pilot started on, with the flight time it started each:
+    /// the decode stamp minus the decode duration (`compute` in virtual time; the measured
+    /// decode time when it was recorded), and for frames it could not process the warning's
+    /// time minus the stages that ran.
+    pub fn processed_starts(&self, compute: &VirtualCompute) -> BTreeMap<u64, u64> {
+        let mut starts = BTreeMap::new();
+        for t in &self.timings {
+            let m = &t.message;
+            let decode_ns =
+                if m.measured_decode_ns >= 0 && self.metadata.flight.time_mode == "measured" {
+                    m.measured_decode_ns as u64
+                } else {
+                    compute.decode_ns
+                };
+            let start = (m.decode_done_ns.max(0) as u64).saturating_sub(decode_ns);
+            starts.insert(m.frame_seq, start.max(m.receive_ns.max(0) as u64));
+        }
+        let failed_stages =
+            compute.decode_ns + compute.preprocess_ns + compute.angle_ns + compute.control_ns;
+        for e in &self.events {
+            let m = &e.message;
+            if m.kind == EventKind::Warning
+                && m.has_frame_seq
+                && m.detail.starts_with("frame not processed")
+            {
+                starts
+                    .entry(m.frame_seq)
+                    .or_insert_with(|| e.log_time_ns.saturating_sub(failed_stages));
+            }
+        }
+        starts
+    }
+
+    /// The frames as a source, with their images when `with_images`. Without, the frames are
+    /// the truth messages' (simulated flights); a flight without truth streams its images
+    /// anyway, to know every frame, and one without either has the processed frames alone.
+    pub fn source(&self, with_images: bool) -> Result<RecordedSource<'_>> {
+        let with_images = with_images || (self.truth.is_empty() && self.has_images());
+        let images = if with_images {
+            Some(self.log.messages(Some(&[TOPIC_IMAGE]))?)
+        } else {
+            None
+        };
+        let skeleton: Vec<SourceFrame> = if with_images {
+            Vec::new()
+        } else if self.truth.is_empty() {
+            self.timings
+                .iter()
+                .map(|t| SourceFrame {
+                    seq: t.message.frame_seq,
+                    capture_ns: t.message.capture_ns.max(0) as u64,
+                    arrival_ns: t.message.receive_ns.max(0) as u64,
+                    data: Vec::new(),
+                    format: "jpeg".into(),
+                    truth: None,
+                })
+                .collect()
+        } else {
+            self.truth
+                .values()
+                .map(|t| SourceFrame {
+                    seq: t.message.frame_seq,
+                    capture_ns: t.message.header.stamp.as_ns(),
+                    arrival_ns: t.log_time_ns,
+                    data: Vec::new(),
+                    format: "jpeg".into(),
+                    truth: Some(t.message.clone()),
+                })
+                .collect()
+        };
+        let endings = self
+            .events
+            .iter()
+            .filter(|e| e.message.has_frame_seq)
+            .filter_map(|e| {
+                let m = &e.message;
+                let status = match m.kind {
+                    EventKind::Crash => SourceStatus::Crashed(m.detail.clone()),
+                    EventKind::EndOfCorridor => SourceStatus::EndOfCorridor,
+                    _ => return None,
+                };
+                Some((m.frame_seq, status))
+            })
+            .collect();
+        Ok(RecordedSource {
+            flight: self,
+            images,
+            skeleton: skeleton.into_iter(),
+            last_x_m: None,
+            seen: BTreeSet::new(),
+            endings,
+            status: SourceStatus::Flying,
+            problems: Vec::new(),
+        })
+    }
+}
+
+/// The frames of a [`RecordedFlight`] on their recorded timeline (arrival = the image's log
+/// time, capture = its header stamp), with their truth; open loop.
+pub struct RecordedSource<'a> {
+    flight: &'a RecordedFlight,
+    images: Option<Messages>,
+    skeleton: std::vec::IntoIter<SourceFrame>,
+    last_x_m: Option<f64>,
+    seen: BTreeSet<u64>,
+    endings: BTreeMap<u64, SourceStatus>,
+    status: SourceStatus,
+    /// Damage met while streaming images.
+    pub problems: Vec<String>,
+}
+
+impl RecordedSource<'_> {
+    /// The newest frame handed out so far.
+    pub fn last_seq(&self) -> Option<u64> {
+        self.seen.last().copied()
+    }
+
+    /// Whether frame `seq` was handed out.
+    pub fn saw(&self, seq: u64) -> bool {
+        self.seen.contains(&seq)
+    }
+
+    fn next_image(&mut self) -> Result<Option<SourceFrame>> {
+        let Some(images) = &mut self.images else {
+            return Ok(self.skeleton.next());
+        };
+        for item in images.by_ref() {
+            let raw = match item {
+                Ok(raw) => raw,
+                Err(e @ flightlog::Error::At { .. }) => {
+                    self.problems.push(e.to_string());
+                    continue;
+                }
+                Err(e) => return Err(e.into()),
+            };
+            let image: CompressedImage = match decode(&raw.data) {
+                Ok(m) => m,
+                Err(e) => {
+                    self.problems.push(format!(
+                        "{}: image message {} (log time {} ns): {e}",
+                        self.flight.path.display(),
+                        raw.sequence,
+                        raw.log_time_ns
+                    ));
+                    continue;
+                }
+            };
+            let seq = u64::from(raw.sequence);
+            let stamp = image.header.stamp.as_ns();
+            let format = if image.format.to_ascii_lowercase().contains("png") {
+                "png"
+            } else {
+                "jpeg"
+            };
+            return Ok(Some(SourceFrame {
+                seq,
+                capture_ns: if stamp == 0 { raw.log_time_ns } else { stamp },
+                arrival_ns: raw.log_time_ns,
+                data: image.data,
+                format: format.into(),
+                truth: self.flight.truth.get(&seq).map(|t| t.message.clone()),
+            }));
+        }
+        Ok(None)
+    }
+}
+
+impl Source for RecordedSource<'_> {
+    fn describe(&self) -> flightlog::metadata::FlightInfo {
+        self.flight.metadata.flight.clone()
+    }
+
+    fn next_frame(&mut self) -> flightloop::Result<Option<SourceFrame>> {
+        let frame = self
+            .next_image()
+            .map_err(|e| flightloop::Error::Source(e.to_string()))?;
+        if let Some(f) = &frame {
+            self.seen.insert(f.seq);
+            if let Some(t) = &f.truth {
+                self.last_x_m = Some(t.x_m);
+            }
+            self.status = self
+                .endings
+                .get(&f.seq)
+                .cloned()
+                .unwrap_or(SourceStatus::Flying);
+        }
+        Ok(frame)
+    }
+
+    fn status(&self) -> SourceStatus {
+        self.status.clone()
+    }
+
+    fn distance_flown_m(&self) -> Option<f64> {
+        let first = self.flight.truth.values().next()?;
+        Some(self.last_x_m? - first.message.x_m)
+    }
+}
+
+impl From<flightloop::Error> for Error {
+    fn from(e: flightloop::Error) -> Self {
+        Error::Flight(e.to_string())
+    }
+}

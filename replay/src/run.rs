@@ -1,0 +1,526 @@
+//! Replay, controller-only replay and re-fly: each is the live flight loop with another source,
+//! processor or selection.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::AtomicBool;
+
+use flightlog::messages::*;
+use flightlog::metadata::{FlightMetadata, ModelInfo, RecorderInfo, ReplayInfo, VirtualCompute};
+use flightloop::sim_record::SimSetup;
+use flightloop::{
+    FlightReport, FlyOptions, FrameProcessor, Progress, Selection, SimSource, SourceFrame, TimeMode,
+};
+use pilot::{Controller, ControllerConfig, MeasuredStages, Pilot, Runtime, Step};
+use recorder::{DirectRecorder, RecorderOptions};
+
+use crate::recorded::RecordedFlight;
+use crate::settings::{Overrides, Resolved, resolve};
+use crate::{Error, Result};
+
+/// Which frames a replay processes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum FrameSelection {
+    /// Exactly the frames the original processed, started when it started them: the two runs
+    /// compare frame for frame.
+    #[default]
+    Recorded,
+    /// Re-derived from the new pilot's (virtual) compute time, as a live flight with it would
+    /// have: busy pilot, newest frame.
+    Schedule,
+    /// Every frame, each as it arrives.
+    EveryFrame,
+}
+
+impl FrameSelection {
+    /// The name in `cbl.replay`.
+    pub fn name(self) -> &'static str {
+        match self {
+            FrameSelection::Recorded => "recorded",
+            FrameSelection::Schedule => "schedule",
+            FrameSelection::EveryFrame => "every-frame",
+        }
+    }
+}
+
+/// How to replay.
+#[derive(Debug, Clone, Default)]
+pub struct ReplayOptions {
+    /// Models, configuration and settings that differ from the flight.
+    pub overrides: Overrides,
+    /// Which frames are processed.
+    pub selection: FrameSelection,
+    /// Re-run only Algorithm 1 on the recorded θ and d (no models, no images needed).
+    pub reuse_estimates: bool,
+    /// Write the camera images into the output (otherwise it refers to the source file).
+    pub include_frames: bool,
+    /// The toolkit writing the output (`cbl.recorder`).
+    pub recorder: RecorderInfo,
+}
+
+/// What a replay or re-fly did.
+#[derive(Debug, Clone)]
+pub struct ReplayOutcome {
+    /// The output file.
+    pub output: PathBuf,
+    /// Its size, bytes.
+    pub file_bytes: u64,
+    /// Messages written.
+    pub messages: u64,
+    /// The loop's report (frames, processed, ending, actions).
+    pub report: FlightReport,
+    /// The settings used and how they were chosen.
+    pub resolved: Resolved,
+    /// The models that ran.
+    pub models: Vec<ModelInfo>,
+    /// Frames the original processed that this run could not (no image in the source file).
+    pub frames_missing: u64,
+    /// Decisions that needed a distance the original never computed (controller-only).
+    pub distance_missing: u64,
+    /// Damage in the source flight (it was replayed as far as it goes).
+    pub source_problems: Vec<String>,
+}
+
+impl ReplayOutcome {
+    /// Whether the source was damaged or frames could not be replayed (exit code 3).
+    pub fn data_lost(&self) -> bool {
+        !self.source_problems.is_empty() || self.frames_missing > 0
+    }
+}
+
+/// Refuses an output that would overwrite the input.
+fn check_output(input: &Path, output: &Path) -> Result<()> {
+    let canonical_input = std::fs::canonicalize(input).ok();
+    let canonical_output = output
+        .parent()
+        .map(|p| {
+            if p.as_os_str().is_empty() {
+                Path::new(".")
+            } else {
+                p
+            }
+        })
+        .and_then(|p| std::fs::canonicalize(p).ok())
+        .zip(output.file_name())
+        .map(|(dir, name)| dir.join(name));
+    if canonical_input.is_some() && canonical_input == canonical_output {
+        return Err(Error::Settings(format!(
+            "{}: the output is the input flight; choose another -o",
+            output.display()
+        )));
+    }
+    Ok(())
+}
+
+/// Algorithm 1 on the recorded θ and d of each frame (controller-only replay).
+struct ReuseEstimates {
+    estimates: BTreeMap<u64, CblEstimate>,
+    controller: Controller,
+    distance_missing: u64,
+}
+
+impl FrameProcessor for ReuseEstimates {
+    fn process(&mut self, frame: &SourceFrame) -> std::result::Result<Step, String> {
+        let Some(e) = self.estimates.get(&frame.seq) else {
+            return Err("no recorded estimate for this frame".into());
+        };
+        let angle_rad = e.angle_rad;
+        let wants = self.controller.wants_distance(angle_rad);
+        let recorded = e.distance_evaluated.then_some(e.distance);
+        if wants && recorded.is_none() {
+            self.distance_missing += 1;
+        }
+        let distance = recorded.filter(|_| wants);
+        let decision = self
+            .controller
+            .decide(frame.capture_ns, angle_rad, distance);
+        Ok(Step {
+            angle_rad,
+            distance,
+            decision,
+            measured: MeasuredStages {
+                distance_ns: distance.map(|_| 0),
+                ..MeasuredStages::default()
+            },
+        })
+    }
+}
+
+fn load_pilot(runtime: &Runtime, resolved: &Resolved) -> Result<Pilot> {
+    let angle = resolved
+        .angle_model
+        .as_deref()
+        .ok_or_else(|| Error::Settings("no angle model".into()))?;
+    Ok(Pilot::load(
+        runtime,
+        angle,
+        resolved.distance_model.as_deref(),
+        resolved.controller.clone(),
+    )?)
+}
+
+fn models_that_ran(pilot: &Pilot) -> Vec<ModelInfo> {
+    pilot
+        .models()
+        .into_iter()
+        .map(|m| ModelInfo {
+            role: m.role.name().to_string(),
+            file: m.file_name(),
+            sha256: m.sha256.clone(),
+            input_shape: m.input_shape_text(),
+            output_shape: m.output_shape_text(),
+        })
+        .collect()
+}
+
+fn file_name(path: &Path) -> String {
+    path.file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default()
+}
+
+fn writer_options() -> RecorderOptions {
+    RecorderOptions {
+        wall_clock_flush: false,
+        ..RecorderOptions::default()
+    }
+}
+
+/// Finishes `sink` after the loop, or removes its `.part` file when the loop failed.
+fn finish(
+    sink: DirectRecorder,
+    output: &Path,
+    report: std::result::Result<FlightReport, flightloop::Error>,
+) -> Result<(FlightReport, recorder::RecordingSummary)> {
+    match report {
+        Ok(report) => Ok((report, sink.finish()?)),
+        Err(e) => {
+            drop(sink);
+            let _ = std::fs::remove_file(flightlog::PartFile::part_path_for(output));
+            Err(e.into())
+        }
+    }
+}
+
+/// Replays the flight at `input` into `output`: the recorded frames, on their recorded
+/// timeline, through a pilot with the new models and configuration (or, with
+/// `reuse_estimates`, Algorithm 1 alone on the recorded estimates).
+pub fn replay(
+    input: &Path,
+    output: &Path,
+    options: &ReplayOptions,
+    runtime: Option<&Runtime>,
+    progress: &mut dyn FnMut(&Progress),
+) -> Result<ReplayOutcome> {
+    check_output(input, output)?;
+    let flight = RecordedFlight::open(input)?;
+    replay_flight(&flight, output, options, runtime, progress)
+}
+
+/// [`replay`] of a flight already read.
+pub fn replay_flight(
+    flight: &RecordedFlight,
+    output: &Path,
+    options: &ReplayOptions,
+    runtime: Option<&Runtime>,
+    progress: &mut dyn FnMut(&Progress),
+) -> Result<ReplayOutcome> {
+    check_output(&flight.path, output)?;
+    let needs_models = !options.reuse_estimates;
+    let resolved = resolve(
+        &flight.path,
+        &flight.metadata,
+        &options.overrides,
+        needs_models,
+    )?;
+    if needs_models && !flight.has_images() {
+        return Err(Error::Input(format!(
+            "{}: the flight has no camera frames ({TOPIC_IMAGE}) to run models on; use --reuse-estimates to re-run the controller alone",
+            flight.path.display()
+        )));
+    }
+    if options.reuse_estimates && flight.estimates.is_empty() {
+        return Err(Error::Input(format!(
+            "{}: the flight has no estimates ({TOPIC_ESTIMATE}) to re-run the controller on",
+            flight.path.display()
+        )));
+    }
+    let mut pilot = match (needs_models, runtime) {
+        (true, Some(runtime)) => Some(load_pilot(runtime, &resolved)?),
+        (true, None) => {
+            return Err(Error::Settings(
+                "ONNX Runtime is needed to run models".into(),
+            ));
+        }
+        (false, _) => None,
+    };
+    let mut reuse = ReuseEstimates {
+        estimates: flight
+            .estimates
+            .iter()
+            .map(|e| (e.message.frame_seq, e.message.clone()))
+            .collect(),
+        controller: Controller::new(resolved.controller.clone()),
+        distance_missing: 0,
+    };
+    let models = pilot.as_ref().map(models_that_ran).unwrap_or_default();
+    let recorded_compute = settings_compute(flight);
+    let starts = flight.processed_starts(&recorded_compute);
+    let selection = match (options.reuse_estimates, options.selection) {
+        (true, _) | (false, FrameSelection::Recorded) => Selection::Given(starts.clone()),
+        (false, FrameSelection::Schedule) => Selection::Newest,
+        (false, FrameSelection::EveryFrame) => Selection::Every,
+    };
+
+    let mut metadata = flight.metadata.clone();
+    metadata.flight.time_mode = "virtual".into();
+    metadata.flight.compute = Some(resolved.compute);
+    metadata.recorder = options.recorder.clone();
+    if let (Some(pilot), Some(runtime)) = (&pilot, runtime) {
+        metadata.pilot = Some(pilot.metadata(runtime));
+    } else if let Some(p) = &mut metadata.pilot {
+        p.controller_toml = resolved.controller.to_toml();
+    }
+    let include_frames = options.include_frames && needs_models;
+    metadata.replay = Some(ReplayInfo {
+        mode: if options.reuse_estimates {
+            "controller-only"
+        } else {
+            "replay"
+        }
+        .into(),
+        selection: if options.reuse_estimates {
+            FrameSelection::Recorded.name()
+        } else {
+            options.selection.name()
+        }
+        .into(),
+        source_file: file_name(&flight.path),
+        source_sha256: flight.sha256.clone(),
+        source_flight_id: flight.metadata.flight.id.clone(),
+        frames_included: include_frames,
+        overrides: resolved.overrides.clone(),
+        assumed: resolved.assumed.clone(),
+        models: models.clone(),
+        extra: Default::default(),
+    });
+
+    let fly_options = FlyOptions {
+        time_mode: TimeMode::Virtual(resolved.compute),
+        realtime: false,
+        max_duration_ns: flight.metadata.flight.duration_limit_ns.unwrap_or(u64::MAX),
+        record_measured: false,
+        selection,
+    };
+    let mut sink = DirectRecorder::create(output, &metadata, &writer_options())?;
+    if !include_frames {
+        sink = sink.without_images();
+    }
+    let mut source = flight.source(needs_models)?;
+    let processor: &mut dyn FrameProcessor = match &mut pilot {
+        Some(p) => p,
+        None => &mut reuse,
+    };
+    let report = flightloop::fly(
+        &mut source,
+        processor,
+        &mut sink,
+        &fly_options,
+        &AtomicBool::new(false),
+        progress,
+    );
+    let (report, summary) = finish(sink, output, report)?;
+    let mut source_problems = flight.problems.clone();
+    source_problems.extend(source.problems.iter().cloned());
+    // Frames the original processed, up to the last frame this run saw, that never arrived
+    // (their image is not in the source file: dropped by its recorder, or damaged).
+    let frames_missing = if needs_models {
+        let last = source.last_seq();
+        starts
+            .keys()
+            .filter(|seq| last.is_some_and(|l| **seq <= l) && !source.saw(**seq))
+            .count() as u64
+    } else {
+        0
+    };
+    Ok(ReplayOutcome {
+        output: summary.file.path.clone(),
+        file_bytes: summary.file.file_bytes,
+        messages: summary.messages,
+        report,
+        resolved,
+        models,
+        frames_missing,
+        distance_missing: reuse.distance_missing,
+        source_problems,
+    })
+}
+
+fn settings_compute(flight: &RecordedFlight) -> VirtualCompute {
+    flight.metadata.flight.compute.unwrap_or_default()
+}
+
+/// How to re-fly.
+#[derive(Debug, Clone, Default)]
+pub struct ReflyOptions {
+    /// Models, configuration and settings that differ from the flight.
+    pub overrides: Overrides,
+    /// The toolkit writing the output (`cbl.recorder`).
+    pub recorder: RecorderInfo,
+}
+
+/// The simulated set-up of a flight: its `cbl.sim` record, or for flights recorded before it
+/// existed, what `cbl.flight` says (corridor and seed) with defaults for the rest.
+pub fn sim_setup(
+    metadata: &FlightMetadata,
+    path: &Path,
+    assumed: &mut Vec<String>,
+) -> Result<SimSetup> {
+    if let Some(sim) = &metadata.sim {
+        return SimSetup::from_record(sim)
+            .map_err(|e| Error::Input(format!("{}: {e}", path.display())));
+    }
+    let flight = &metadata.flight;
+    if flight.source != "sim" {
+        return Err(Error::Input(format!(
+            "{}: not a simulated flight (source {:?}); only simulated flights can be re-flown",
+            path.display(),
+            flight.source
+        )));
+    }
+    // "family F corridor I (seed …)" in flights recorded before cbl.sim.
+    let words: Vec<&str> = flight.corridor.split_whitespace().collect();
+    let number_after = |word: &str| {
+        words
+            .iter()
+            .position(|w| *w == word)
+            .and_then(|i| words.get(i + 1))
+            .and_then(|w| w.parse::<u64>().ok())
+    };
+    let (Some(family), Some(index)) = (number_after("family"), number_after("corridor")) else {
+        return Err(Error::Input(format!(
+            "{}: no cbl.sim record and the corridor {:?} names no family and index",
+            path.display(),
+            flight.corridor
+        )));
+    };
+    let index = u32::try_from(index).map_err(|_| {
+        Error::Input(format!(
+            "{}: corridor index {index} is too large",
+            path.display()
+        ))
+    })?;
+    let mut setup = SimSetup::new(family, index, 90);
+    setup.config.seed = flight.seed.parse().unwrap_or(0);
+    if flight.start_time_ns != 0 {
+        setup.config.start_ns = flight.start_time_ns;
+    }
+    assumed.push("simulation: no cbl.sim record; corridor and seed from cbl.flight, wind 0.1 m/s, start pose x=1 y=0 yaw=0, JPEG quality 90 and the default vehicle, link and camera assumed".into());
+    Ok(setup)
+}
+
+/// Re-flies a simulated flight closed loop: the same corridor, start pose and disturbance
+/// sequence, with the pilot resolved from the overrides (the original's when none).
+pub fn refly(
+    input: &Path,
+    output: &Path,
+    options: &ReflyOptions,
+    runtime: &Runtime,
+    progress: &mut dyn FnMut(&Progress),
+) -> Result<ReplayOutcome> {
+    check_output(input, output)?;
+    let flight = RecordedFlight::open(input)?;
+    let mut resolved = resolve(input, &flight.metadata, &options.overrides, true)?;
+    let setup = sim_setup(&flight.metadata, input, &mut resolved.assumed)?;
+    let mut pilot = load_pilot(runtime, &resolved)?;
+    let models = models_that_ran(&pilot);
+    let duration_limit_ns = match flight.metadata.flight.duration_limit_ns {
+        Some(limit) => limit,
+        None => {
+            let last = flight
+                .events
+                .iter()
+                .map(|e| e.log_time_ns)
+                .max()
+                .unwrap_or(0);
+            let start = flight.events.first().map(|e| e.log_time_ns).unwrap_or(0);
+            resolved
+                .assumed
+                .push("time limit: not recorded; the original's length plus 60 s".into());
+            last.saturating_sub(start).saturating_add(60_000_000_000)
+        }
+    };
+
+    let mut metadata = flight.metadata.clone();
+    metadata.flight.time_mode = "virtual".into();
+    metadata.flight.compute = Some(resolved.compute);
+    metadata.flight.duration_limit_ns = Some(duration_limit_ns);
+    metadata.pilot = Some(pilot.metadata(runtime));
+    metadata.recorder = options.recorder.clone();
+    metadata.sim = Some(setup.to_record());
+    metadata.replay = Some(ReplayInfo {
+        mode: "refly".into(),
+        selection: String::new(),
+        source_file: file_name(input),
+        source_sha256: flight.sha256.clone(),
+        source_flight_id: flight.metadata.flight.id.clone(),
+        frames_included: true,
+        overrides: resolved.overrides.clone(),
+        assumed: resolved.assumed.clone(),
+        models: models.clone(),
+        extra: Default::default(),
+    });
+    let fly_options = FlyOptions {
+        time_mode: TimeMode::Virtual(resolved.compute),
+        realtime: false,
+        max_duration_ns: duration_limit_ns,
+        record_measured: false,
+        selection: Selection::Newest,
+    };
+    let mut source = SimSource::from_setup(&setup);
+    let mut sink = DirectRecorder::create(output, &metadata, &writer_options())?;
+    let report = flightloop::fly(
+        &mut source,
+        &mut pilot,
+        &mut sink,
+        &fly_options,
+        &AtomicBool::new(false),
+        progress,
+    );
+    let (report, summary) = finish(sink, output, report)?;
+    Ok(ReplayOutcome {
+        output: summary.file.path.clone(),
+        file_bytes: summary.file.file_bytes,
+        messages: summary.messages,
+        report,
+        resolved,
+        models,
+        frames_missing: 0,
+        distance_missing: 0,
+        source_problems: flight.problems.clone(),
+    })
+}
+
+/// Algorithm 1 alone over recorded estimates `(capture_ns, θ, d if evaluated)`, in order, until
+/// the first LAND: the controller-only fast path of sweeps. Returns the decisions and how many
+/// needed a distance that was not recorded.
+pub fn decide_all(
+    config: &ControllerConfig,
+    estimates: &[(u64, f64, Option<f64>)],
+) -> (Vec<pilot::Decision>, u64) {
+    let mut controller = Controller::new(config.clone());
+    let mut missing = 0;
+    let mut out = Vec::with_capacity(estimates.len());
+    for &(t_ns, angle_rad, recorded) in estimates {
+        let wants = controller.wants_distance(angle_rad);
+        if wants && recorded.is_none() {
+            missing += 1;
+        }
+        let decision = controller.decide(t_ns, angle_rad, recorded.filter(|_| wants));
+        out.push(decision);
+        if decision.action == Action::Land {
+            break;
+        }
+    }
+    (out, missing)
+}
