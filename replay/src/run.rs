@@ -430,8 +430,10 @@ pub fn refly(
 ) -> Result<ReplayOutcome> {
     check_output(input, output)?;
     let flight = RecordedFlight::open(input)?;
+    let mut assumed = Vec::new();
+    let setup = sim_setup(&flight.metadata, input, &mut assumed)?;
     let mut resolved = resolve(input, &flight.metadata, &options.overrides, true)?;
-    let setup = sim_setup(&flight.metadata, input, &mut resolved.assumed)?;
+    resolved.assumed.extend(assumed);
     let mut pilot = load_pilot(runtime, &resolved)?;
     let models = models_that_ran(&pilot);
     let duration_limit_ns = match flight.metadata.flight.duration_limit_ns {

@@ -6,6 +6,7 @@ mod fly;
 mod info;
 mod predict;
 mod recover;
+mod replay;
 mod sim;
 
 use std::path::{Path, PathBuf};

@@ -1,0 +1,268 @@
+//! `cbl replay` and `cbl refly` end to end: faithful on the sample flight and on a fresh
+//! `cbl fly`, the same bytes whatever `--jobs`, and one clear line for every bad input.
+
+use std::path::{Path, PathBuf};
+
+use flightlog::FlightLog;
+use flightlog::messages::*;
+
+use crate::{cbl, cut_copy, fixture, stderr, stdout};
+
+fn sim_sample() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("samples/flights/sim-v1.mcap")
+}
+
+fn s(p: &Path) -> &str {
+    p.to_str().unwrap()
+}
+
+/// Every message on `topic` as (log time, CDR bytes).
+fn raw(path: &Path, topic: &str) -> Vec<(u64, Vec<u8>)> {
+    FlightLog::open(path)
+        .unwrap()
+        .messages(Some(&[topic]))
+        .unwrap()
+        .map(|m| {
+            let m = m.unwrap();
+            (m.log_time_ns, m.data)
+        })
+        .collect()
+}
+
+/// A 4 s virtual flight with the tiny models.
+fn fly(dir: &Path, name: &str, seed: &str) -> PathBuf {
+    let out = dir.join(name);
+    let output = cbl([
+        "fly",
+        "--angle-model",
+        &fixture("angle_tiny.onnx"),
+        "--distance-model",
+        &fixture("distance_tiny.onnx"),
+        "--duration",
+        "4",
+        "--seed",
+        seed,
+        "-o",
+        s(&out),
+    ]);
+    assert!(output.status.success(), "{}", stderr(&output));
+    out
+}
+
+fn models_dir() -> String {
+    fixture("")
+}
+
+#[test]
+fn the_sample_flight_replays_bit_for_bit_with_its_own_models() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("replay.mcap");
+    let output = cbl(["replay", s(&sim_sample()), "-o", s(&out), "--json"]);
+    assert!(output.status.success(), "{}", stderr(&output));
+    // The sample was recorded before flights carried their compute time: the default is assumed
+    // and said.
+    assert!(
+        stderr(&output).contains("assumed time mode"),
+        "{}",
+        stderr(&output)
+    );
+    let json: serde_json::Value = serde_json::from_slice(&output.stdout).unwrap();
+    assert_eq!(json[0]["models"].as_array().unwrap().len(), 2);
+    for topic in [TOPIC_ESTIMATE, TOPIC_COMMAND, TOPIC_TIMING] {
+        let (a, b) = (raw(&sim_sample(), topic), raw(&out, topic));
+        assert!(!a.is_empty());
+        assert_eq!(a, b, "{topic}");
+    }
+}
+
+#[test]
+fn a_fresh_flight_replays_and_reflies_bit_for_bit() {
+    let dir = tempfile::tempdir().unwrap();
+    let flight = fly(dir.path(), "flight.mcap", "3");
+    let replayed = dir.path().join("replay.mcap");
+    let output = cbl([
+        "replay",
+        s(&flight),
+        "--models",
+        &models_dir(),
+        "-o",
+        s(&replayed),
+    ]);
+    assert!(output.status.success(), "{}", stderr(&output));
+    assert!(stdout(&output).contains("processed"), "{}", stdout(&output));
+    for topic in [TOPIC_ESTIMATE, TOPIC_COMMAND, TOPIC_TIMING, TOPIC_IMAGE] {
+        assert_eq!(raw(&flight, topic), raw(&replayed, topic), "{topic}");
+    }
+    let reflown = dir.path().join("refly.mcap");
+    let output = cbl([
+        "refly",
+        s(&flight),
+        "--models",
+        &models_dir(),
+        "-o",
+        s(&reflown),
+    ]);
+    assert!(output.status.success(), "{}", stderr(&output));
+    for topic in [
+        TOPIC_IMAGE,
+        TOPIC_ESTIMATE,
+        TOPIC_COMMAND,
+        TOPIC_TIMING,
+        TOPIC_EVENT,
+        TOPIC_TRUTH,
+    ] {
+        assert_eq!(raw(&flight, topic), raw(&reflown, topic), "{topic}");
+    }
+    let replay = FlightLog::open(&reflown)
+        .unwrap()
+        .metadata()
+        .replay
+        .unwrap();
+    assert_eq!(replay.mode, "refly");
+    assert_eq!(
+        replay.source_sha256,
+        flightlog::sha256_file(&flight).unwrap()
+    );
+}
+
+#[test]
+fn outputs_are_the_same_bytes_for_one_job_and_two_twice() {
+    let dir = tempfile::tempdir().unwrap();
+    let flights = dir.path().join("flights");
+    std::fs::create_dir(&flights).unwrap();
+    fly(&flights, "a.mcap", "1");
+    fly(&flights, "b.mcap", "2");
+    let hashes = |jobs: &str, out: &str| -> Vec<String> {
+        let out_dir = dir.path().join(out);
+        let output = cbl([
+            "replay",
+            s(&flights),
+            "--models",
+            &models_dir(),
+            "--schedule",
+            "--set",
+            "delta_theta_deg=3",
+            "--no-frames",
+            "--jobs",
+            jobs,
+            "--out-dir",
+            s(&out_dir),
+        ]);
+        assert!(output.status.success(), "{}", stderr(&output));
+        ["a.replay.mcap", "b.replay.mcap"]
+            .iter()
+            .map(|n| flightlog::sha256_file(&out_dir.join(n)).unwrap())
+            .collect()
+    };
+    let one = hashes("1", "one");
+    assert_eq!(one, hashes("2", "two"));
+    assert_eq!(one, hashes("2", "three"));
+    assert_ne!(one[0], one[1]);
+}
+
+#[test]
+fn controller_only_replay_needs_no_models() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("controller.mcap");
+    let output = cbl([
+        "replay",
+        s(&sim_sample()),
+        "--reuse-estimates",
+        "--set",
+        "delta_theta_deg=2",
+        "-o",
+        s(&out),
+        "--json",
+    ]);
+    assert!(output.status.success(), "{}", stderr(&output));
+    let original = raw(&sim_sample(), TOPIC_COMMAND);
+    let replayed = raw(&out, TOPIC_COMMAND);
+    assert_eq!(original.len(), replayed.len());
+    assert_ne!(original, replayed, "a narrower δθ changes some commands");
+    let meta = FlightLog::open(&out).unwrap().metadata();
+    let replay = meta.replay.unwrap();
+    assert_eq!(replay.mode, "controller-only");
+    assert_eq!(replay.overrides, ["delta_theta_deg=2"]);
+    assert!(!replay.frames_included);
+}
+
+#[test]
+fn bad_input_gets_one_line_and_no_output() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("out.mcap");
+    let one_line = |args: &[&str], code: i32, needle: &str| {
+        let output = cbl(args);
+        assert_eq!(
+            output.status.code(),
+            Some(code),
+            "{args:?}: {}",
+            stderr(&output)
+        );
+        let err = stderr(&output);
+        assert!(err.contains(needle), "{args:?}: {err}");
+        assert!(
+            !err.contains("panicked") && !err.contains("RUST_BACKTRACE"),
+            "{err}"
+        );
+        assert!(!out.exists(), "{args:?} left {}", out.display());
+    };
+    let sample = sim_sample();
+    one_line(
+        &["replay", s(&sample), "--set", "delta=3", "-o", s(&out)],
+        1,
+        "unknown controller key",
+    );
+    one_line(
+        &["replay", s(&sample), "--set", "delta_d=0.9", "-o", s(&out)],
+        1,
+        "delta_d",
+    );
+    one_line(
+        &["replay", s(&sample), "-o", s(&sample)],
+        1,
+        "the output is the input",
+    );
+    one_line(
+        &[
+            "replay",
+            s(&sample),
+            "--angle-model",
+            &fixture("wrong_input.onnx"),
+            "-o",
+            s(&out),
+        ],
+        1,
+        "wrong_input.onnx",
+    );
+    // The synthetic sample names no models.
+    let synthetic = Path::new(env!("CARGO_MANIFEST_DIR")).join("samples/flights/synthetic.mcap");
+    one_line(
+        &["replay", s(&synthetic), "-o", s(&out)],
+        1,
+        "names no angle model",
+    );
+    let not_mcap = dir.path().join("notes.mcap");
+    std::fs::write(&not_mcap, "hello").unwrap();
+    one_line(
+        &["replay", s(&not_mcap), "-o", s(&out)],
+        1,
+        "not an MCAP file",
+    );
+    one_line(
+        &["refly", s(&synthetic), "-o", s(&out)],
+        1,
+        "only simulated flights can be re-flown",
+    );
+
+    // A truncated flight is replayed as far as it goes: a warning and exit 3.
+    let len = std::fs::metadata(&sample).unwrap().len() as usize;
+    let cut = cut_copy(&sample, len * 6 / 10, dir.path());
+    let output = cbl(["replay", s(&cut), "-o", s(&out)]);
+    assert_eq!(output.status.code(), Some(3), "{}", stderr(&output));
+    assert!(
+        stderr(&output).contains("replayed as far as it goes"),
+        "{}",
+        stderr(&output)
+    );
+    assert!(out.exists());
+}
