@@ -3,8 +3,8 @@
 #   1. the simulator: frames with their exact labels, and the held-out test split of the
 #      simulated NITRCorrV1-style dataset
 #   2. fly: the simulator closed loop with the v1 sample models, recorded to MCAP
-#   3. the same flight (same corridor, same seed) with the v2 models: the A/B pair
-#      (replay of a recorded flight through new models is not built yet)
+#   3. replay: the v1 flight through the v2 models (open loop, frame for frame), through
+#      Algorithm 1 alone with a narrower δθ, and re-flown closed loop with the v2 models
 #   4. cbl info on both; model accuracy of v1 and v2 on the test corridors (cbl eval)
 #   5. a crash: the v1 log cut at 60 %, read anyway, and cbl recover'ed into a complete file
 #   6. a Rerun recording of the v1 flight (through Rerun's own MCAP importer for now)
@@ -30,19 +30,17 @@ rm -rf "$out/dataset"
 step "2. fly corridor 15 with the v1 models (virtual time, 40 s)"
 "$cbl" fly --duration 40 -o "$out/flight-v1.mcap"
 
-step "3. the same flight with the v2 models"
-v2=("$models/angle_v2.onnx" "$models/distance_v2.onnx")
-if [[ -f "${v2[0]}" && -f "${v2[1]}" ]]; then
-  "$cbl" fly --duration 40 --angle-model "${v2[0]}" --distance-model "${v2[1]}" -o "$out/flight-v2.mcap"
-else
-  echo "(v2 sample models not present; skipped)"
-fi
+step "3. replay the v1 flight: through the v2 models, with δθ = 3°, and re-flown with v2"
+v2=(--angle-model "$models/angle_v2.onnx" --distance-model "$models/distance_v2.onnx")
+"$cbl" replay "$out/flight-v1.mcap" "${v2[@]}" -o "$out/flight-v1.replay-v2.mcap"
+"$cbl" replay "$out/flight-v1.mcap" --reuse-estimates --set delta_theta_deg=3 \
+  -o "$out/flight-v1.dtheta3.mcap"
+"$cbl" refly "$out/flight-v1.mcap" "${v2[@]}" -o "$out/flight-v1.refly-v2.mcap"
 
 step "4. what was recorded, and how accurate each model is on the 21 test corridors"
 "$cbl" info "$out/flight-v1.mcap"
-eval_args=(--angle-model "$models/angle_v1.onnx" --distance-model "$models/distance_v1.onnx")
-if [[ -f "${v2[0]}" ]]; then eval_args+=(--angle-model "${v2[0]}" --distance-model "${v2[1]}"); fi
-"$cbl" eval --dataset "$out/dataset" "${eval_args[@]}"
+"$cbl" eval --dataset "$out/dataset" \
+  --angle-model "$models/angle_v1.onnx" --distance-model "$models/distance_v1.onnx" "${v2[@]}"
 
 step "5. a crash: keep the first 60 % of the v1 log, read it, recover it"
 size=$(stat -c %s "$out/flight-v1.mcap")

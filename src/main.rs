@@ -4,6 +4,7 @@
 //! the workspace crates and prints their results. Exit codes (documented in `--help`):
 //! 0 success, 1 error, 2 bad usage, 3 finished but data was lost or found damaged.
 
+mod analyze_cmd;
 mod cat;
 mod eval;
 mod fly;
@@ -31,7 +32,7 @@ pub const VERSION: &str = concat!(
     name = "cbl",
     version = VERSION,
     about = "Record, replay and analyse UAV corridor flights flown by a deep-learning CBL navigator",
-    after_help = "Exit codes: 0 success, 1 error, 2 bad usage, 3 finished but data was lost or found damaged."
+    after_help = "Exit codes: 0 success, 1 error, 2 bad usage, 3 finished but data was lost or found damaged, 4 a --fail-if condition held (compare)."
 )]
 struct Cli {
     #[command(subcommand)]
@@ -58,6 +59,14 @@ enum Command {
     Replay(replay_cmd::Args),
     /// Fly simulated flights again closed loop (same corridor, seed, start), with a new pilot.
     Refly(replay_cmd::ReflyArgs),
+    /// Flight metrics: time near the CBL, corrections, latency, accuracy, failure windows.
+    Analyze(analyze_cmd::Args),
+    /// Export the frame table (one row per frame) as Parquet or CSV.
+    Table(analyze_cmd::TableArgs),
+    /// Compare two runs of a flight frame by frame; gate on conditions.
+    Compare(analyze_cmd::CompareArgs),
+    /// Many flights: one row each, aggregates by models and configuration.
+    Fleet(analyze_cmd::FleetArgs),
 }
 
 /// How a command that did not fail ended.
@@ -69,6 +78,8 @@ pub enum Outcome {
     DataLost,
     /// It failed and has already said why on stderr (exit code 1).
     Failed,
+    /// A `--fail-if` condition held (exit code 4).
+    ConditionFailed,
 }
 
 /// Dies quietly on a closed pipe (`cbl cat f | head`), as command-line tools do, and turns a
@@ -106,11 +117,16 @@ fn main() -> ExitCode {
         Command::Eval(args) => eval::run(args),
         Command::Replay(args) => replay_cmd::run(args),
         Command::Refly(args) => replay_cmd::run_refly(args),
+        Command::Analyze(args) => analyze_cmd::run(args),
+        Command::Table(args) => analyze_cmd::run_table(args),
+        Command::Compare(args) => analyze_cmd::run_compare(args),
+        Command::Fleet(args) => analyze_cmd::run_fleet(args),
     };
     match result {
         Ok(Outcome::Clean) => ExitCode::SUCCESS,
         Ok(Outcome::DataLost) => ExitCode::from(3),
         Ok(Outcome::Failed) => ExitCode::from(1),
+        Ok(Outcome::ConditionFailed) => ExitCode::from(4),
         Err(error) => {
             eprintln!("cbl: {}", output::one_line(&error));
             ExitCode::from(1)

@@ -1,4 +1,59 @@
-//! Flight analysis with polars (time near the CBL, corrections, latency, model accuracy,
-//! comparisons, fleets) and the Rerun timeline export.
+//! Flight analysis with polars: the frame table, time near the CBL, corrections and
+//! oscillation, latency breakdowns, model accuracy against truth, failure windows, A/B
+//! comparison of two runs and fleets of many flights.
 //!
-//! Not built yet: no issue filed. This crate exports nothing until then.
+//! * [`read_flight`]: one pass over a flight log, messages joined per frame on `frame_seq`
+//!   (images counted and timed without decoding them), duplicates and orphans reported;
+//! * [`frame_table`]: one row per frame as a polars `DataFrame` (`cbl table`);
+//! * [`analyze`]: the [`FlightMetrics`] of a flight, with every definition in [`DEFINITIONS`];
+//! * [`compare()`]: two runs frame for frame; [`Condition`] for CI gates;
+//! * [`fleet`]: a table of many flights and their aggregates by models and configuration.
+//!
+//! ```no_run
+//! let flight = analysis::read_flight("flight.mcap".as_ref())?;
+//! let metrics = analysis::analyze(&flight, &analysis::Thresholds::for_flight(&flight))?;
+//! println!("{:.0} % of the time near the CBL", 100.0 * metrics.near_cbl.both_share);
+//! # Ok::<(), analysis::Error>(())
+//! ```
+#![deny(missing_docs)]
+
+pub mod compare;
+pub mod fleet;
+mod metrics;
+mod read;
+mod table;
+mod windows;
+
+pub use compare::{Comparison, Condition, compare};
+pub use metrics::{
+    Accuracy, Corrections, Counts, DEFINITIONS, Episode, Episodes, FlightMetrics, Near, Outcome,
+    Quantiles, Thresholds, analyze, analyze_table, episodes, reversals,
+};
+pub use read::{Event, Flight, Frame, read_flight};
+pub use table::{COLUMNS, STAGES, export_table, frame_table, write_table};
+pub use windows::{FailureWindow, Severity, failure_windows};
+
+/// Everything that can go wrong in analysis.
+#[derive(Debug, thiserror::Error)]
+pub enum Error {
+    /// Reading a flight log.
+    #[error(transparent)]
+    Log(#[from] flightlog::Error),
+    /// polars.
+    #[error("polars: {0}")]
+    Polars(#[from] polars::error::PolarsError),
+    /// Writing an output.
+    #[error("{}: {source}", path.display())]
+    Io {
+        /// The file.
+        path: std::path::PathBuf,
+        /// What the OS said.
+        source: std::io::Error,
+    },
+    /// An input that cannot be analysed this way.
+    #[error("{0}")]
+    Input(String),
+}
+
+/// Result with this crate's [`Error`].
+pub type Result<T, E = Error> = std::result::Result<T, E>;

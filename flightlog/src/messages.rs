@@ -369,6 +369,27 @@ pub fn encode<M: Serialize>(msg: &M) -> Result<Vec<u8>> {
     Ok(out)
 }
 
+/// The `header.stamp` of a CDR message that starts with a `std_msgs/Header` (every message
+/// here does), read without decoding the rest: e.g. an image's capture time without copying
+/// its bytes. `None` when the data is too short or its encapsulation is unknown.
+pub fn peek_stamp_ns(data: &[u8]) -> Option<u64> {
+    let (kind, rest) = data.split_first_chunk::<4>()?;
+    let (sec, rest) = rest.split_first_chunk::<4>()?;
+    let (nanosec, _) = rest.split_first_chunk::<4>()?;
+    let time = match kind[1] {
+        0x01 => Time {
+            sec: i32::from_le_bytes(*sec),
+            nanosec: u32::from_le_bytes(*nanosec),
+        },
+        0x00 => Time {
+            sec: i32::from_be_bytes(*sec),
+            nanosec: u32::from_be_bytes(*nanosec),
+        },
+        _ => return None,
+    };
+    Some(time.as_ns())
+}
+
 /// Decodes ROS 2 CDR bytes (either byte order) into `M`.
 pub fn decode<M: DeserializeOwned>(data: &[u8]) -> Result<M> {
     let fail = |reason: String| Error::Decode {
@@ -400,6 +421,18 @@ mod tests {
     }
 
     /// Round trip through CDR, compared on the bytes so NaN payloads count too.
+    #[test]
+    fn the_stamp_is_read_without_decoding_the_rest() {
+        let image = CompressedImage {
+            header: Header::new(1_577_836_800_123_456_789, "camera"),
+            format: "jpeg".into(),
+            data: vec![7; 100],
+        };
+        let bytes = encode(&image).unwrap();
+        assert_eq!(peek_stamp_ns(&bytes), Some(1_577_836_800_123_456_789));
+        assert_eq!(peek_stamp_ns(&bytes[..10]), None);
+    }
+
     fn round_trip<M: FlightMessage + std::fmt::Debug>(msg: &M) -> M {
         let bytes = encode(msg).unwrap();
         let back: M = decode(&bytes).unwrap();

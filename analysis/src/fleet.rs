@@ -1,0 +1,149 @@
+//! Many flights at once: one row per flight (its scalar metrics) and aggregates grouped by the
+//! model versions and the controller configuration. Only the rows are kept, never the frames,
+//! so thousands of flights fit in memory.
+
+use std::collections::BTreeMap;
+
+use polars::prelude::*;
+
+use crate::Result;
+use crate::metrics::FlightMetrics;
+
+/// The group key of a flight: its models (file and short sha256) and a short hash of its
+/// controller configuration.
+pub fn group_key(metrics: &FlightMetrics, controller_toml: &str) -> (String, String) {
+    let models = metrics
+        .models
+        .iter()
+        .map(|(role, file, sha)| format!("{role}={file}@{}", &sha[..sha.len().min(8)]))
+        .collect::<Vec<_>>()
+        .join(" ");
+    let config = flightlog::hex(&sha2_short(controller_toml.as_bytes()));
+    (models, config)
+}
+
+fn sha2_short(bytes: &[u8]) -> [u8; 4] {
+    use sha2::Digest;
+    let digest = sha2::Sha256::digest(bytes);
+    [digest[0], digest[1], digest[2], digest[3]]
+}
+
+/// One row per flight: file, flight id, models, controller hash, then every scalar metric.
+pub fn flights_table(rows: &[(FlightMetrics, String)]) -> Result<DataFrame> {
+    let mut keys: Vec<String> = rows
+        .iter()
+        .flat_map(|(m, _)| m.scalars().into_keys())
+        .collect();
+    keys.sort();
+    keys.dedup();
+    let scalars: Vec<BTreeMap<String, f64>> = rows.iter().map(|(m, _)| m.scalars()).collect();
+    let groups: Vec<(String, String)> = rows.iter().map(|(m, c)| group_key(m, c)).collect();
+    let mut columns = vec![
+        Column::new(
+            "file".into(),
+            rows.iter().map(|(m, _)| m.file.clone()).collect::<Vec<_>>(),
+        ),
+        Column::new(
+            "flight_id".into(),
+            rows.iter()
+                .map(|(m, _)| m.flight_id.clone())
+                .collect::<Vec<_>>(),
+        ),
+        Column::new(
+            "models".into(),
+            groups.iter().map(|g| g.0.clone()).collect::<Vec<_>>(),
+        ),
+        Column::new(
+            "controller".into(),
+            groups.iter().map(|g| g.1.clone()).collect::<Vec<_>>(),
+        ),
+        Column::new(
+            "ending".into(),
+            rows.iter()
+                .map(|(m, _)| m.outcome.ending.clone())
+                .collect::<Vec<_>>(),
+        ),
+    ];
+    for key in &keys {
+        columns.push(Column::new(
+            key.as_str().into(),
+            scalars
+                .iter()
+                .map(|s| s.get(key).copied())
+                .collect::<Vec<Option<f64>>>(),
+        ));
+    }
+    Ok(DataFrame::new(rows.len(), columns)?)
+}
+
+/// The metrics aggregated per (models, controller): flights, success rate, and mean and
+/// standard deviation of the main figures.
+pub fn group_table(flights: &DataFrame) -> Result<DataFrame> {
+    let figures = [
+        "duration_s",
+        "distance_m",
+        "time_near_cbl_share",
+        "truth_time_near_cbl_share",
+        "corrections_per_min",
+        "roll_reversals_per_min",
+        "yaw_reversals_per_min",
+        "latency_end_to_end_p50_ms",
+        "theta_mae_deg",
+    ];
+    let present: Vec<&str> = figures
+        .iter()
+        .copied()
+        .filter(|f| flights.column(f).is_ok())
+        .collect();
+    let mut aggs = vec![
+        len().alias("flights"),
+        col("success").mean().alias("success_rate"),
+        col("crashed").sum().alias("crashes"),
+        col("landed").sum().alias("lands"),
+    ];
+    for f in &present {
+        aggs.push(col(*f).mean().alias(format!("{f}_mean")));
+        aggs.push(col(*f).std(1).alias(format!("{f}_std")));
+    }
+    Ok(flights
+        .clone()
+        .lazy()
+        .group_by_stable([col("models"), col("controller")])
+        .agg(aggs)
+        .sort(["models", "controller"], SortMultipleOptions::default())
+        .collect()?)
+}
+
+/// One cell of a table as plain data.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+#[serde(untagged)]
+pub enum Cell {
+    /// A number.
+    Number(f64),
+    /// Text.
+    Text(String),
+    /// Missing.
+    Null,
+}
+
+/// The rows of a table as maps from column name to value (for printing and JSON).
+pub fn records(df: &DataFrame) -> Vec<BTreeMap<String, Cell>> {
+    let mut rows = vec![BTreeMap::new(); df.height()];
+    for column in df.columns() {
+        let name = column.name().to_string();
+        let as_text = column.str().ok();
+        let as_num = column.cast(&DataType::Float64).ok();
+        for (i, row) in rows.iter_mut().enumerate() {
+            let cell = if let Some(t) = as_text {
+                t.get(i).map(|s| Cell::Text(s.to_string()))
+            } else {
+                as_num
+                    .as_ref()
+                    .and_then(|c| c.f64().ok().and_then(|c| c.get(i)))
+                    .map(Cell::Number)
+            };
+            row.insert(name.clone(), cell.unwrap_or(Cell::Null));
+        }
+    }
+    rows
+}

@@ -1,0 +1,282 @@
+//! Reading a flight log for analysis: one pass over every topic, messages joined per frame on
+//! `frame_seq`, images counted and timed without decoding their bytes, duplicates and
+//! orphans reported rather than silently overwritten.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use flightlog::FlightLog;
+use flightlog::messages::*;
+use flightlog::metadata::FlightMetadata;
+
+use crate::Result;
+
+/// One camera frame and everything logged about it.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Frame {
+    /// Frame number.
+    pub frame_seq: u64,
+    /// Capture time (image stamp, else truth stamp, else estimate stamp), flight clock ns.
+    pub capture_ns: Option<u64>,
+    /// Arrival at the ground station (image log time, else truth log time, else the timing's
+    /// receive stamp).
+    pub arrival_ns: Option<u64>,
+    /// Size of the compressed image, when the image is in the file.
+    pub image_bytes: Option<u64>,
+    /// The estimate (θ in rad, d when evaluated) and its log time.
+    pub estimate: Option<(CblEstimate, u64)>,
+    /// The command.
+    pub command: Option<ControlCommand>,
+    /// The stage stamps.
+    pub timing: Option<StageTiming>,
+    /// Ground truth.
+    pub truth: Option<TruthState>,
+    /// The recorder dropped its image (a `FRAME_DROPPED` event).
+    pub dropped: bool,
+    /// The pilot could not process it (a `WARNING` event "frame not processed: …").
+    pub undecodable: bool,
+}
+
+/// A flight event.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Event {
+    /// When, flight clock ns.
+    pub t_ns: u64,
+    /// What.
+    pub kind: EventKind,
+    /// The frame it concerns.
+    pub frame_seq: Option<u64>,
+    /// Details.
+    pub detail: String,
+}
+
+/// A flight as analysis sees it.
+#[derive(Debug, Clone)]
+pub struct Flight {
+    /// The file.
+    pub path: PathBuf,
+    /// Its metadata.
+    pub metadata: FlightMetadata,
+    /// Every frame, in `frame_seq` order.
+    pub frames: Vec<Frame>,
+    /// Every event, in file order.
+    pub events: Vec<Event>,
+    /// Start of the flight (takeoff, else the first capture), ns.
+    pub start_ns: u64,
+    /// End of the flight (the last event, else the last message), ns.
+    pub end_ns: u64,
+    /// Damage found (the flight is analysed as far as it goes).
+    pub damage: Vec<String>,
+    /// Duplicate and orphan records (kept: the first of each duplicate).
+    pub anomalies: Vec<String>,
+}
+
+impl Flight {
+    /// Flight time, s.
+    pub fn duration_s(&self) -> f64 {
+        self.end_ns.saturating_sub(self.start_ns) as f64 * 1e-9
+    }
+
+    /// Whether any frame has ground truth.
+    pub fn has_truth(&self) -> bool {
+        self.frames.iter().any(|f| f.truth.is_some())
+    }
+
+    /// The flight's file name.
+    pub fn name(&self) -> String {
+        self.path
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_default()
+    }
+}
+
+fn duplicate(anomalies: &mut BTreeMap<&'static str, (u64, u64)>, topic: &'static str, seq: u64) {
+    let entry = anomalies.entry(topic).or_insert((0, seq));
+    entry.0 += 1;
+}
+
+/// Reads `path` for analysis. A damaged file is read as far as it goes (see
+/// [`Flight::damage`]); a file that is not a flight log is an error.
+pub fn read_flight(path: &Path) -> Result<Flight> {
+    let log = FlightLog::open(path)?;
+    let metadata = log.metadata();
+    let mut damage: Vec<String> = log
+        .problems()
+        .iter()
+        .map(|p| format!("byte {}: {}", p.offset, p.what))
+        .collect();
+    if !log.integrity().is_complete() && damage.is_empty() {
+        damage.push(format!("{:?}", log.integrity()));
+    }
+    let topic_of: BTreeMap<u16, String> = log
+        .channels()
+        .values()
+        .map(|c| (c.id, c.topic.clone()))
+        .collect();
+    let mut frames: BTreeMap<u64, Frame> = BTreeMap::new();
+    let mut events = Vec::new();
+    let mut duplicates: BTreeMap<&'static str, (u64, u64)> = BTreeMap::new();
+    let mut last_log_ns = 0u64;
+    fn frame(frames: &mut BTreeMap<u64, Frame>, seq: u64) -> &mut Frame {
+        frames.entry(seq).or_insert_with(|| Frame {
+            frame_seq: seq,
+            ..Frame::default()
+        })
+    }
+    for item in log.messages(None)? {
+        let raw = match item {
+            Ok(raw) => raw,
+            Err(e @ flightlog::Error::At { .. }) => {
+                damage.push(e.to_string());
+                continue;
+            }
+            Err(e) => return Err(e.into()),
+        };
+        last_log_ns = last_log_ns.max(raw.log_time_ns);
+        let undecodable = |e: flightlog::Error| {
+            format!(
+                "{}: byte {}: message {} (log time {} ns): {e}",
+                path.display(),
+                raw.record_offset,
+                raw.sequence,
+                raw.log_time_ns
+            )
+        };
+        match topic_of.get(&raw.channel_id).map(String::as_str) {
+            Some(TOPIC_IMAGE) => {
+                let f = frame(&mut frames, u64::from(raw.sequence));
+                if f.image_bytes.is_some() {
+                    duplicate(&mut duplicates, TOPIC_IMAGE, f.frame_seq);
+                    continue;
+                }
+                f.image_bytes = Some(raw.data.len() as u64);
+                f.capture_ns = peek_stamp_ns(&raw.data).filter(|t| *t > 0).or(f.capture_ns);
+                f.arrival_ns = Some(raw.log_time_ns);
+            }
+            Some(TOPIC_ESTIMATE) => match decode::<CblEstimate>(&raw.data) {
+                Ok(m) => {
+                    let f = frame(&mut frames, m.frame_seq);
+                    if f.estimate.is_some() {
+                        duplicate(&mut duplicates, TOPIC_ESTIMATE, m.frame_seq);
+                        continue;
+                    }
+                    f.capture_ns = f.capture_ns.or(Some(m.header.stamp.as_ns()));
+                    f.estimate = Some((m, raw.log_time_ns));
+                }
+                Err(e) => damage.push(undecodable(e)),
+            },
+            Some(TOPIC_COMMAND) => match decode::<ControlCommand>(&raw.data) {
+                Ok(m) => {
+                    let f = frame(&mut frames, m.frame_seq);
+                    if f.command.is_some() {
+                        duplicate(&mut duplicates, TOPIC_COMMAND, m.frame_seq);
+                        continue;
+                    }
+                    f.command = Some(m);
+                }
+                Err(e) => damage.push(undecodable(e)),
+            },
+            Some(TOPIC_TIMING) => match decode::<StageTiming>(&raw.data) {
+                Ok(m) => {
+                    let f = frame(&mut frames, m.frame_seq);
+                    if f.timing.is_some() {
+                        duplicate(&mut duplicates, TOPIC_TIMING, m.frame_seq);
+                        continue;
+                    }
+                    f.arrival_ns = f.arrival_ns.or(u64::try_from(m.receive_ns).ok());
+                    f.timing = Some(m);
+                }
+                Err(e) => damage.push(undecodable(e)),
+            },
+            Some(TOPIC_TRUTH) => match decode::<TruthState>(&raw.data) {
+                Ok(m) => {
+                    let f = frame(&mut frames, m.frame_seq);
+                    if f.truth.is_some() {
+                        duplicate(&mut duplicates, TOPIC_TRUTH, m.frame_seq);
+                        continue;
+                    }
+                    if f.image_bytes.is_none() {
+                        f.capture_ns = Some(m.header.stamp.as_ns());
+                        f.arrival_ns = Some(raw.log_time_ns);
+                    }
+                    f.truth = Some(m);
+                }
+                Err(e) => damage.push(undecodable(e)),
+            },
+            Some(TOPIC_EVENT) => match decode::<FlightEvent>(&raw.data) {
+                Ok(m) => {
+                    let seq = m.has_frame_seq.then_some(m.frame_seq);
+                    if let Some(seq) = seq {
+                        match m.kind {
+                            EventKind::FrameDropped => frame(&mut frames, seq).dropped = true,
+                            EventKind::Warning if m.detail.starts_with("frame not processed") => {
+                                frame(&mut frames, seq).undecodable = true
+                            }
+                            _ => {}
+                        }
+                    }
+                    events.push(Event {
+                        t_ns: raw.log_time_ns,
+                        kind: m.kind,
+                        frame_seq: seq,
+                        detail: m.detail,
+                    });
+                }
+                Err(e) => damage.push(undecodable(e)),
+            },
+            _ => {}
+        }
+    }
+    let mut anomalies: Vec<String> = duplicates
+        .iter()
+        .map(|(topic, (n, first))| {
+            format!(
+                "{n} duplicate {topic} records (first for frame {first}); the first of each kept"
+            )
+        })
+        .collect();
+    let has_frames = frames
+        .values()
+        .any(|f| f.image_bytes.is_some() || f.truth.is_some());
+    if has_frames {
+        let orphans: Vec<u64> = frames
+            .values()
+            .filter(|f| {
+                f.image_bytes.is_none() && f.truth.is_none() && !f.dropped && f.estimate.is_some()
+            })
+            .map(|f| f.frame_seq)
+            .collect();
+        if let Some(first) = orphans.first() {
+            anomalies.push(format!(
+                "{} estimates for frames with neither image nor truth (first: frame {first})",
+                orphans.len()
+            ));
+        }
+    }
+    let start_ns = events
+        .iter()
+        .find(|e| e.kind == EventKind::Takeoff)
+        .map(|e| e.t_ns)
+        .or_else(|| frames.values().filter_map(|f| f.capture_ns).min())
+        .unwrap_or(metadata.flight.start_time_ns);
+    let end_ns = events
+        .iter()
+        .map(|e| e.t_ns)
+        .max()
+        .unwrap_or(0)
+        .max(last_log_ns)
+        .max(start_ns);
+    damage.sort();
+    damage.dedup();
+    Ok(Flight {
+        path: path.to_path_buf(),
+        metadata,
+        frames: frames.into_values().collect(),
+        events,
+        start_ns,
+        end_ns,
+        damage,
+        anomalies,
+    })
+}
