@@ -1,5 +1,6 @@
 //! End-to-end tests of the `cbl` binary: one test binary, a module per theme.
 
+mod analyze;
 mod bad_input;
 mod eval;
 mod fly;
