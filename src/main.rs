@@ -14,6 +14,7 @@ mod predict;
 mod recover;
 mod replay_cmd;
 mod sim_cmd;
+mod sweep_cmd;
 
 use std::process::ExitCode;
 
@@ -59,6 +60,8 @@ enum Command {
     Replay(replay_cmd::Args),
     /// Fly simulated flights again closed loop (same corridor, seed, start), with a new pilot.
     Refly(replay_cmd::ReflyArgs),
+    /// Every combination of a settings grid over every flight, scored by analysis.
+    Sweep(sweep_cmd::Args),
     /// Flight metrics: time near the CBL, corrections, latency, accuracy, failure windows.
     Analyze(analyze_cmd::Args),
     /// Export the frame table (one row per frame) as Parquet or CSV.
@@ -117,6 +120,7 @@ fn main() -> ExitCode {
         Command::Eval(args) => eval::run(args),
         Command::Replay(args) => replay_cmd::run(args),
         Command::Refly(args) => replay_cmd::run_refly(args),
+        Command::Sweep(args) => sweep_cmd::run(args),
         Command::Analyze(args) => analyze_cmd::run(args),
         Command::Table(args) => analyze_cmd::run_table(args),
         Command::Compare(args) => analyze_cmd::run_compare(args),

@@ -30,6 +30,15 @@ fn sha2_short(bytes: &[u8]) -> [u8; 4] {
 
 /// One row per flight: file, flight id, models, controller hash, then every scalar metric.
 pub fn flights_table(rows: &[(FlightMetrics, String)]) -> Result<DataFrame> {
+    flights_table_with(rows, &[])
+}
+
+/// [`flights_table`] with extra text columns (e.g. the settings of a sweep), one value per
+/// row, placed after the file.
+pub fn flights_table_with(
+    rows: &[(FlightMetrics, String)],
+    labels: &[(String, Vec<String>)],
+) -> Result<DataFrame> {
     let mut keys: Vec<String> = rows
         .iter()
         .flat_map(|(m, _)| m.scalars().into_keys())
@@ -38,11 +47,14 @@ pub fn flights_table(rows: &[(FlightMetrics, String)]) -> Result<DataFrame> {
     keys.dedup();
     let scalars: Vec<BTreeMap<String, f64>> = rows.iter().map(|(m, _)| m.scalars()).collect();
     let groups: Vec<(String, String)> = rows.iter().map(|(m, c)| group_key(m, c)).collect();
-    let mut columns = vec![
-        Column::new(
-            "file".into(),
-            rows.iter().map(|(m, _)| m.file.clone()).collect::<Vec<_>>(),
-        ),
+    let mut columns = vec![Column::new(
+        "file".into(),
+        rows.iter().map(|(m, _)| m.file.clone()).collect::<Vec<_>>(),
+    )];
+    for (name, values) in labels {
+        columns.push(Column::new(name.as_str().into(), values.clone()));
+    }
+    columns.extend([
         Column::new(
             "flight_id".into(),
             rows.iter()
@@ -63,7 +75,7 @@ pub fn flights_table(rows: &[(FlightMetrics, String)]) -> Result<DataFrame> {
                 .map(|(m, _)| m.outcome.ending.clone())
                 .collect::<Vec<_>>(),
         ),
-    ];
+    ]);
     for key in &keys {
         columns.push(Column::new(
             key.as_str().into(),

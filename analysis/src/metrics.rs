@@ -64,13 +64,20 @@ impl Thresholds {
     /// The defaults with δθ, δd and the angle bounds of the flight's `cbl.pilot`
     /// configuration.
     pub fn for_flight(flight: &Flight) -> Self {
+        Self::for_controller(
+            flight
+                .metadata
+                .pilot
+                .as_ref()
+                .map(|p| p.controller_toml.as_str())
+                .unwrap_or_default(),
+        )
+    }
+
+    /// The defaults with δθ, δd and the angle bounds of a controller configuration (TOML, as
+    /// in `cbl.pilot`); missing or unreadable values keep the defaults.
+    pub fn for_controller(toml_text: &str) -> Self {
         let mut t = Self::default();
-        let toml_text = flight
-            .metadata
-            .pilot
-            .as_ref()
-            .map(|p| p.controller_toml.as_str())
-            .unwrap_or_default();
         if let Ok(toml::Value::Table(table)) = toml_text.parse::<toml::Value>() {
             let get = |k: &str| table.get(k).and_then(toml::Value::as_float);
             t.delta_theta_deg = get("delta_theta_deg").unwrap_or(t.delta_theta_deg);

@@ -354,6 +354,15 @@ pub fn fly(
             continue;
         }
         let Some(frame) = next.take() else {
+            if source.ran_to_time_limit() && deadline_ns != u64::MAX {
+                now_ns = deadline_ns;
+                sink.event(
+                    now_ns,
+                    event(now_ns, EventKind::Timeout, None, String::new()),
+                );
+                report.ending = Ending::Timeout;
+                break;
+            }
             sink.event(
                 now_ns,
                 event(now_ns, EventKind::SourceEnded, None, String::new()),

@@ -61,6 +61,11 @@ pub trait Source {
     fn distance_flown_m(&self) -> Option<f64> {
         None
     }
+    /// For a recorded flight: whether it went on until the time limit (its frames stop short
+    /// of it, so the loop ends with TIMEOUT at the limit rather than SOURCE_ENDED).
+    fn ran_to_time_limit(&self) -> bool {
+        false
+    }
 }
 
 /// JPEG bytes of an RGB frame.

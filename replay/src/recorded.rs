@@ -294,6 +294,13 @@ impl Source for RecordedSource<'_> {
         self.status.clone()
     }
 
+    fn ran_to_time_limit(&self) -> bool {
+        self.flight
+            .events
+            .iter()
+            .any(|e| e.message.kind == EventKind::Timeout)
+    }
+
     fn distance_flown_m(&self) -> Option<f64> {
         let first = self.flight.truth.values().next()?;
         Some(self.last_x_m? - first.message.x_m)

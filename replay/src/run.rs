@@ -305,10 +305,28 @@ pub fn replay_flight(
         extra: Default::default(),
     });
 
+    let mut assumed = resolved.assumed.clone();
+    let max_duration_ns = match flight.metadata.flight.duration_limit_ns {
+        Some(limit) => limit,
+        None => match original_timeout_ns(flight) {
+            Some(limit) => {
+                assumed.push(format!(
+                    "time limit: {:.3} s, where the original timed out (not recorded in this flight)",
+                    limit as f64 * 1e-9
+                ));
+                limit
+            }
+            None => u64::MAX,
+        },
+    };
+    if let Some(r) = &mut metadata.replay {
+        r.assumed = assumed.clone();
+    }
+    metadata.flight.duration_limit_ns = Some(max_duration_ns).filter(|l| *l != u64::MAX);
     let fly_options = FlyOptions {
         time_mode: TimeMode::Virtual(resolved.compute),
         realtime: false,
-        max_duration_ns: flight.metadata.flight.duration_limit_ns.unwrap_or(u64::MAX),
+        max_duration_ns,
         record_measured: false,
         selection,
     };
@@ -330,6 +348,8 @@ pub fn replay_flight(
         progress,
     );
     let (report, summary) = finish(sink, output, report)?;
+    let mut resolved = resolved;
+    resolved.assumed = assumed;
     let mut source_problems = flight.problems.clone();
     source_problems.extend(source.problems.iter().cloned());
     // Frames the original processed, up to the last frame this run saw, that never arrived
@@ -354,6 +374,21 @@ pub fn replay_flight(
         distance_missing: reuse.distance_missing,
         source_problems,
     })
+}
+
+/// The time limit of a flight that recorded none, from its TIMEOUT event.
+fn original_timeout_ns(flight: &RecordedFlight) -> Option<u64> {
+    let takeoff = flight
+        .events
+        .iter()
+        .find(|e| e.message.kind == EventKind::Takeoff)?
+        .log_time_ns;
+    let timeout = flight
+        .events
+        .iter()
+        .find(|e| e.message.kind == EventKind::Timeout)?
+        .log_time_ns;
+    Some(timeout.saturating_sub(takeoff))
 }
 
 fn settings_compute(flight: &RecordedFlight) -> VirtualCompute {

@@ -37,9 +37,22 @@ pub fn parse_axis(text: &str) -> Result<Axis> {
         if n > 10_000 {
             return Err(bad("more than 10 000 values"));
         }
-        // Each value from its index (no accumulated rounding), printed in shortest form.
+        // Each value from its index (no accumulated rounding), printed with the decimals of
+        // start and step (0.2 + 0.1 is 0.3, not 0.30000000000000004).
+        let decimals = spec
+            .split(':')
+            .map(|p| p.trim().split_once('.').map(|(_, f)| f.len()).unwrap_or(0))
+            .max()
+            .unwrap_or(0);
         (0..n)
-            .map(|i| format!("{}", start + i as f64 * step))
+            .map(|i| {
+                let text = format!("{:.*}", decimals, start + i as f64 * step);
+                if text.contains('.') {
+                    text.trim_end_matches('0').trim_end_matches('.').to_string()
+                } else {
+                    text
+                }
+            })
             .collect()
     } else {
         spec.split(',')
@@ -86,6 +99,10 @@ mod tests {
         let b = parse_axis("delta_theta_deg=2:10:1").unwrap();
         assert_eq!(b.values.len(), 9);
         assert_eq!(parse_axis("roll=0.2, 0.3").unwrap().values, ["0.2", "0.3"]);
+        assert_eq!(
+            parse_axis("roll=0.2:0.3:0.1").unwrap().values,
+            ["0.2", "0.3"]
+        );
     }
 
     #[test]

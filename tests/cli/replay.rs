@@ -68,7 +68,14 @@ fn the_sample_flight_replays_bit_for_bit_with_its_own_models() {
     );
     let json: serde_json::Value = serde_json::from_slice(&output.stdout).unwrap();
     assert_eq!(json[0]["models"].as_array().unwrap().len(), 2);
-    for topic in [TOPIC_ESTIMATE, TOPIC_COMMAND, TOPIC_TIMING] {
+    for topic in [
+        TOPIC_ESTIMATE,
+        TOPIC_COMMAND,
+        TOPIC_TIMING,
+        TOPIC_EVENT,
+        TOPIC_TRUTH,
+        TOPIC_IMAGE,
+    ] {
         let (a, b) = (raw(&sim_sample(), topic), raw(&out, topic));
         assert!(!a.is_empty());
         assert_eq!(a, b, "{topic}");
@@ -265,4 +272,67 @@ fn bad_input_gets_one_line_and_no_output() {
         stderr(&output)
     );
     assert!(out.exists());
+}
+
+#[test]
+fn sweep_scores_every_combination_as_replay_and_analyze_would() {
+    let dir = tempfile::tempdir().unwrap();
+    let csv = dir.path().join("sweep.csv");
+    let out = cbl([
+        "sweep",
+        s(&sim_sample()),
+        "--grid",
+        "delta_theta_deg=2,5",
+        "--grid",
+        "roll=0.2:0.3:0.1",
+        "-o",
+        s(&csv),
+        "--json",
+    ]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["combinations"], 4);
+    assert_eq!(std::fs::read_to_string(&csv).unwrap().lines().count(), 5);
+    let corrections = |settings: (&str, &str)| -> f64 {
+        v["runs"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|r| {
+                r["settings"]["delta_theta_deg"] == settings.0
+                    && r["settings"]["roll"] == settings.1
+            })
+            .unwrap()["mean"]["corrections_per_min"]
+            .as_f64()
+            .unwrap()
+    };
+    // δθ = 5° is the flight's own: its commands, hence its corrections, are the original's.
+    let original: serde_json::Value =
+        serde_json::from_slice(&cbl(["analyze", s(&sim_sample()), "--json"]).stdout).unwrap();
+    let original = original["flights"][0]["scalars"]["corrections_per_min"]
+        .as_f64()
+        .unwrap();
+    assert!((corrections(("5", "0.3")) - original).abs() < 1e-9);
+    // δθ = 2° as `cbl replay --reuse-estimates` + `cbl analyze` give it.
+    let replayed = dir.path().join("dt2.mcap");
+    let out = cbl([
+        "replay",
+        s(&sim_sample()),
+        "--reuse-estimates",
+        "--set",
+        "delta_theta_deg=2",
+        "-o",
+        s(&replayed),
+    ]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let narrow: serde_json::Value =
+        serde_json::from_slice(&cbl(["analyze", s(&replayed), "--json"]).stdout).unwrap();
+    let narrow = narrow["flights"][0]["scalars"]["corrections_per_min"]
+        .as_f64()
+        .unwrap();
+    assert!((corrections(("2", "0.2")) - narrow).abs() < 1e-9);
+    assert!(narrow > original, "a narrower band corrects more");
+    let out = cbl(["sweep", s(&sim_sample()), "--grid", "nonsense=1,2"]);
+    assert_eq!(out.status.code(), Some(1));
+    assert!(stderr(&out).contains("unknown controller key"));
 }
