@@ -36,27 +36,26 @@ pub struct RecordedFlight {
     log: FlightLog,
 }
 
-fn collect<M: FlightMessage>(
-    log: &FlightLog,
-    problems: &mut Vec<String>,
-) -> Result<Vec<Stamped<M>>> {
-    let mut out = Vec::new();
-    for item in log.read::<M>()? {
-        match item {
-            Ok(m) => out.push(m),
-            Err(e @ flightlog::Error::At { .. }) => problems.push(e.to_string()),
-            Err(e) => return Err(e.into()),
-        }
-    }
-    Ok(out)
-}
-
 impl RecordedFlight {
     /// Reads `path` (all but the images). A damaged file is read as far as it goes and its
     /// problems listed; a file that is not a flight log is an error.
     pub fn open(path: &Path) -> Result<Self> {
+        // The file's hash on another thread while it is read.
+        std::thread::scope(|scope| {
+            let hash = scope.spawn(|| flightlog::sha256_file(path));
+            let flight = Self::read(path, String::new());
+            let sha256 = hash
+                .join()
+                .map_err(|_| Error::Input(format!("{}: hashing failed", path.display())))??;
+            flight.map(|mut f| {
+                f.sha256 = sha256;
+                f
+            })
+        })
+    }
+
+    fn read(path: &Path, sha256: String) -> Result<Self> {
         let log = FlightLog::open(path)?;
-        let sha256 = flightlog::sha256_file(path)?;
         let mut problems: Vec<String> = log
             .problems()
             .iter()
@@ -66,14 +65,60 @@ impl RecordedFlight {
             problems.push(format!("{:?}", log.integrity()));
         }
         let metadata = log.metadata();
-        let estimates = collect::<CblEstimate>(&log, &mut problems)?;
-        let commands = collect::<ControlCommand>(&log, &mut problems)?;
-        let timings = collect::<StageTiming>(&log, &mut problems)?;
-        let events = collect::<FlightEvent>(&log, &mut problems)?;
-        let truth = collect::<TruthState>(&log, &mut problems)?
-            .into_iter()
-            .map(|m| (m.message.frame_seq, m))
+        let (mut estimates, mut commands, mut timings, mut events) =
+            (vec![], vec![], vec![], vec![]);
+        let mut truth = BTreeMap::new();
+        // One pass over the five small topics (their chunks hold the images too).
+        let topics = [
+            TOPIC_ESTIMATE,
+            TOPIC_COMMAND,
+            TOPIC_TIMING,
+            TOPIC_EVENT,
+            TOPIC_TRUTH,
+        ];
+        let topic_of: BTreeMap<u16, &str> = log
+            .channels()
+            .values()
+            .filter_map(|c| topics.iter().find(|t| **t == c.topic).map(|t| (c.id, *t)))
             .collect();
+        for item in log.messages(Some(&topics))? {
+            let raw = match item {
+                Ok(raw) => raw,
+                Err(e @ flightlog::Error::At { .. }) => {
+                    problems.push(e.to_string());
+                    continue;
+                }
+                Err(e) => return Err(e.into()),
+            };
+            fn stamped<M: FlightMessage>(
+                raw: &flightlog::RawMessage,
+            ) -> flightlog::Result<Stamped<M>> {
+                Ok(Stamped {
+                    log_time_ns: raw.log_time_ns,
+                    sequence: raw.sequence,
+                    message: decode::<M>(&raw.data)?,
+                })
+            }
+            let result = match topic_of.get(&raw.channel_id).copied() {
+                Some(TOPIC_ESTIMATE) => stamped(&raw).map(|m| estimates.push(m)),
+                Some(TOPIC_COMMAND) => stamped(&raw).map(|m| commands.push(m)),
+                Some(TOPIC_TIMING) => stamped(&raw).map(|m| timings.push(m)),
+                Some(TOPIC_EVENT) => stamped(&raw).map(|m| events.push(m)),
+                Some(TOPIC_TRUTH) => stamped::<TruthState>(&raw).map(|m| {
+                    truth.entry(m.message.frame_seq).or_insert(m);
+                }),
+                _ => Ok(()),
+            };
+            if let Err(e) = result {
+                problems.push(format!(
+                    "{}: byte {}: message {} (log time {} ns): {e}",
+                    path.display(),
+                    raw.record_offset,
+                    raw.sequence,
+                    raw.log_time_ns
+                ));
+            }
+        }
         let image_count = log
             .channel_by_topic(TOPIC_IMAGE)
             .and_then(|c| log.message_counts().get(&c.id).copied())

@@ -116,7 +116,7 @@ fn compare_a_flight_with_its_replay_at_other_thresholds() {
     assert_eq!(v["same_flight"], true);
     let agreement = v["command_agreement"].as_f64().unwrap();
     assert!(agreement < 1.0 && agreement > 0.0, "{agreement}");
-    assert!(v["divergences"].as_array().unwrap().len() >= 1);
+    assert!(!v["divergences"].as_array().unwrap().is_empty());
     assert_eq!(
         v["theta_diff_max_deg"].as_f64().unwrap(),
         0.0,
