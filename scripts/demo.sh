@@ -5,9 +5,12 @@
 #   2. fly: the simulator closed loop with the v1 sample models, recorded to MCAP
 #   3. replay: the v1 flight through the v2 models (open loop, frame for frame), through
 #      Algorithm 1 alone with a narrower δθ, and re-flown closed loop with the v2 models
-#   4. cbl info on both; model accuracy of v1 and v2 on the test corridors (cbl eval)
-#   5. a crash: the v1 log cut at 60 %, read anyway, and cbl recover'ed into a complete file
-#   6. a Rerun recording of the v1 flight (through Rerun's own MCAP importer for now)
+#   4. analysis: the v1 flight, its replay and its re-fly (time near the CBL, corrections,
+#      latency, accuracy, failure windows); v1 against v2 frame for frame (cbl compare); a
+#      threshold sweep on the recorded estimates (cbl sweep); the frame table as Parquet
+#   5. cbl info; model accuracy of v1 and v2 on the test corridors (cbl eval)
+#   6. a crash: the v1 log cut at 60 %, read anyway, and cbl recover'ed into a complete file
+#   7. a Rerun recording of the v1 flight (through Rerun's own MCAP importer for now)
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$root"
@@ -37,12 +40,22 @@ v2=(--angle-model "$models/angle_v2.onnx" --distance-model "$models/distance_v2.
   -o "$out/flight-v1.dtheta3.mcap"
 "$cbl" refly "$out/flight-v1.mcap" "${v2[@]}" -o "$out/flight-v1.refly-v2.mcap"
 
-step "4. what was recorded, and how accurate each model is on the 21 test corridors"
+step "4. analysis: the v1 flight, its replay through v2 and its re-fly with v2"
+"$cbl" analyze "$out/flight-v1.mcap" "$out/flight-v1.replay-v2.mcap" "$out/flight-v1.refly-v2.mcap"
+step "4b. v1 against v2 on the same frames, and the v1 flight against its v2 re-fly"
+"$cbl" compare "$out/flight-v1.mcap" "$out/flight-v1.replay-v2.mcap"
+"$cbl" compare "$out/flight-v1.mcap" "$out/flight-v1.refly-v2.mcap" | tail -n 4
+step "4c. which δθ and δd would have corrected least on this flight (controller-only sweep)"
+"$cbl" sweep "$out/flight-v1.mcap" --grid delta_theta_deg=2:8:1 --grid delta_d=0.03,0.05,0.08 \
+  --sort corrections_per_min --ascending --top 8 -o "$out/sweep.csv"
+"$cbl" table "$out/flight-v1.mcap" -o "$out/frames-v1.parquet"
+
+step "5. what was recorded, and how accurate each model is on the 21 test corridors"
 "$cbl" info "$out/flight-v1.mcap"
 "$cbl" eval --dataset "$out/dataset" \
   --angle-model "$models/angle_v1.onnx" --distance-model "$models/distance_v1.onnx" "${v2[@]}"
 
-step "5. a crash: keep the first 60 % of the v1 log, read it, recover it"
+step "6. a crash: keep the first 60 % of the v1 log, read it, recover it"
 size=$(stat -c %s "$out/flight-v1.mcap")
 head -c $((size * 6 / 10)) "$out/flight-v1.mcap" > "$out/crashed.mcap"
 "$cbl" info "$out/crashed.mcap" > /dev/null || [[ $? -eq 3 ]]
@@ -50,7 +63,7 @@ head -c $((size * 6 / 10)) "$out/flight-v1.mcap" > "$out/crashed.mcap"
 "$cbl" info "$out/recovered.mcap" > "$out/recovered-info.txt"
 head -n 4 "$out/recovered-info.txt"
 
-step "6. Rerun recording: $out/flight-v1.rrd"
+step "7. Rerun recording: $out/flight-v1.rrd"
 CI=1 "$root/.venv/bin/rerun" mcap convert "$out/flight-v1.mcap" -o "$out/flight-v1.rrd" 2>/dev/null
 CI=1 "$root/.venv/bin/rerun" rrd verify "$out/flight-v1.rrd"
 echo "open it with: $root/.venv/bin/rerun $out/flight-v1.rrd"
