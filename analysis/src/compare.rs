@@ -94,7 +94,7 @@ pub fn compare(a: &Flight, ma: &FlightMetrics, b: &Flight, mb: &FlightMetrics) -
         let Some(fb) = frames_b.get(&fa.frame_seq) else {
             continue;
         };
-        if let (Some((ea, _)), Some((eb, _))) = (&fa.estimate, &fb.estimate) {
+        if let (Some(ea), Some(eb)) = (&fa.estimate, &fb.estimate) {
             theta.push((eb.angle_rad - ea.angle_rad).abs().to_degrees());
             if ea.distance_evaluated && eb.distance_evaluated {
                 d.push((eb.distance - ea.distance).abs());
@@ -104,7 +104,7 @@ pub fn compare(a: &Flight, ma: &FlightMetrics, b: &Flight, mb: &FlightMetrics) -
             continue;
         };
         decided += 1;
-        let t = s(ca.header.stamp.as_ns());
+        let t = s(ca.decided_ns);
         if ca.action == cb.action {
             agree += 1;
             if let Some(done) = open.take() {

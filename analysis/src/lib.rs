@@ -29,7 +29,7 @@ pub use metrics::{
     Accuracy, Corrections, Counts, DEFINITIONS, Episode, Episodes, FlightMetrics, Near, Outcome,
     Quantiles, Thresholds, analyze, analyze_table, episodes, reversals,
 };
-pub use read::{Event, Flight, Frame, read_flight};
+pub use read::{Command, Estimate, Event, Flight, Frame, Timing, Truth, read_flight};
 pub use table::{COLUMNS, STAGES, export_table, frame_table, write_table};
 pub use windows::{FailureWindow, Severity, failure_windows};
 

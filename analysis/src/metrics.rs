@@ -727,7 +727,7 @@ pub fn analyze_table(flight: &Flight, df: &DataFrame, t: &Thresholds) -> Result<
     // Accuracy, as cbl eval: θ in radians (shown in degrees), d as is.
     let (mut theta_p, mut theta_t, mut d_p, mut d_t) = (vec![], vec![], vec![], vec![]);
     for f in frames {
-        let (Some((e, _)), Some(truth)) = (&f.estimate, &f.truth) else {
+        let (Some(e), Some(truth)) = (&f.estimate, &f.truth) else {
             continue;
         };
         if truth.angle_rad.is_finite() {

@@ -11,6 +11,76 @@ use flightlog::metadata::FlightMetadata;
 
 use crate::Result;
 
+/// A frame's estimate, compact (no header).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Estimate {
+    /// θ, radians.
+    pub angle_rad: f64,
+    /// Whether the distance model ran.
+    pub distance_evaluated: bool,
+    /// d (NaN when not evaluated).
+    pub distance: f64,
+    /// When it was logged, ns.
+    pub log_ns: u64,
+}
+
+/// A frame's command, compact.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Command {
+    /// The action.
+    pub action: Action,
+    /// Pitch setpoint.
+    pub pitch: f32,
+    /// Roll setpoint.
+    pub roll: f32,
+    /// Yaw setpoint.
+    pub yaw: f32,
+    /// The land timer, s.
+    pub out_of_bounds_s: f64,
+    /// When it was decided (the command's stamp), ns.
+    pub decided_ns: u64,
+}
+
+/// A frame's stage stamps (flight clock ns, −1 when the stage did not run).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Timing {
+    /// Capture.
+    pub capture_ns: i64,
+    /// Received.
+    pub receive_ns: i64,
+    /// Decoded.
+    pub decode_done_ns: i64,
+    /// Preprocessed.
+    pub preprocess_done_ns: i64,
+    /// Angle network done.
+    pub angle_done_ns: i64,
+    /// Distance network done.
+    pub distance_done_ns: i64,
+    /// Decided.
+    pub decided_ns: i64,
+    /// Sent.
+    pub sent_ns: i64,
+    /// Measured decode duration, or −1.
+    pub measured_decode_ns: i64,
+}
+
+/// A frame's ground truth, compact.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Truth {
+    /// Along the corridor, m.
+    pub x_m: f64,
+    /// Lateral offset, m, > 0 left.
+    pub y_m: f64,
+    /// Yaw, rad, > 0 left.
+    pub yaw_rad: f64,
+    /// Exact θ, rad.
+    pub angle_rad: f64,
+    /// Exact d.
+    pub distance: f64,
+    /// Corridor width, m.
+    pub corridor_width_m: f64,
+}
+
 /// One camera frame and everything logged about it.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct Frame {
@@ -23,14 +93,14 @@ pub struct Frame {
     pub arrival_ns: Option<u64>,
     /// Size of the compressed image, when the image is in the file.
     pub image_bytes: Option<u64>,
-    /// The estimate (θ in rad, d when evaluated) and its log time.
-    pub estimate: Option<(CblEstimate, u64)>,
+    /// The estimate.
+    pub estimate: Option<Estimate>,
     /// The command.
-    pub command: Option<ControlCommand>,
+    pub command: Option<Command>,
     /// The stage stamps.
-    pub timing: Option<StageTiming>,
+    pub timing: Option<Timing>,
     /// Ground truth.
-    pub truth: Option<TruthState>,
+    pub truth: Option<Truth>,
     /// The recorder dropped its image (a `FRAME_DROPPED` event).
     pub dropped: bool,
     /// The pilot could not process it (a `WARNING` event "frame not processed: …").
@@ -162,7 +232,12 @@ pub fn read_flight(path: &Path) -> Result<Flight> {
                         continue;
                     }
                     f.capture_ns = f.capture_ns.or(Some(m.header.stamp.as_ns()));
-                    f.estimate = Some((m, raw.log_time_ns));
+                    f.estimate = Some(Estimate {
+                        angle_rad: m.angle_rad,
+                        distance_evaluated: m.distance_evaluated,
+                        distance: m.distance,
+                        log_ns: raw.log_time_ns,
+                    });
                 }
                 Err(e) => damage.push(undecodable(e)),
             },
@@ -173,7 +248,14 @@ pub fn read_flight(path: &Path) -> Result<Flight> {
                         duplicate(&mut duplicates, TOPIC_COMMAND, m.frame_seq);
                         continue;
                     }
-                    f.command = Some(m);
+                    f.command = Some(Command {
+                        action: m.action,
+                        pitch: m.pitch,
+                        roll: m.roll,
+                        yaw: m.yaw,
+                        out_of_bounds_s: m.out_of_bounds_s,
+                        decided_ns: m.header.stamp.as_ns(),
+                    });
                 }
                 Err(e) => damage.push(undecodable(e)),
             },
@@ -185,7 +267,17 @@ pub fn read_flight(path: &Path) -> Result<Flight> {
                         continue;
                     }
                     f.arrival_ns = f.arrival_ns.or(u64::try_from(m.receive_ns).ok());
-                    f.timing = Some(m);
+                    f.timing = Some(Timing {
+                        capture_ns: m.capture_ns,
+                        receive_ns: m.receive_ns,
+                        decode_done_ns: m.decode_done_ns,
+                        preprocess_done_ns: m.preprocess_done_ns,
+                        angle_done_ns: m.angle_done_ns,
+                        distance_done_ns: m.distance_done_ns,
+                        decided_ns: m.decided_ns,
+                        sent_ns: m.sent_ns,
+                        measured_decode_ns: m.measured_decode_ns,
+                    });
                 }
                 Err(e) => damage.push(undecodable(e)),
             },
@@ -200,7 +292,14 @@ pub fn read_flight(path: &Path) -> Result<Flight> {
                         f.capture_ns = Some(m.header.stamp.as_ns());
                         f.arrival_ns = Some(raw.log_time_ns);
                     }
-                    f.truth = Some(m);
+                    f.truth = Some(Truth {
+                        x_m: m.x_m,
+                        y_m: m.y_m,
+                        yaw_rad: m.yaw_rad,
+                        angle_rad: m.angle_rad,
+                        distance: m.distance,
+                        corridor_width_m: m.corridor_width_m,
+                    });
                 }
                 Err(e) => damage.push(undecodable(e)),
             },
@@ -272,7 +371,11 @@ pub fn read_flight(path: &Path) -> Result<Flight> {
     Ok(Flight {
         path: path.to_path_buf(),
         metadata,
-        frames: frames.into_values().collect(),
+        frames: {
+            let mut v = Vec::with_capacity(frames.len());
+            v.extend(frames.into_values());
+            v
+        },
         events,
         start_ns,
         end_ns,

@@ -105,14 +105,14 @@ pub fn frame_table(flight: &Flight) -> Result<DataFrame> {
         };
     }
     let capture = |f: &Frame| f.capture_ns.map(|t| t as i64);
-    let timing = |f: &Frame, get: fn(&flightlog::messages::StageTiming) -> i64| {
+    let timing = |f: &Frame, get: fn(&crate::read::Timing) -> i64| {
         f.timing.as_ref().and_then(|t| stamp(get(t)))
     };
     let started = |f: &Frame| timing(f, |t| t.decode_done_ns).map(|d| d - decode_ns(flight, f));
-    fn estimate(f: &Frame) -> Option<&flightlog::messages::CblEstimate> {
-        f.estimate.as_ref().map(|(e, _)| e)
+    fn estimate(f: &Frame) -> Option<&crate::read::Estimate> {
+        f.estimate.as_ref()
     }
-    fn truth(f: &Frame) -> Option<&flightlog::messages::TruthState> {
+    fn truth(f: &Frame) -> Option<&crate::read::Truth> {
         f.truth.as_ref()
     }
     let columns = vec![
@@ -138,7 +138,7 @@ pub fn frame_table(flight: &Flight) -> Result<DataFrame> {
             .as_ref()
             .map(|c| c.out_of_bounds_s)),
         col!("decided_t_s", |f| since(
-            f.command.as_ref().map(|c| c.header.stamp.as_ns() as i64)
+            f.command.as_ref().map(|c| c.decided_ns as i64)
         )),
         col!("receive_ns", |f| timing(f, |t| t.receive_ns)),
         col!("decode_done_ns", |f| timing(f, |t| t.decode_done_ns)),

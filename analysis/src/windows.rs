@@ -191,7 +191,7 @@ pub fn failure_windows(
                 worst_spike = worst_spike.max(e2e);
             }
         }
-        let Some((e, _)) = &f.estimate else { continue };
+        let Some(e) = &f.estimate else { continue };
         let theta = e.angle_rad.to_degrees();
         if !theta.is_finite() || theta < t.theta_min_deg || theta > t.theta_max_deg {
             oob.push(ts);
