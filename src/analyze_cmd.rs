@@ -264,6 +264,10 @@ pub struct Args {
     flights: Vec<PathBuf>,
     #[command(flatten)]
     thresholds: ThresholdArgs,
+    /// Write PNG plots into DIR: θ and d with the δ bands, the truth and the commands; stage
+    /// latencies; the lateral offset against the walls (truth).
+    #[arg(long, value_name = "DIR")]
+    plot: Option<PathBuf>,
     /// Print the metrics as JSON (with the definitions).
     #[arg(long)]
     json: bool,
@@ -275,7 +279,15 @@ pub fn run(args: Args) -> Result<Outcome> {
     let inputs = expand_flights(&args.flights)?;
     let results: Vec<Result<FlightMetrics>> = inputs
         .par_iter()
-        .map(|p| analyse(p, &args.thresholds).map(|(_, m)| m))
+        .map(|p| {
+            let (flight, m) = analyse(p, &args.thresholds)?;
+            if let Some(dir) = &args.plot {
+                for png in analysis::plot::plot_flight(&flight, &m, dir)? {
+                    eprintln!("cbl: wrote {}", png.display());
+                }
+            }
+            Ok(m)
+        })
         .collect();
     let mut outcome = Outcome::Clean;
     let mut rows = Vec::new();
@@ -385,6 +397,9 @@ pub struct CompareArgs {
     /// Exit 4 when this condition holds (repeatable).
     #[arg(long = "fail-if", value_name = "CONDITION")]
     fail_if: Vec<String>,
+    /// Write the two runs overlaid (θ, d, command bands) as a PNG into DIR.
+    #[arg(long, value_name = "DIR")]
+    plot: Option<PathBuf>,
     /// Print the comparison as JSON.
     #[arg(long)]
     json: bool,
@@ -450,6 +465,10 @@ pub fn run_compare(args: CompareArgs) -> Result<Outcome> {
     let (fb, mb) = analyse(&args.b, &args.thresholds)?;
     let damaged = warn_damage(&ma) | warn_damage(&mb);
     let c = analysis::compare(&fa, &ma, &fb, &mb);
+    if let Some(dir) = &args.plot {
+        let png = analysis::plot::plot_comparison(&fa, &ma, &fb, &mb, dir)?;
+        eprintln!("cbl: wrote {}", png.display());
+    }
     let mut failed = Vec::new();
     for cond in &conditions {
         if cond.holds(&c)? {

@@ -44,9 +44,18 @@ fn image(seq: u64) -> Vec<u8> {
 
 fn read_only(path: &Path) -> u64 {
     let log = FlightLog::open(path).unwrap();
-    let topics = [TOPIC_ESTIMATE, TOPIC_COMMAND, TOPIC_TIMING, TOPIC_EVENT, TOPIC_TRUTH];
-    let ids: std::collections::BTreeMap<u16, String> =
-        log.channels().values().map(|c| (c.id, c.topic.clone())).collect();
+    let topics = [
+        TOPIC_ESTIMATE,
+        TOPIC_COMMAND,
+        TOPIC_TIMING,
+        TOPIC_EVENT,
+        TOPIC_TRUTH,
+    ];
+    let ids: std::collections::BTreeMap<u16, String> = log
+        .channels()
+        .values()
+        .map(|c| (c.id, c.topic.clone()))
+        .collect();
     let mut n = 0;
     for m in log.messages(Some(&topics)).unwrap() {
         let m = m.unwrap();
@@ -82,7 +91,8 @@ fn child(mode: &str, path: &str) {
                 .iter()
                 .map(|f| {
                     let flight = analysis::read_flight(f).unwrap();
-                    let m = analysis::analyze(&flight, &analysis::Thresholds::for_flight(&flight)).unwrap();
+                    let m = analysis::analyze(&flight, &analysis::Thresholds::for_flight(&flight))
+                        .unwrap();
                     (m, String::new())
                 })
                 .collect();
@@ -100,9 +110,16 @@ fn run(mode: &str, path: &Path) -> (f64, f64) {
         .args(["--child", mode, path.to_str().unwrap()])
         .output()
         .unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let text = String::from_utf8(out.stdout).unwrap();
-    let f: Vec<f64> = text.split_whitespace().filter_map(|v| v.parse().ok()).collect();
+    let f: Vec<f64> = text
+        .split_whitespace()
+        .filter_map(|v| v.parse().ok())
+        .collect();
     (f[0], f[1])
 }
 
@@ -125,7 +142,11 @@ fn main() {
     let flight = dir.path().join("long.mcap");
     let frames = minutes * 60 * 30;
     let t = Instant::now();
-    let summary = flightlog::synthetic::write_flight(&flight, frames, 30, &WriterOptions::default(), |t| image(t.frame_seq)).unwrap();
+    let summary =
+        flightlog::synthetic::write_flight(&flight, frames, 30, &WriterOptions::default(), |t| {
+            image(t.frame_seq)
+        })
+        .unwrap();
     println!(
         "flight: {minutes} min, {frames} frames, {:.0} MiB, written in {:.1} s",
         summary.file_bytes as f64 / (1 << 20) as f64,
@@ -134,7 +155,14 @@ fn main() {
     let fleet = dir.path().join("fleet");
     std::fs::create_dir(&fleet).unwrap();
     for i in 0..fleet_n {
-        flightlog::synthetic::write_flight(&fleet.join(format!("f{i:05}.mcap")), 300, 30, &WriterOptions::default(), |_| vec![0xff, 0xd8, 0xff, 0xd9]).unwrap();
+        flightlog::synthetic::write_flight(
+            &fleet.join(format!("f{i:05}.mcap")),
+            300,
+            30,
+            &WriterOptions::default(),
+            |_| vec![0xff, 0xd8, 0xff, 0xd9],
+        )
+        .unwrap();
     }
     let (mut read, mut analyze, mut read_mem, mut analyze_mem, mut fleet_t, mut fleet_mem) =
         (vec![], vec![], vec![], vec![], vec![], vec![]);
@@ -153,9 +181,23 @@ fn main() {
     let size_mib = summary.file_bytes as f64 / (1 << 20) as f64;
     println!("| run | time | peak memory |");
     println!("|---|---|---|");
-    println!("| read the non-image messages (flightlog) | {read:.2} s | {:.0} MiB |", median(&read_mem));
-    println!("| analyze (read_flight + analyze) | {analyze:.2} s | {:.0} MiB |", median(&analyze_mem));
-    println!("| fleet of {fleet_n} flights of 10 s (one thread) | {:.2} s | {:.0} MiB |", median(&fleet_t), median(&fleet_mem));
+    println!(
+        "| read the non-image messages (flightlog) | {read:.2} s | {:.0} MiB |",
+        median(&read_mem)
+    );
+    println!(
+        "| analyze (read_flight + analyze) | {analyze:.2} s | {:.0} MiB |",
+        median(&analyze_mem)
+    );
+    println!(
+        "| fleet of {fleet_n} flights of 10 s (one thread) | {:.2} s | {:.0} MiB |",
+        median(&fleet_t),
+        median(&fleet_mem)
+    );
     println!();
-    println!("analyze / read: {:.2}×; analyze peak memory: {:.1} % of the file", analyze / read, 100.0 * median(&analyze_mem) / size_mib);
+    println!(
+        "analyze / read: {:.2}×; analyze peak memory: {:.1} % of the file",
+        analyze / read,
+        100.0 * median(&analyze_mem) / size_mib
+    );
 }

@@ -20,6 +20,7 @@
 pub mod compare;
 pub mod fleet;
 mod metrics;
+pub mod plot;
 mod read;
 mod table;
 mod windows;

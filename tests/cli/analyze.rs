@@ -245,3 +245,47 @@ fn bad_flights_get_one_line_and_the_right_exit_code() {
     assert_eq!(out.status.code(), Some(1));
     assert!(stderr(&out).contains("unknown threshold"));
 }
+
+#[test]
+fn plots_are_written_as_pictures_with_something_drawn() {
+    let dir = tempfile::tempdir().unwrap();
+    let plots = dir.path().join("plots");
+    let out = cbl(["analyze", s(&sim_sample()), "--plot", s(&plots)]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let replayed = dir.path().join("narrow.mcap");
+    let out = cbl([
+        "replay",
+        s(&sim_sample()),
+        "--reuse-estimates",
+        "--set",
+        "delta_theta_deg=2",
+        "-o",
+        s(&replayed),
+    ]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let out = cbl([
+        "compare",
+        s(&sim_sample()),
+        s(&replayed),
+        "--plot",
+        s(&plots),
+    ]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    for name in [
+        "sim-v1-estimates.png",
+        "sim-v1-latency.png",
+        "sim-v1-lateral.png",
+        "compare-estimates.png",
+    ] {
+        let image = image::open(plots.join(name)).unwrap().to_rgb8();
+        assert_eq!(image.width(), 1400, "{name}");
+        // Not blank: blue data (estimates, histogram bars) is drawn.
+        let blue = image
+            .pixels()
+            .filter(|p| u16::from(p.0[2]) > u16::from(p.0[0]) + 80)
+            .count();
+        assert!(blue > 500, "{name}: {blue} blue pixels");
+        let distinct: std::collections::BTreeSet<[u8; 3]> = image.pixels().map(|p| p.0).collect();
+        assert!(distinct.len() > 20, "{name}: {} colours", distinct.len());
+    }
+}
