@@ -108,7 +108,11 @@ fn series(flight: &Flight, label: &str, colour: RGBColor) -> Series {
     out
 }
 
-fn truth_series(flight: &Flight) -> (Vec<(f64, f64)>, Vec<(f64, f64)>, Vec<(f64, f64)>, f64) {
+/// (time s, value) points.
+type Points = Vec<(f64, f64)>;
+
+/// θ (degrees), d and y (m) from the truth, and the corridor width.
+fn truth_series(flight: &Flight) -> (Points, Points, Points, f64) {
     let s = |ns: u64| ns.saturating_sub(flight.start_ns) as f64 * 1e-9;
     let (mut theta, mut d, mut y) = (vec![], vec![], vec![]);
     let mut width: f64 = 0.0;
@@ -132,7 +136,7 @@ fn truth_series(flight: &Flight) -> (Vec<(f64, f64)>, Vec<(f64, f64)>, Vec<(f64,
 fn draw_estimates(
     path: &Path,
     runs: &[Series],
-    truth: (&[(f64, f64)], &[(f64, f64)]),
+    truth: (&Points, &Points),
     t: &Thresholds,
     duration_s: f64,
     failures: &[(f64, f64, Severity)],
