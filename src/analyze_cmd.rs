@@ -336,6 +336,9 @@ pub struct TableArgs {
     /// List the columns and what they mean.
     #[arg(long)]
     columns: bool,
+    /// Also read the images (their sizes; simulated flights are otherwise read without them).
+    #[arg(long)]
+    images: bool,
 }
 
 /// Runs `cbl table`.
@@ -351,7 +354,11 @@ pub fn run_table(args: TableArgs) -> Result<Outcome> {
     let (Some(path), Some(output)) = (args.flight, args.output) else {
         bail!("cbl table needs FLIGHT and -o OUTPUT");
     };
-    let flight = analysis::read_flight(&path)?;
+    let flight = if args.images {
+        analysis::read_flight_with_images(&path)?
+    } else {
+        analysis::read_flight(&path)?
+    };
     if flight.frames.is_empty() {
         bail!("{}: the flight has no frames", path.display());
     }

@@ -77,8 +77,21 @@ fn child(mode: &str, path: &str) {
         "read" => read_only(Path::new(path)),
         "analyze" => {
             let flight = analysis::read_flight(Path::new(path)).unwrap();
-            eprintln!("peak after read_flight: {:.0} MiB", peak_rss_mib());
-            let m = analysis::analyze(&flight, &analysis::Thresholds::for_flight(&flight)).unwrap();
+            let read_s = t.elapsed().as_secs_f64();
+            let table = analysis::frame_table(&flight).unwrap();
+            let table_s = t.elapsed().as_secs_f64();
+            let m = analysis::analyze_table(
+                &flight,
+                &table,
+                &analysis::Thresholds::for_flight(&flight),
+            )
+            .unwrap();
+            eprintln!(
+                "read_flight {read_s:.3} s (peak {:.0} MiB), frame table {:.3} s, metrics {:.3} s",
+                peak_rss_mib(),
+                table_s - read_s,
+                t.elapsed().as_secs_f64() - table_s
+            );
             m.frames.received
         }
         _ => {
@@ -152,6 +165,18 @@ fn main() {
         summary.file_bytes as f64 / (1 << 20) as f64,
         t.elapsed().as_secs_f64()
     );
+    // The same flight in the layout of files written before frames and telemetry had chunks of
+    // their own.
+    let mixed = dir.path().join("long-mixed.mcap");
+    let mixed_options = WriterOptions {
+        separate_frames: false,
+        ..WriterOptions::default()
+    };
+    let mixed_summary =
+        flightlog::synthetic::write_flight(&mixed, frames, 30, &mixed_options, |t| {
+            image(t.frame_seq)
+        })
+        .unwrap();
     let fleet = dir.path().join("fleet");
     std::fs::create_dir(&fleet).unwrap();
     for i in 0..fleet_n {
@@ -166,6 +191,7 @@ fn main() {
     }
     let (mut read, mut analyze, mut read_mem, mut analyze_mem, mut fleet_t, mut fleet_mem) =
         (vec![], vec![], vec![], vec![], vec![], vec![]);
+    let (mut mixed_read, mut mixed_analyze, mut mixed_mem) = (vec![], vec![], vec![]);
     for _ in 0..rounds {
         let (t, m) = run("read", &flight);
         read.push(t);
@@ -173,6 +199,10 @@ fn main() {
         let (t, m) = run("analyze", &flight);
         analyze.push(t);
         analyze_mem.push(m);
+        mixed_read.push(run("read", &mixed).0);
+        let (t, m) = run("analyze", &mixed);
+        mixed_analyze.push(t);
+        mixed_mem.push(m);
         let (t, m) = run("fleet", &fleet);
         fleet_t.push(t);
         fleet_mem.push(m);
@@ -188,6 +218,16 @@ fn main() {
     println!(
         "| analyze (read_flight + analyze) | {analyze:.2} s | {:.0} MiB |",
         median(&analyze_mem)
+    );
+    println!(
+        "| the same flight with frames and telemetry in shared chunks ({:.0} MiB): read | {:.2} s | |",
+        mixed_summary.file_bytes as f64 / (1 << 20) as f64,
+        median(&mixed_read)
+    );
+    println!(
+        "| the same flight, shared chunks: analyze | {:.2} s | {:.0} MiB |",
+        median(&mixed_analyze),
+        median(&mixed_mem)
     );
     println!(
         "| fleet of {fleet_n} flights of 10 s (one thread) | {:.2} s | {:.0} MiB |",

@@ -30,7 +30,9 @@ pub use metrics::{
     Accuracy, Corrections, Counts, DEFINITIONS, Episode, Episodes, FlightMetrics, Near, Outcome,
     Quantiles, Thresholds, analyze, analyze_table, episodes, reversals,
 };
-pub use read::{Command, Estimate, Event, Flight, Frame, Timing, Truth, read_flight};
+pub use read::{
+    Command, Estimate, Event, Flight, Frame, Timing, Truth, read_flight, read_flight_with_images,
+};
 pub use table::{COLUMNS, STAGES, export_table, frame_table, write_table};
 pub use windows::{FailureWindow, Severity, failure_windows};
 

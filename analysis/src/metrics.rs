@@ -409,41 +409,53 @@ fn near(
     })
 }
 
-fn quantiles(df: &DataFrame, stage: &str) -> Result<Option<Quantiles>> {
-    let q = |p: f64, name: &str| {
-        col(stage)
-            .quantile(lit(p), QuantileMethod::Linear)
-            .alias(name)
-    };
-    let out = df
-        .clone()
-        .lazy()
-        .select([
-            col(stage).count().cast(DataType::Float64).alias("n"),
-            col(stage).mean().alias("mean"),
+/// The quantiles of every stage column, in one polars query.
+fn stage_quantiles(df: &DataFrame) -> Result<BTreeMap<String, Quantiles>> {
+    let mut exprs = Vec::new();
+    for stage in STAGES {
+        let q = |p: f64, name: &str| {
+            col(stage)
+                .quantile(lit(p), QuantileMethod::Linear)
+                .alias(format!("{stage}:{name}"))
+        };
+        exprs.extend([
+            col(stage)
+                .count()
+                .cast(DataType::Float64)
+                .alias(format!("{stage}:n")),
+            col(stage).mean().alias(format!("{stage}:mean")),
             q(0.5, "p50"),
             q(0.95, "p95"),
             q(0.99, "p99"),
-            col(stage).max().alias("max"),
-        ])
-        .collect()?;
-    let get = |name: &str| -> Option<f64> {
-        out.column(name)
+            col(stage).max().alias(format!("{stage}:max")),
+        ]);
+    }
+    let out = df.clone().lazy().select(exprs).collect()?;
+    let get = |name: String| -> Option<f64> {
+        out.column(&name)
             .ok()
             .and_then(|c| c.f64().ok().and_then(|c| c.get(0)))
     };
-    let n = get("n").unwrap_or(0.0) as u64;
-    if n == 0 {
-        return Ok(None);
+    let mut result = BTreeMap::new();
+    for stage in STAGES {
+        let n = get(format!("{stage}:n")).unwrap_or(0.0) as u64;
+        if n == 0 {
+            continue;
+        }
+        let v = |k: &str| get(format!("{stage}:{k}")).unwrap_or(f64::NAN);
+        result.insert(
+            stage.trim_end_matches("_ms").to_string(),
+            Quantiles {
+                n,
+                mean_ms: v("mean"),
+                p50_ms: v("p50"),
+                p95_ms: v("p95"),
+                p99_ms: v("p99"),
+                max_ms: v("max"),
+            },
+        );
     }
-    Ok(Some(Quantiles {
-        n,
-        mean_ms: get("mean").unwrap_or(f64::NAN),
-        p50_ms: get("p50").unwrap_or(f64::NAN),
-        p95_ms: get("p95").unwrap_or(f64::NAN),
-        p99_ms: get("p99").unwrap_or(f64::NAN),
-        max_ms: get("max").unwrap_or(f64::NAN),
-    }))
+    Ok(result)
 }
 
 /// One run of decisions with the same action.
@@ -696,12 +708,7 @@ pub fn analyze_table(flight: &Flight, df: &DataFrame, t: &Thresholds) -> Result<
         yaw_reversals_per_min: yaw_rev.len() as f64 / minutes,
     };
 
-    let mut latency = BTreeMap::new();
-    for stage in STAGES {
-        if let Some(q) = quantiles(df, stage)? {
-            latency.insert(stage.trim_end_matches("_ms").to_string(), q);
-        }
-    }
+    let latency = stage_quantiles(df)?;
 
     let frames = &flight.frames;
     let received = frames

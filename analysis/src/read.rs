@@ -107,6 +107,32 @@ pub struct Frame {
     pub undecodable: bool,
 }
 
+/// Frames as they are met: a vector (frames come nearly in order) and where each sits.
+#[derive(Default)]
+struct Frames {
+    rows: Vec<Frame>,
+    index: std::collections::HashMap<u64, usize>,
+}
+
+impl Frames {
+    fn get(&mut self, seq: u64) -> &mut Frame {
+        let next = self.rows.len();
+        let at = *self.index.entry(seq).or_insert(next);
+        if at == next {
+            self.rows.push(Frame {
+                frame_seq: seq,
+                ..Frame::default()
+            });
+        }
+        &mut self.rows[at]
+    }
+
+    fn into_sorted(mut self) -> Vec<Frame> {
+        self.rows.sort_unstable_by_key(|f| f.frame_seq);
+        self.rows
+    }
+}
+
 /// A flight event.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Event {
@@ -167,8 +193,20 @@ fn duplicate(anomalies: &mut BTreeMap<&'static str, (u64, u64)>, topic: &'static
 }
 
 /// Reads `path` for analysis. A damaged file is read as far as it goes (see
-/// [`Flight::damage`]); a file that is not a flight log is an error.
+/// [`Flight::damage`]); a file that is not a flight log is an error. A flight with ground
+/// truth on its frames is read without its images (the truth has each frame's capture and
+/// arrival, and the image chunks are skipped through the chunk index): `image_bytes` is then
+/// null; [`read_flight_with_images`] reads them too.
 pub fn read_flight(path: &Path) -> Result<Flight> {
+    read(path, false)
+}
+
+/// [`read_flight`], with the images' sizes and stamps whatever the flight has.
+pub fn read_flight_with_images(path: &Path) -> Result<Flight> {
+    read(path, true)
+}
+
+fn read(path: &Path, with_images: bool) -> Result<Flight> {
     let log = FlightLog::open(path)?;
     let metadata = log.metadata();
     let mut damage: Vec<String> = log
@@ -184,17 +222,35 @@ pub fn read_flight(path: &Path) -> Result<Flight> {
         .values()
         .map(|c| (c.id, c.topic.clone()))
         .collect();
-    let mut frames: BTreeMap<u64, Frame> = BTreeMap::new();
+    let mut frames = Frames::default();
+    let per_frame = log
+        .message_counts()
+        .values()
+        .copied()
+        .max()
+        .unwrap_or(0)
+        .min(1 << 24) as usize;
+    frames.rows.reserve(per_frame);
+    frames.index.reserve(per_frame);
     let mut events = Vec::new();
     let mut duplicates: BTreeMap<&'static str, (u64, u64)> = BTreeMap::new();
     let mut last_log_ns = 0u64;
-    fn frame(frames: &mut BTreeMap<u64, Frame>, seq: u64) -> &mut Frame {
-        frames.entry(seq).or_insert_with(|| Frame {
-            frame_seq: seq,
-            ..Frame::default()
-        })
+    fn frame(frames: &mut Frames, seq: u64) -> &mut Frame {
+        frames.get(seq)
     }
-    for item in log.messages(None)? {
+    let truth_count = log
+        .channel_by_topic(TOPIC_TRUTH)
+        .and_then(|c| log.message_counts().get(&c.id).copied())
+        .unwrap_or(0);
+    let telemetry = [
+        TOPIC_ESTIMATE,
+        TOPIC_COMMAND,
+        TOPIC_TIMING,
+        TOPIC_EVENT,
+        TOPIC_TRUTH,
+    ];
+    let topics: Option<&[&str]> = (!with_images && truth_count > 0).then_some(&telemetry);
+    for item in log.messages(topics)? {
         let raw = match item {
             Ok(raw) => raw,
             Err(e @ flightlog::Error::At { .. }) => {
@@ -336,11 +392,13 @@ pub fn read_flight(path: &Path) -> Result<Flight> {
         })
         .collect();
     let has_frames = frames
-        .values()
+        .rows
+        .iter()
         .any(|f| f.image_bytes.is_some() || f.truth.is_some());
     if has_frames {
         let orphans: Vec<u64> = frames
-            .values()
+            .rows
+            .iter()
             .filter(|f| {
                 f.image_bytes.is_none() && f.truth.is_none() && !f.dropped && f.estimate.is_some()
             })
@@ -357,7 +415,7 @@ pub fn read_flight(path: &Path) -> Result<Flight> {
         .iter()
         .find(|e| e.kind == EventKind::Takeoff)
         .map(|e| e.t_ns)
-        .or_else(|| frames.values().filter_map(|f| f.capture_ns).min())
+        .or_else(|| frames.rows.iter().filter_map(|f| f.capture_ns).min())
         .unwrap_or(metadata.flight.start_time_ns);
     let end_ns = events
         .iter()
@@ -371,11 +429,7 @@ pub fn read_flight(path: &Path) -> Result<Flight> {
     Ok(Flight {
         path: path.to_path_buf(),
         metadata,
-        frames: {
-            let mut v = Vec::with_capacity(frames.len());
-            v.extend(frames.into_values());
-            v
-        },
+        frames: frames.into_sorted(),
         events,
         start_ns,
         end_ns,

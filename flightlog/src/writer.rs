@@ -18,6 +18,11 @@ pub struct WriterOptions {
     pub chunk_size: u64,
     /// zstd compression of chunks (`false`: uncompressed chunks).
     pub zstd: bool,
+    /// Camera frames and telemetry in separate chunks: the telemetry written since the last
+    /// flush is held (at most `chunk_size` bytes) and written as chunks of its own at each
+    /// flush, so a reader of the telemetry skips every image chunk through the chunk index.
+    /// (`false`: everything in one stream of chunks, as files before this option.)
+    pub separate_frames: bool,
 }
 
 impl Default for WriterOptions {
@@ -25,6 +30,7 @@ impl Default for WriterOptions {
         Self {
             chunk_size: 1 << 20,
             zstd: true,
+            separate_frames: true,
         }
     }
 }
@@ -74,6 +80,11 @@ pub struct FlightWriter {
     /// MCAP sequence counters for messages that carry no frame number.
     counters: [u32; TOPICS.len()],
     scratch: Vec<u8>,
+    /// Telemetry waiting for the next flush (with `separate_frames`).
+    held: Vec<(mcap::records::MessageHeader, Vec<u8>)>,
+    held_bytes: u64,
+    separate_frames: bool,
+    chunk_size: u64,
 }
 
 impl FlightWriter {
@@ -122,6 +133,10 @@ impl FlightWriter {
             channel_ids,
             counters: [0; TOPICS.len()],
             scratch: Vec::with_capacity(64 * 1024),
+            held: Vec::new(),
+            held_bytes: 0,
+            separate_frames: options.separate_frames,
+            chunk_size: options.chunk_size,
         })
     }
 
@@ -181,7 +196,37 @@ impl FlightWriter {
         };
         self.scratch.clear();
         messages::encode_into(msg, &mut self.scratch)?;
-        self.write_slot(slot, log_time_ns, msg.header().stamp.as_ns(), sequence)
+        if !self.separate_frames {
+            return self.write_slot(slot, log_time_ns, msg.header().stamp.as_ns(), sequence);
+        }
+        let header = mcap::records::MessageHeader {
+            channel_id: self.channel_ids[slot],
+            sequence,
+            log_time: log_time_ns,
+            publish_time: msg.header().stamp.as_ns(),
+        };
+        self.held_bytes += self.scratch.len() as u64 + 32;
+        self.held.push((header, self.scratch.clone()));
+        if self.held_bytes >= self.chunk_size {
+            self.write_held()?;
+        }
+        Ok(())
+    }
+
+    /// Closes the current (frame) chunk, then writes the held telemetry as chunks of its own.
+    fn write_held(&mut self) -> Result<()> {
+        if self.held.is_empty() {
+            return Ok(());
+        }
+        self.mcap.flush().map_err(self.mcap_err())?;
+        let held = std::mem::take(&mut self.held);
+        self.held_bytes = 0;
+        for (header, data) in &held {
+            self.mcap
+                .write_to_known_channel(header, data)
+                .map_err(self.mcap_err())?;
+        }
+        self.mcap.flush().map_err(self.mcap_err())
     }
 
     /// Writes a camera frame; its MCAP sequence number is `frame_seq` (low 32 bits), which is
@@ -206,11 +251,15 @@ impl FlightWriter {
     /// Closes the current chunk and hands everything written so far to the OS, so it survives
     /// the process being killed.
     pub fn flush(&mut self) -> Result<()> {
-        self.mcap.flush().map_err(self.mcap_err())
+        if self.held.is_empty() {
+            return self.mcap.flush().map_err(self.mcap_err());
+        }
+        self.write_held()
     }
 
     /// Writes the summary, syncs the file and renames it to its final name.
     pub fn finish(mut self) -> Result<WriteSummary> {
+        self.write_held()?;
         let summary = self.mcap.finish().map_err(self.mcap_err())?;
         let stats = summary.stats.unwrap_or_default();
         let Self { mcap, part, .. } = self;

@@ -13,6 +13,7 @@ fn write_flight(dir: &Path) -> PathBuf {
     let options = WriterOptions {
         chunk_size: 16 * 1024,
         zstd: true,
+        ..WriterOptions::default()
     };
     synthetic::write_flight(&path, 90, 6, &options, |truth| {
         (0..700)
