@@ -314,3 +314,40 @@ fn a_truncated_flight_is_analysed_as_far_as_it_goes() {
     );
     assert!(m.outcome.ending.is_empty(), "the end was cut off");
 }
+
+#[test]
+fn without_truth_the_truth_columns_are_absent_and_duplicates_are_reported() {
+    use Action::*;
+    let mut rows: Vec<Row> = (0..5u64)
+        .map(|i| row(i, i * 100, 90.0, Some(0.5), Forward))
+        .collect();
+    // Frame 2 logged twice: the second copy (θ 120°) must not replace the first.
+    rows.push(row(2, 250, 120.0, None, RollLeft));
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("f.mcap");
+    write(&path, &rows, EventKind::Timeout, 1000);
+    let flight = read_flight(&path).unwrap();
+    assert!(
+        flight
+            .anomalies
+            .iter()
+            .any(|a| a.contains("duplicate /cbl/estimate") && a.contains("frame 2")),
+        "{:?}",
+        flight.anomalies
+    );
+    let frame2 = flight.frames.iter().find(|f| f.frame_seq == 2).unwrap();
+    assert!(close(frame2.estimate.unwrap().angle_rad.to_degrees(), 90.0));
+    let table = analysis::export_table(&flight).unwrap();
+    let names: Vec<String> = table
+        .get_column_names()
+        .iter()
+        .map(|n| n.to_string())
+        .collect();
+    assert!(names.contains(&"theta_deg".to_string()));
+    for truth in ["x_m", "y_m", "theta_true_deg", "d_true"] {
+        assert!(
+            !names.contains(&truth.to_string()),
+            "{truth} present without truth"
+        );
+    }
+}
