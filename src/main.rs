@@ -13,6 +13,7 @@ mod output;
 mod predict;
 mod recover;
 mod replay_cmd;
+mod rerun_cmd;
 mod sim_cmd;
 mod sweep_cmd;
 
@@ -64,6 +65,8 @@ enum Command {
     Sweep(sweep_cmd::Args),
     /// Flight metrics: time near the CBL, corrections, latency, accuracy, failure windows.
     Analyze(analyze_cmd::Args),
+    /// The Rerun timeline of a flight (and other runs of it): frames with the CBL, plots, failures.
+    Rerun(rerun_cmd::Args),
     /// Export the frame table (one row per frame) as Parquet or CSV.
     Table(analyze_cmd::TableArgs),
     /// Compare two runs of a flight frame by frame; gate on conditions.
@@ -123,6 +126,7 @@ fn main() -> ExitCode {
         Command::Sweep(args) => sweep_cmd::run(args),
         Command::Analyze(args) => analyze_cmd::run(args),
         Command::Table(args) => analyze_cmd::run_table(args),
+        Command::Rerun(args) => rerun_cmd::run(args),
         Command::Compare(args) => analyze_cmd::run_compare(args),
         Command::Fleet(args) => analyze_cmd::run_fleet(args),
     };

@@ -8,6 +8,7 @@ mod info;
 mod predict;
 mod recover;
 mod replay;
+mod rerun;
 mod sim;
 
 use std::path::{Path, PathBuf};

@@ -1,1 +1,603 @@
-//! Rerun timeline export of cbl flights (issue 11): being built.
+//! The Rerun timeline of one or more runs of a flight, from Rust (the `rerun` SDK 0.36):
+//! the camera frames as recorded (JPEG, never re-encoded) with the CBL drawn over them, the
+//! estimates, the truth and the thresholds as plots, the commands and the flight's events as
+//! a text log, and the failure windows from analysis as ERROR / WARN entries at their start.
+//!
+//! Entities: `/camera/image` (the first run's frames), `/camera/image/cbl/<run>` (each run's
+//! estimated CBL), `/camera/image/cbl/truth` and `/camera/image/cbl/band` (the δθ guides);
+//! `/plots/theta/*`, `/plots/d/*`, `/plots/lateral/*`, `/plots/latency/<run>/*`,
+//! `/plots/action/<run>`; `/log`. Timelines: `frame` (sequence), `flight_time` (since takeoff)
+//! and `capture` (the capture timestamp). A blueprint lays the views out.
+#![deny(missing_docs)]
+
+use std::path::{Path, PathBuf};
+
+use analysis::{Flight, FlightMetrics, Severity};
+use flightlog::FlightLog;
+use flightlog::messages::*;
+use rerun::blueprint::{
+    Blueprint, Horizontal, Spatial2DView, TextLogView, TimeSeriesView, Vertical,
+};
+
+/// Everything that can go wrong exporting.
+#[derive(Debug, thiserror::Error)]
+pub enum Error {
+    /// Reading a flight.
+    #[error(transparent)]
+    Log(#[from] flightlog::Error),
+    /// The Rerun SDK.
+    #[error("rerun: {0}")]
+    Rerun(String),
+}
+
+/// Result with this crate's [`Error`].
+pub type Result<T, E = Error> = std::result::Result<T, E>;
+
+fn rr<E: std::fmt::Display>(e: E) -> Error {
+    Error::Rerun(e.to_string())
+}
+
+/// One run to show: a flight read by analysis, its metrics, and a short label.
+pub struct Run<'a> {
+    /// Label, e.g. `v1` or the file stem; entity paths use it.
+    pub label: String,
+    /// The flight.
+    pub flight: &'a Flight,
+    /// Its metrics (failure windows, thresholds).
+    pub metrics: &'a FlightMetrics,
+}
+
+/// Where the recording goes.
+#[derive(Debug, Clone)]
+pub enum Target {
+    /// An `.rrd` file (written whole, footer included).
+    Save(PathBuf),
+    /// A running viewer (`rerun+http://HOST:PORT/proxy`).
+    Connect(String),
+    /// Standard output (`| rerun -`).
+    Stdout,
+}
+
+/// What to keep.
+#[derive(Debug, Clone, Default)]
+pub struct Options {
+    /// Only the failure windows (± `context_s`).
+    pub failures_only: bool,
+    /// Context around each window, s.
+    pub context_s: f64,
+}
+
+/// What was written.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct Summary {
+    /// Camera frames.
+    pub images: u64,
+    /// CBL overlays (estimated lines, all runs).
+    pub overlays: u64,
+    /// Text log entries.
+    pub log_entries: u64,
+    /// Failure windows marked.
+    pub failures: u64,
+}
+
+const COLOURS: [[u8; 3]; 4] = [[25, 118, 210], [211, 47, 47], [56, 142, 60], [245, 124, 0]];
+const TRUTH: [u8; 3] = [255, 255, 255];
+const BAND: [u8; 3] = [255, 235, 59];
+
+fn colour(i: usize) -> [u8; 3] {
+    COLOURS[i % COLOURS.len()]
+}
+
+/// A safe entity name from a label.
+fn entity(label: &str) -> String {
+    let s: String = label
+        .chars()
+        .map(|c| {
+            if c.is_ascii_alphanumeric() || c == '-' || c == '_' {
+                c
+            } else {
+                '_'
+            }
+        })
+        .collect();
+    if s.is_empty() { "run".into() } else { s }
+}
+
+/// The CBL in the image for (θ, d): through the vanishing point (d·W, H/2), pointing down the
+/// image at θ from the bottom edge (DESIGN §4: θ = atan2(Δv_up, −Δu)).
+pub fn cbl_segment(theta_rad: f64, d: f64, width: f64, height: f64) -> Option<[[f32; 2]; 2]> {
+    if !theta_rad.is_finite() || !d.is_finite() || theta_rad.sin() <= 1e-6 {
+        return None;
+    }
+    let (u0, v0) = (d * width, height / 2.0);
+    let t = (height - v0) / theta_rad.sin();
+    let (u1, v1) = (u0 + theta_rad.cos() * t, height);
+    Some([[u0 as f32, v0 as f32], [u1 as f32, v1 as f32]])
+}
+
+fn blueprint() -> Blueprint {
+    Blueprint::new(
+        Vertical::new([
+            Horizontal::new([
+                Spatial2DView::new("camera with the CBL")
+                    .with_origin("/camera")
+                    .into(),
+                Vertical::new([
+                    TimeSeriesView::new("θ, degrees")
+                        .with_origin("/plots/theta")
+                        .into(),
+                    TimeSeriesView::new("d").with_origin("/plots/d").into(),
+                    TimeSeriesView::new("command")
+                        .with_origin("/plots/action")
+                        .into(),
+                ])
+                .into(),
+            ])
+            .with_column_shares([3.0, 2.0])
+            .into(),
+            Horizontal::new([
+                TimeSeriesView::new("lateral offset (truth), m")
+                    .with_origin("/plots/lateral")
+                    .into(),
+                TimeSeriesView::new("latency, ms")
+                    .with_origin("/plots/latency")
+                    .into(),
+                TextLogView::new("events, commands, failures")
+                    .with_origin("/log")
+                    .into(),
+            ])
+            .into(),
+        ])
+        .with_row_shares([3.0, 2.0]),
+    )
+}
+
+struct Window {
+    spans: Vec<(f64, f64)>,
+}
+
+impl Window {
+    fn keeps(&self, t: f64) -> bool {
+        self.spans.is_empty() || self.spans.iter().any(|(a, b)| t >= *a && t <= *b)
+    }
+}
+
+fn secs(flight: &Flight, ns: u64) -> f64 {
+    ns.saturating_sub(flight.start_ns) as f64 * 1e-9
+}
+
+/// Sends `values` at `times` (s since takeoff, frame numbers, capture ns) to `path`.
+fn series(
+    rec: &rerun::RecordingStream,
+    path: &str,
+    points: &[(u64, f64, u64, f64)],
+    name: &str,
+    rgb: [u8; 3],
+) -> Result<()> {
+    if points.is_empty() {
+        return Ok(());
+    }
+    rec.log_static(
+        path,
+        &rerun::SeriesLines::new()
+            .with_names([name])
+            .with_colors([rerun::Color::from_rgb(rgb[0], rgb[1], rgb[2])])
+            .with_widths([1.5f32]),
+    )
+    .map_err(rr)?;
+    let frame = rerun::TimeColumn::new_sequence("frame", points.iter().map(|p| p.0 as i64));
+    let flight_time =
+        rerun::TimeColumn::new_duration_secs("flight_time", points.iter().map(|p| p.1));
+    let capture = rerun::TimeColumn::new_timestamp_nanos_since_epoch(
+        "capture",
+        points.iter().map(|p| p.2 as i64),
+    );
+    rec.send_columns(
+        path,
+        [frame, flight_time, capture],
+        rerun::Scalars::new(points.iter().map(|p| p.3))
+            .columns_of_unit_batches()
+            .map_err(rr)?,
+    )
+    .map_err(rr)
+}
+
+fn set_time(rec: &rerun::RecordingStream, frame: u64, flight_s: f64, capture_ns: u64) {
+    rec.set_time_sequence("frame", frame as i64);
+    rec.set_duration_secs("flight_time", flight_s);
+    rec.set_timestamp_nanos_since_epoch("capture", capture_ns as i64);
+}
+
+/// Writes the timeline of `runs` (the first run's frames are the camera) to `target`.
+pub fn export(runs: &[Run<'_>], target: &Target, options: &Options) -> Result<Summary> {
+    let Some(first) = runs.first() else {
+        return Err(Error::Rerun("no run to export".into()));
+    };
+    let builder = rerun::RecordingStreamBuilder::new("cbl")
+        .recording_name(first.flight.name())
+        .with_blueprint(blueprint());
+    let part = match target {
+        Target::Save(path) => Some(flightlog::PartFile::part_path_for(path)),
+        _ => None,
+    };
+    let rec = match target {
+        Target::Save(_) => builder.save(part.clone().unwrap_or_default()).map_err(rr)?,
+        Target::Connect(url) => builder.connect_grpc_opts(url.clone()).map_err(rr)?,
+        Target::Stdout => builder.stdout().map_err(rr)?,
+    };
+    let summary = log_runs(&rec, runs, options);
+    // The footer is written when every clone of the stream is gone.
+    rec.flush_blocking().map_err(rr)?;
+    drop(rec);
+    if let (Some(part), Target::Save(path)) = (&part, target) {
+        if summary.is_err() {
+            let _ = std::fs::remove_file(part);
+        } else {
+            std::fs::rename(part, path).map_err(|e| {
+                Error::Rerun(format!("{}: cannot rename into place: {e}", path.display()))
+            })?;
+        }
+    }
+    summary
+}
+
+fn log_runs(rec: &rerun::RecordingStream, runs: &[Run<'_>], options: &Options) -> Result<Summary> {
+    let mut summary = Summary::default();
+    let first = &runs[0];
+    let window = Window {
+        spans: if options.failures_only {
+            runs.iter()
+                .flat_map(|r| r.metrics.failures.iter())
+                .map(|w| (w.start_s - options.context_s, w.end_s + options.context_s))
+                .collect()
+        } else {
+            Vec::new()
+        },
+    };
+
+    // Camera frames, as recorded.
+    let (mut width, mut height) = (320.0f64, 180.0f64);
+    let log = FlightLog::open(&first.flight.path)?;
+    let mut sized = false;
+    for item in log.messages(Some(&[TOPIC_IMAGE]))? {
+        let Ok(raw) = item else { continue };
+        let Ok(image) = decode::<CompressedImage>(&raw.data) else {
+            continue;
+        };
+        let capture = image.header.stamp.as_ns();
+        let t = secs(first.flight, capture);
+        if !window.keeps(t) {
+            continue;
+        }
+        if !sized
+            && let Ok((w, h)) = image::ImageReader::new(std::io::Cursor::new(&image.data))
+                .with_guessed_format()
+                .map_err(|e| e.to_string())
+                .and_then(|r| r.into_dimensions().map_err(|e| e.to_string()))
+        {
+            (width, height) = (f64::from(w), f64::from(h));
+            sized = true;
+        }
+        set_time(rec, u64::from(raw.sequence), t, capture);
+        let media = if image.format.to_ascii_lowercase().contains("png") {
+            rerun::MediaType::PNG
+        } else {
+            rerun::MediaType::JPEG
+        };
+        rec.log(
+            "camera/image",
+            &rerun::EncodedImage::new(image.data).with_media_type(media),
+        )
+        .map_err(rr)?;
+        summary.images += 1;
+    }
+
+    // The CBL over the frames: each run's estimate, the truth, the δθ guides.
+    let delta = first.metrics.thresholds.delta_theta_deg.to_radians();
+    for (i, run) in runs.iter().enumerate() {
+        let name = entity(&run.label);
+        let rgb = colour(i);
+        for f in &run.flight.frames {
+            let (Some(e), Some(cap)) = (&f.estimate, f.capture_ns) else {
+                continue;
+            };
+            let t = secs(run.flight, cap);
+            if !window.keeps(t) {
+                continue;
+            }
+            set_time(rec, f.frame_seq, t, cap);
+            let d = if e.distance_evaluated {
+                e.distance
+            } else {
+                0.5
+            };
+            if let Some(seg) = cbl_segment(e.angle_rad, d, width, height) {
+                rec.log(
+                    format!("camera/image/cbl/{name}"),
+                    &rerun::LineStrips2D::new([seg])
+                        .with_colors([rerun::Color::from_rgb(rgb[0], rgb[1], rgb[2])])
+                        .with_radii([1.5f32])
+                        .with_labels([format!("{} θ {:.1}°", run.label, e.angle_rad.to_degrees())]),
+                )
+                .map_err(rr)?;
+                summary.overlays += 1;
+            }
+            if i == 0 {
+                let guides: Vec<[[f32; 2]; 2]> = [
+                    std::f64::consts::FRAC_PI_2 - delta,
+                    std::f64::consts::FRAC_PI_2 + delta,
+                ]
+                .iter()
+                .filter_map(|a| cbl_segment(*a, d, width, height))
+                .collect();
+                rec.log(
+                    "camera/image/cbl/band",
+                    &rerun::LineStrips2D::new(guides)
+                        .with_colors([rerun::Color::from_rgb(BAND[0], BAND[1], BAND[2])])
+                        .with_radii([0.5f32]),
+                )
+                .map_err(rr)?;
+                if let Some(truth) = &f.truth
+                    && let Some(seg) = cbl_segment(truth.angle_rad, truth.distance, width, height)
+                {
+                    rec.log(
+                        "camera/image/cbl/truth",
+                        &rerun::LineStrips2D::new([seg])
+                            .with_colors([rerun::Color::from_rgb(TRUTH[0], TRUTH[1], TRUTH[2])])
+                            .with_radii([1.0f32]),
+                    )
+                    .map_err(rr)?;
+                }
+            }
+        }
+    }
+
+    // Plots, in bulk.
+    for (i, run) in runs.iter().enumerate() {
+        let name = entity(&run.label);
+        let rgb = colour(i);
+        let fl = run.flight;
+        let keep = |cap: u64| window.keeps(secs(fl, cap));
+        let mut theta = Vec::new();
+        let mut d = Vec::new();
+        let mut action = Vec::new();
+        let mut latency: Vec<(&str, Vec<(u64, f64, u64, f64)>)> = vec![
+            ("end_to_end", vec![]),
+            ("transmission", vec![]),
+            ("queue", vec![]),
+        ];
+        for f in &fl.frames {
+            let Some(cap) = f.capture_ns.filter(|c| keep(*c)) else {
+                continue;
+            };
+            let t = secs(fl, cap);
+            if let Some(e) = &f.estimate {
+                theta.push((f.frame_seq, t, cap, e.angle_rad.to_degrees()));
+                if e.distance_evaluated {
+                    d.push((f.frame_seq, t, cap, e.distance));
+                }
+            }
+            if let Some(c) = &f.command {
+                let code = Action::ALL.iter().position(|a| *a == c.action).unwrap_or(0) as f64;
+                action.push((f.frame_seq, t, cap, code));
+            }
+            if let Some(tm) = &f.timing {
+                let ms = |a: i64, b: i64| (a >= 0 && b >= 0).then(|| (a - b) as f64 * 1e-6);
+                if let Some(v) = ms(tm.sent_ns, tm.capture_ns) {
+                    latency[0].1.push((f.frame_seq, t, cap, v));
+                }
+                if let Some(v) = ms(tm.receive_ns, tm.capture_ns) {
+                    latency[1].1.push((f.frame_seq, t, cap, v));
+                }
+                let decode = if tm.measured_decode_ns >= 0 {
+                    tm.measured_decode_ns
+                } else {
+                    fl.metadata.flight.compute.unwrap_or_default().decode_ns as i64
+                };
+                if let Some(v) = ms(tm.decode_done_ns - decode, tm.receive_ns) {
+                    latency[2].1.push((f.frame_seq, t, cap, v));
+                }
+            }
+        }
+        series(
+            rec,
+            &format!("plots/theta/{name}"),
+            &theta,
+            &format!("θ {}", run.label),
+            rgb,
+        )?;
+        series(
+            rec,
+            &format!("plots/d/{name}"),
+            &d,
+            &format!("d {}", run.label),
+            rgb,
+        )?;
+        series(
+            rec,
+            &format!("plots/action/{name}"),
+            &action,
+            &format!("action {} (0 HOVER … 6 LAND)", run.label),
+            rgb,
+        )?;
+        for (stage, points) in &latency {
+            series(
+                rec,
+                &format!("plots/latency/{name}/{stage}"),
+                points,
+                &format!("{stage} {}", run.label),
+                rgb,
+            )?;
+        }
+        if i == 0 {
+            let t = &run.metrics.thresholds;
+            let mut truth_theta = Vec::new();
+            let mut truth_d = Vec::new();
+            let mut y = Vec::new();
+            let mut walls = (Vec::new(), Vec::new());
+            for f in &fl.frames {
+                let (Some(tr), Some(cap)) = (&f.truth, f.capture_ns.filter(|c| keep(*c))) else {
+                    continue;
+                };
+                let ts = secs(fl, cap);
+                truth_theta.push((f.frame_seq, ts, cap, tr.angle_rad.to_degrees()));
+                truth_d.push((f.frame_seq, ts, cap, tr.distance));
+                y.push((f.frame_seq, ts, cap, tr.y_m));
+                walls
+                    .0
+                    .push((f.frame_seq, ts, cap, tr.corridor_width_m / 2.0));
+                walls
+                    .1
+                    .push((f.frame_seq, ts, cap, -tr.corridor_width_m / 2.0));
+            }
+            let band = |v: f64| -> Vec<(u64, f64, u64, f64)> {
+                theta.iter().map(|p| (p.0, p.1, p.2, v)).collect()
+            };
+            series(
+                rec,
+                "plots/theta/truth",
+                &truth_theta,
+                "θ truth",
+                [90, 90, 90],
+            )?;
+            series(
+                rec,
+                "plots/theta/band_high",
+                &band(90.0 + t.delta_theta_deg),
+                "90° + δθ",
+                [160, 160, 160],
+            )?;
+            series(
+                rec,
+                "plots/theta/band_low",
+                &band(90.0 - t.delta_theta_deg),
+                "90° − δθ",
+                [160, 160, 160],
+            )?;
+            let dband = |v: f64| -> Vec<(u64, f64, u64, f64)> {
+                theta.iter().map(|p| (p.0, p.1, p.2, v)).collect()
+            };
+            series(rec, "plots/d/truth", &truth_d, "d truth", [90, 90, 90])?;
+            series(
+                rec,
+                "plots/d/band_high",
+                &dband(0.5 + t.delta_d),
+                "0.5 + δd",
+                [160, 160, 160],
+            )?;
+            series(
+                rec,
+                "plots/d/band_low",
+                &dband(0.5 - t.delta_d),
+                "0.5 − δd",
+                [160, 160, 160],
+            )?;
+            series(rec, "plots/lateral/y", &y, "y (truth), > 0 left", rgb)?;
+            series(
+                rec,
+                "plots/lateral/left_wall",
+                &walls.0,
+                "left wall",
+                [0, 0, 0],
+            )?;
+            series(
+                rec,
+                "plots/lateral/right_wall",
+                &walls.1,
+                "right wall",
+                [0, 0, 0],
+            )?;
+        }
+    }
+
+    // The text log: command changes, events, failure windows.
+    for run in runs {
+        let fl = run.flight;
+        let mut last: Option<Action> = None;
+        for f in &fl.frames {
+            let (Some(c), Some(cap)) = (&f.command, f.capture_ns) else {
+                continue;
+            };
+            if last == Some(c.action) {
+                continue;
+            }
+            last = Some(c.action);
+            let t = secs(fl, c.decided_ns);
+            if !window.keeps(t) {
+                continue;
+            }
+            set_time(rec, f.frame_seq, t, cap);
+            rec.log(
+                "log",
+                &rerun::TextLog::new(format!("{}: {}", run.label, c.action.name()))
+                    .with_level(rerun::TextLogLevel::DEBUG),
+            )
+            .map_err(rr)?;
+            summary.log_entries += 1;
+        }
+        for e in &fl.events {
+            let t = secs(fl, e.t_ns);
+            if !window.keeps(t) {
+                continue;
+            }
+            let level = match e.kind {
+                EventKind::Crash => rerun::TextLogLevel::ERROR,
+                EventKind::Land
+                | EventKind::FrameDropped
+                | EventKind::Warning
+                | EventKind::Timeout => rerun::TextLogLevel::WARN,
+                _ => rerun::TextLogLevel::INFO,
+            };
+            rec.set_time_sequence("frame", e.frame_seq.unwrap_or(0) as i64);
+            rec.set_duration_secs("flight_time", t);
+            rec.set_timestamp_nanos_since_epoch("capture", e.t_ns as i64);
+            let detail = if e.detail.is_empty() {
+                String::new()
+            } else {
+                format!(": {}", e.detail)
+            };
+            rec.log(
+                "log",
+                &rerun::TextLog::new(format!("{}: {}{detail}", run.label, e.kind.name()))
+                    .with_level(level),
+            )
+            .map_err(rr)?;
+            summary.log_entries += 1;
+        }
+        for w in &run.metrics.failures {
+            let frame = fl
+                .frames
+                .iter()
+                .find(|f| f.capture_ns.is_some_and(|c| secs(fl, c) >= w.start_s))
+                .map(|f| f.frame_seq)
+                .unwrap_or(0);
+            rec.set_time_sequence("frame", frame as i64);
+            rec.set_duration_secs("flight_time", w.start_s);
+            rec.set_timestamp_nanos_since_epoch(
+                "capture",
+                (fl.start_ns as f64 + w.start_s * 1e9) as i64,
+            );
+            let level = match w.severity {
+                Severity::Error => rerun::TextLogLevel::ERROR,
+                Severity::Warn => rerun::TextLogLevel::WARN,
+            };
+            rec.log(
+                "log",
+                &rerun::TextLog::new(format!(
+                    "{}: FAILURE {} {:.2}–{:.2} s: {}",
+                    run.label, w.kind, w.start_s, w.end_s, w.reason
+                ))
+                .with_level(level),
+            )
+            .map_err(rr)?;
+            summary.log_entries += 1;
+            summary.failures += 1;
+        }
+    }
+    Ok(summary)
+}
+
+/// The default `.rrd` path beside a flight: `NAME.rrd`.
+pub fn rrd_beside(flight: &Path) -> PathBuf {
+    flight.with_extension("rrd")
+}
