@@ -166,11 +166,14 @@ fn secs(flight: &Flight, ns: u64) -> f64 {
     ns.saturating_sub(flight.start_ns) as f64 * 1e-9
 }
 
+/// One scalar sample: frame number, s since takeoff, capture ns, value.
+type Point = (u64, f64, u64, f64);
+
 /// Sends `values` at `times` (s since takeoff, frame numbers, capture ns) to `path`.
 fn series(
     rec: &rerun::RecordingStream,
     path: &str,
-    points: &[(u64, f64, u64, f64)],
+    points: &[Point],
     name: &str,
     rgb: [u8; 3],
 ) -> Result<()> {
@@ -361,7 +364,7 @@ fn log_runs(rec: &rerun::RecordingStream, runs: &[Run<'_>], options: &Options) -
         let mut theta = Vec::new();
         let mut d = Vec::new();
         let mut action = Vec::new();
-        let mut latency: Vec<(&str, Vec<(u64, f64, u64, f64)>)> = vec![
+        let mut latency: Vec<(&str, Vec<Point>)> = vec![
             ("end_to_end", vec![]),
             ("transmission", vec![]),
             ("queue", vec![]),
@@ -450,9 +453,8 @@ fn log_runs(rec: &rerun::RecordingStream, runs: &[Run<'_>], options: &Options) -
                     .1
                     .push((f.frame_seq, ts, cap, -tr.corridor_width_m / 2.0));
             }
-            let band = |v: f64| -> Vec<(u64, f64, u64, f64)> {
-                theta.iter().map(|p| (p.0, p.1, p.2, v)).collect()
-            };
+            let band =
+                |v: f64| -> Vec<Point> { theta.iter().map(|p| (p.0, p.1, p.2, v)).collect() };
             series(
                 rec,
                 "plots/theta/truth",
@@ -474,9 +476,8 @@ fn log_runs(rec: &rerun::RecordingStream, runs: &[Run<'_>], options: &Options) -
                 "90° − δθ",
                 [160, 160, 160],
             )?;
-            let dband = |v: f64| -> Vec<(u64, f64, u64, f64)> {
-                theta.iter().map(|p| (p.0, p.1, p.2, v)).collect()
-            };
+            let dband =
+                |v: f64| -> Vec<Point> { theta.iter().map(|p| (p.0, p.1, p.2, v)).collect() };
             series(rec, "plots/d/truth", &truth_d, "d truth", [90, 90, 90])?;
             series(
                 rec,
