@@ -10,7 +10,7 @@
 #      threshold sweep on the recorded estimates (cbl sweep); the frame table as Parquet
 #   5. cbl info; model accuracy of v1 and v2 on the test corridors (cbl eval)
 #   6. a crash: the v1 log cut at 60 %, read anyway, and cbl recover'ed into a complete file
-#   7. a Rerun recording of the v1 flight (through Rerun's own MCAP importer for now)
+#   7. the Rerun timeline of the v1 flight and its v2 replay, from Rust (cbl rerun) of the v1 flight (through Rerun's own MCAP importer for now)
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$root"
@@ -63,7 +63,10 @@ head -c $((size * 6 / 10)) "$out/flight-v1.mcap" > "$out/crashed.mcap"
 "$cbl" info "$out/recovered.mcap" > "$out/recovered-info.txt"
 head -n 4 "$out/recovered-info.txt"
 
-step "7. Rerun recording: $out/flight-v1.rrd"
-CI=1 "$root/.venv/bin/rerun" mcap convert "$out/flight-v1.mcap" -o "$out/flight-v1.rrd" 2>/dev/null
+step "7. Rerun timeline: v1 and its v2 replay on the same frames, failures marked"
+"$cbl" rerun "$out/flight-v1.mcap" "$out/flight-v1.replay-v2.mcap" --save "$out/flight-v1.rrd"
 CI=1 "$root/.venv/bin/rerun" rrd verify "$out/flight-v1.rrd"
-echo "open it with: $root/.venv/bin/rerun $out/flight-v1.rrd"
+
+step "done: what was written"
+ls -1 "$out" | sed "s|^|  $out/|"
+echo "open the timeline with: $root/.venv/bin/rerun $out/flight-v1.rrd"

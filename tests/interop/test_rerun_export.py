@@ -42,7 +42,7 @@ def test_the_recording_verifies_and_holds_what_the_flight_holds(cbl_bin, tmp_pat
     # One scalar per processed frame, plus the series' static style row.
     assert rows["/plots/theta/sim-v1"] == counts["/cbl/estimate"] + 1
     assert rows["/plots/theta/narrow"] == counts["/cbl/estimate"] + 1
-    assert rows["/log"] > 0
+    assert rows["/log/events"] > 0 and rows["/log/commands"] > 0
 
 
 def test_a_crash_is_marked(cbl_bin, tmp_path):

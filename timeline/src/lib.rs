@@ -6,7 +6,8 @@
 //! Entities: `/camera/image` (the first run's frames), `/camera/image/cbl/<run>` (each run's
 //! estimated CBL), `/camera/image/cbl/truth` and `/camera/image/cbl/band` (the δθ guides);
 //! `/plots/theta/*`, `/plots/d/*`, `/plots/lateral/*`, `/plots/latency/<run>/*`,
-//! `/plots/action/<run>`; `/log`. Timelines: `frame` (sequence), `flight_time` (since takeoff)
+//! `/plots/action/<run>`; `/log/events` (events and failure windows) and `/log/commands`
+//! (command changes). Timelines: `frame` (sequence), `flight_time` (since takeoff)
 //! and `capture` (the capture timestamp). A blueprint lays the views out.
 #![deny(missing_docs)]
 
@@ -142,8 +143,8 @@ fn blueprint() -> Blueprint {
                 TimeSeriesView::new("latency, ms")
                     .with_origin("/plots/latency")
                     .into(),
-                TextLogView::new("events, commands, failures")
-                    .with_origin("/log")
+                TextLogView::new("events and failure windows")
+                    .with_origin("/log/events")
                     .into(),
             ])
             .into(),
@@ -160,6 +161,17 @@ impl Window {
     fn keeps(&self, t: f64) -> bool {
         self.spans.is_empty() || self.spans.iter().any(|(a, b)| t >= *a && t <= *b)
     }
+}
+
+/// The frame on screen at flight clock `t_ns`: the last one captured by then.
+fn frame_at(flight: &Flight, t_ns: u64) -> u64 {
+    let i = flight
+        .frames
+        .partition_point(|f| f.capture_ns.is_none_or(|c| c <= t_ns));
+    i.checked_sub(1)
+        .and_then(|i| flight.frames.get(i))
+        .map(|f| f.frame_seq)
+        .unwrap_or(0)
 }
 
 fn secs(flight: &Flight, ns: u64) -> f64 {
@@ -499,14 +511,14 @@ fn log_runs(rec: &rerun::RecordingStream, runs: &[Run<'_>], options: &Options) -
                 "plots/lateral/left_wall",
                 &walls.0,
                 "left wall",
-                [0, 0, 0],
+                [230, 230, 230],
             )?;
             series(
                 rec,
                 "plots/lateral/right_wall",
                 &walls.1,
                 "right wall",
-                [0, 0, 0],
+                [230, 230, 230],
             )?;
         }
     }
@@ -529,7 +541,7 @@ fn log_runs(rec: &rerun::RecordingStream, runs: &[Run<'_>], options: &Options) -
             }
             set_time(rec, f.frame_seq, t, cap);
             rec.log(
-                "log",
+                "log/commands",
                 &rerun::TextLog::new(format!("{}: {}", run.label, c.action.name()))
                     .with_level(rerun::TextLogLevel::DEBUG),
             )
@@ -549,7 +561,8 @@ fn log_runs(rec: &rerun::RecordingStream, runs: &[Run<'_>], options: &Options) -
                 | EventKind::Timeout => rerun::TextLogLevel::WARN,
                 _ => rerun::TextLogLevel::INFO,
             };
-            rec.set_time_sequence("frame", e.frame_seq.unwrap_or(0) as i64);
+            let frame = e.frame_seq.unwrap_or_else(|| frame_at(fl, e.t_ns));
+            rec.set_time_sequence("frame", frame as i64);
             rec.set_duration_secs("flight_time", t);
             rec.set_timestamp_nanos_since_epoch("capture", e.t_ns as i64);
             let detail = if e.detail.is_empty() {
@@ -558,7 +571,7 @@ fn log_runs(rec: &rerun::RecordingStream, runs: &[Run<'_>], options: &Options) -
                 format!(": {}", e.detail)
             };
             rec.log(
-                "log",
+                "log/events",
                 &rerun::TextLog::new(format!("{}: {}{detail}", run.label, e.kind.name()))
                     .with_level(level),
             )
@@ -583,7 +596,7 @@ fn log_runs(rec: &rerun::RecordingStream, runs: &[Run<'_>], options: &Options) -
                 Severity::Warn => rerun::TextLogLevel::WARN,
             };
             rec.log(
-                "log",
+                "log/events",
                 &rerun::TextLog::new(format!(
                     "{}: FAILURE {} {:.2}–{:.2} s: {}",
                     run.label, w.kind, w.start_s, w.end_s, w.reason
