@@ -39,7 +39,7 @@ Exit codes: 0 success, 1 error, 2 bad usage, 3 analysed but the file was damaged
 far as it goes).";
 
 /// Threshold overrides shared by the analysis commands.
-#[derive(clap::Args, Clone)]
+#[derive(clap::Args, Clone, Default)]
 pub struct ThresholdArgs {
     /// Change one threshold of the definitions (see below). Repeatable.
     #[arg(long = "set", value_name = "KEY=VALUE")]

@@ -83,6 +83,9 @@ pub struct Args {
     /// Output file (default: flight-<id>.mcap; written as .part until finished).
     #[arg(short, long)]
     output: Option<PathBuf>,
+    /// Also write the Rerun timeline beside the flight (NAME.rrd).
+    #[arg(long)]
+    rerun: bool,
     /// Print the summary as JSON.
     #[arg(long)]
     json: bool,
@@ -338,6 +341,10 @@ pub fn run(args: Args) -> Result<Outcome> {
             summary.messages,
             bytes(summary.file.file_bytes as f64)
         );
+    }
+    if args.rerun {
+        let rrd = crate::rerun_cmd::write_beside(&summary.file.path)?;
+        eprintln!("cbl: wrote {}", rrd.display());
     }
     if interrupted {
         eprintln!(

@@ -118,6 +118,9 @@ pub struct Args {
     /// Flights replayed at once.
     #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=64))]
     jobs: u32,
+    /// Also write each output's Rerun timeline beside it (NAME.rrd), the source overlaid.
+    #[arg(long)]
+    rerun: bool,
     /// Print the results as JSON.
     #[arg(long)]
     json: bool,
@@ -384,8 +387,13 @@ pub fn run(args: Args) -> Result<Outcome> {
     };
     run_all(&inputs, args.jobs, args.json, "replay", &|input, bar| {
         let output = output_for(input, args.output.as_ref(), args.out_dir.as_ref(), suffix);
-        replay::replay(input, &output, &options, runtime, &mut advance(bar))
-            .with_context(|| format!("{}: replay failed", input.display()))
+        let done = replay::replay(input, &output, &options, runtime, &mut advance(bar))
+            .with_context(|| format!("{}: replay failed", input.display()))?;
+        if args.rerun {
+            let rrd = crate::rerun_cmd::write_overlay(&done.output, input)?;
+            bar.println(format!("cbl: wrote {}", rrd.display()));
+        }
+        Ok(done)
     })
 }
 

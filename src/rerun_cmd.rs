@@ -115,3 +115,56 @@ pub fn run(args: Args) -> Result<Outcome> {
         Outcome::Clean
     })
 }
+
+/// Writes `FLIGHT.rrd` beside a flight just written (`cbl fly --rerun`, `cbl replay --rerun`).
+pub fn write_beside(flight_path: &std::path::Path) -> Result<PathBuf> {
+    let (flight, metrics) = analyse(flight_path, &ThresholdArgs::default())?;
+    let rrd = timeline::rrd_beside(flight_path);
+    let label = flight_path
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "run".into());
+    let runs = [timeline::Run {
+        label,
+        flight: &flight,
+        metrics: &metrics,
+    }];
+    timeline::export(
+        &runs,
+        &timeline::Target::Save(rrd.clone()),
+        &timeline::Options::default(),
+    )?;
+    Ok(rrd)
+}
+
+/// Writes `OUTPUT.rrd` beside a replay's output, with its source overlaid (`cbl replay --rerun`).
+pub fn write_overlay(output: &std::path::Path, source: &std::path::Path) -> Result<PathBuf> {
+    let thresholds = ThresholdArgs::default();
+    let (replayed, mr) = analyse(output, &thresholds)?;
+    let (original, mo) = analyse(source, &thresholds)?;
+    let stem = |p: &std::path::Path| {
+        p.file_stem()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_else(|| "run".into())
+    };
+    // The source first: its frames are the camera (a replay may leave them out).
+    let runs = [
+        timeline::Run {
+            label: stem(source),
+            flight: &original,
+            metrics: &mo,
+        },
+        timeline::Run {
+            label: stem(output),
+            flight: &replayed,
+            metrics: &mr,
+        },
+    ];
+    let rrd = timeline::rrd_beside(output);
+    timeline::export(
+        &runs,
+        &timeline::Target::Save(rrd.clone()),
+        &timeline::Options::default(),
+    )?;
+    Ok(rrd)
+}

@@ -67,3 +67,36 @@ fn a_recording_is_written_and_bad_input_is_one_line() {
     assert_eq!(stderr(&out).lines().count(), 1, "{}", stderr(&out));
     assert!(stderr(&out).contains("not a directory"), "{}", stderr(&out));
 }
+
+#[test]
+fn fly_and_replay_write_the_timeline_beside_their_output() {
+    let dir = tempfile::tempdir().unwrap();
+    let flight = dir.path().join("f.mcap");
+    let out = cbl([
+        "fly",
+        "--angle-model",
+        &crate::fixture("angle_tiny.onnx"),
+        "--distance-model",
+        &crate::fixture("distance_tiny.onnx"),
+        "--duration",
+        "2",
+        "--rerun",
+        "-o",
+        s(&flight),
+    ]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    assert!(dir.path().join("f.rrd").is_file(), "{}", stderr(&out));
+    let replayed = dir.path().join("f.dt3.mcap");
+    let out = cbl([
+        "replay",
+        s(&flight),
+        "--reuse-estimates",
+        "--set",
+        "delta_theta_deg=3",
+        "--rerun",
+        "-o",
+        s(&replayed),
+    ]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    assert!(dir.path().join("f.dt3.rrd").is_file(), "{}", stderr(&out));
+}

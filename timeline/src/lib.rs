@@ -137,7 +137,7 @@ fn blueprint() -> Blueprint {
             .with_column_shares([3.0, 2.0])
             .into(),
             Horizontal::new([
-                TimeSeriesView::new("lateral offset (truth), m")
+                TimeSeriesView::new("lateral offset (m) and yaw (rad), truth")
                     .with_origin("/plots/lateral")
                     .into(),
                 TimeSeriesView::new("latency, ms")
@@ -380,6 +380,11 @@ fn log_runs(rec: &rerun::RecordingStream, runs: &[Run<'_>], options: &Options) -
             ("end_to_end", vec![]),
             ("transmission", vec![]),
             ("queue", vec![]),
+            ("decode", vec![]),
+            ("preprocess", vec![]),
+            ("angle", vec![]),
+            ("distance", vec![]),
+            ("control", vec![]),
         ];
         for f in &fl.frames {
             let Some(cap) = f.capture_ns.filter(|c| keep(*c)) else {
@@ -411,6 +416,25 @@ fn log_runs(rec: &rerun::RecordingStream, runs: &[Run<'_>], options: &Options) -
                 };
                 if let Some(v) = ms(tm.decode_done_ns - decode, tm.receive_ns) {
                     latency[2].1.push((f.frame_seq, t, cap, v));
+                }
+                let stages = [
+                    ms(tm.decode_done_ns, tm.decode_done_ns - decode),
+                    ms(tm.preprocess_done_ns, tm.decode_done_ns),
+                    ms(tm.angle_done_ns, tm.preprocess_done_ns),
+                    ms(tm.distance_done_ns, tm.angle_done_ns),
+                    ms(
+                        tm.decided_ns,
+                        if tm.distance_done_ns >= 0 {
+                            tm.distance_done_ns
+                        } else {
+                            tm.angle_done_ns
+                        },
+                    ),
+                ];
+                for (k, v) in stages.into_iter().enumerate() {
+                    if let Some(v) = v {
+                        latency[3 + k].1.push((f.frame_seq, t, cap, v));
+                    }
                 }
             }
         }
@@ -449,6 +473,7 @@ fn log_runs(rec: &rerun::RecordingStream, runs: &[Run<'_>], options: &Options) -
             let mut truth_theta = Vec::new();
             let mut truth_d = Vec::new();
             let mut y = Vec::new();
+            let mut yaw = Vec::new();
             let mut walls = (Vec::new(), Vec::new());
             for f in &fl.frames {
                 let (Some(tr), Some(cap)) = (&f.truth, f.capture_ns.filter(|c| keep(*c))) else {
@@ -458,6 +483,7 @@ fn log_runs(rec: &rerun::RecordingStream, runs: &[Run<'_>], options: &Options) -
                 truth_theta.push((f.frame_seq, ts, cap, tr.angle_rad.to_degrees()));
                 truth_d.push((f.frame_seq, ts, cap, tr.distance));
                 y.push((f.frame_seq, ts, cap, tr.y_m));
+                yaw.push((f.frame_seq, ts, cap, tr.yaw_rad));
                 walls
                     .0
                     .push((f.frame_seq, ts, cap, tr.corridor_width_m / 2.0));
@@ -505,7 +531,14 @@ fn log_runs(rec: &rerun::RecordingStream, runs: &[Run<'_>], options: &Options) -
                 "0.5 − δd",
                 [160, 160, 160],
             )?;
-            series(rec, "plots/lateral/y", &y, "y (truth), > 0 left", rgb)?;
+            series(rec, "plots/lateral/y", &y, "y (truth), m, > 0 left", rgb)?;
+            series(
+                rec,
+                "plots/lateral/yaw",
+                &yaw,
+                "yaw (truth), rad, > 0 left",
+                [255, 193, 7],
+            )?;
             series(
                 rec,
                 "plots/lateral/left_wall",
