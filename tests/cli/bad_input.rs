@@ -107,12 +107,13 @@ fn bad_usage_exits_2() {
 
 #[test]
 fn every_subcommand_has_help() {
-    for sub in ["info", "cat", "recover"] {
-        let output = cbl([sub, "--help"]);
-        assert!(output.status.success(), "{sub} --help");
-        assert!(
-            crate::stdout(&output).contains("Usage: cbl"),
-            "{sub} --help"
-        );
+    for sub in [
+        "info", "cat", "recover", "sim", "predict", "fly", "eval", "replay", "refly", "sweep",
+        "analyze", "table", "compare", "fleet", "rerun",
+    ] {
+        let out = crate::cbl([sub, "--help"]);
+        assert!(out.status.success(), "{sub} --help");
+        let text = crate::stdout(&out);
+        assert!(text.contains("Usage: cbl"), "{sub}: {text}");
     }
 }
