@@ -126,6 +126,41 @@ pub struct Args {
     json: bool,
 }
 
+/// Outputs of earlier replays and re-flies beside their sources, by their default names.
+const OUTPUT_SUFFIXES: [&str; 3] = [".replay.mcap", ".controller.mcap", ".refly.mcap"];
+
+/// The source flights of a directory for `replay` and `refly`: its `*.mcap` files but the
+/// outputs earlier runs left beside them (`NAME.replay.mcap`, …), so running twice does not
+/// replay the replays.
+fn expand_sources(paths: &[PathBuf]) -> Result<Vec<PathBuf>> {
+    let mut out = Vec::new();
+    for path in paths {
+        let files = expand_flights(std::slice::from_ref(path))?;
+        if path.is_dir() {
+            out.extend(files.into_iter().filter(|f| {
+                let name = f
+                    .file_name()
+                    .map(|n| n.to_string_lossy().into_owned())
+                    .unwrap_or_default();
+                !OUTPUT_SUFFIXES.iter().any(|s| name.ends_with(s))
+            }));
+        } else {
+            out.extend(files);
+        }
+    }
+    if out.is_empty() {
+        bail!(
+            "no source flights among {}",
+            paths
+                .iter()
+                .map(|p| p.display().to_string())
+                .collect::<Vec<_>>()
+                .join(", ")
+        );
+    }
+    Ok(out)
+}
+
 /// Every flight file named: files as given, directories' `*.mcap` in name order.
 pub fn expand_flights(paths: &[PathBuf]) -> Result<Vec<PathBuf>> {
     let mut out = Vec::new();
@@ -350,7 +385,7 @@ fn advance(bar: &indicatif::ProgressBar) -> impl FnMut(&flightloop::Progress) + 
 
 /// Runs `cbl replay`.
 pub fn run(args: Args) -> Result<Outcome> {
-    let inputs = expand_flights(&args.flights)?;
+    let inputs = expand_sources(&args.flights)?;
     if args.output.is_some() && inputs.len() > 1 {
         bail!(
             "-o names one output; with {} inputs use --out-dir",
@@ -428,7 +463,7 @@ pub struct ReflyArgs {
 
 /// Runs `cbl refly`.
 pub fn run_refly(args: ReflyArgs) -> Result<Outcome> {
-    let inputs = expand_flights(&args.flights)?;
+    let inputs = expand_sources(&args.flights)?;
     if args.output.is_some() && inputs.len() > 1 {
         bail!(
             "-o names one output; with {} inputs use --out-dir",

@@ -1,6 +1,6 @@
 """Reading a dataset written by `cbl sim dataset`, preprocessed exactly as the pilot does.
 
-DESIGN.md §4: resize to 320x180 (the simulator renders that size already), channels in BGR
+docs/CONVENTIONS.md: resize to 320x180 (the simulator renders that size already), channels in BGR
 order, scaled to [0, 1], then (x - mean) / std per channel with the ImageNet statistics in BGR
 order, NCHW float32. The Rust pilot computes the same values (pilot/src/preprocess.rs; tested
 against NumPy to 1e-6).

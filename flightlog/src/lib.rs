@@ -1,5 +1,5 @@
 //! The cbl flight-log format: one MCAP file per flight, profile `ros2`, every message CDR-encoded
-//! with its `ros2msg` schema embedded (DESIGN.md §5).
+//! with its `ros2msg` schema embedded (docs/FORMAT.md).
 //!
 //! * [`messages`]: the message types of every topic and their CDR encoding;
 //! * [`FlightWriter`]: chunked, zstd-compressed, indexed files with metadata, a `flush` that

@@ -1,4 +1,4 @@
-//! Message types of every flight-log topic (DESIGN.md §5), CDR-encoded as ROS 2 does.
+//! Message types of every flight-log topic (docs/FORMAT.md), CDR-encoded as ROS 2 does.
 //!
 //! Field order and types follow the `.msg` definitions in `msg/` and `ros2/` exactly; the CDR
 //! bytes are what a ROS 2 node publishing these types would put on the wire: a 4-byte

@@ -1,4 +1,4 @@
-//! Turning a camera frame into the networks' input (DESIGN.md §4): resize to the model's size,
+//! Turning a camera frame into the networks' input (docs/CONVENTIONS.md): resize to the model's size,
 //! channels in the model's order (BGR for the paper's models), scale to [0, 1], normalise per
 //! channel with the ImageNet mean and standard deviation, NCHW float32.
 

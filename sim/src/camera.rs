@@ -1,4 +1,4 @@
-//! The pinhole camera and the exact CBL labels of a pose (DESIGN.md §4).
+//! The pinhole camera and the exact CBL labels of a pose (docs/CONVENTIONS.md).
 //!
 //! Trigonometry goes through `libm` (pure Rust) rather than the platform's C library, so labels,
 //! frames and trajectories are the same bits on every host.

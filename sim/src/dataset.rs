@@ -449,7 +449,7 @@ Each `labels.csv` has one row per image: `file, corridor, corridor_seed, x_m, y_
 angle_rad, angle_deg, distance, pose`. `pose` is one of the paper's 9 poses \
 (`centre|left|right`-`straight|tilt-left|tilt-right`, extreme positions {margin} m from the walls, \
 tilts ±{tilt}°) or `jitter` (random position and yaw up to ±{jitter}°). Labels are exact, from the \
-projection geometry: θ = atan2(h·cos ψ, y), d = (c_u + f·tan ψ)/W (see DESIGN.md §4 of cbl).\n\n\
+projection geometry: θ = atan2(h·cos ψ, y), d = (c_u + f·tan ψ)/W (see docs/CONVENTIONS.md of cbl).\n\n\
 Camera: {w}×{h} px, horizontal field of view {fov:.1}°, {cam_h} m above the floor. Corridor frame: \
 x forward along the CBL, y to the left (y > 0: left of the CBL), yaw counter-clockwise.\n\n\
 Test corridors: {test:?}. `corridors.csv` lists every corridor's seed, split and size.\n",

@@ -3,7 +3,7 @@
 //!
 //! * [`Corridor`], [`CorridorFamily`]: procedurally generated corridors, one per seed;
 //! * [`Camera`], [`Pose`], [`Labels`]: the pinhole camera and the exact θ and d labels of
-//!   DESIGN.md §4;
+//!   docs/CONVENTIONS.md;
 //! * [`Renderer`], [`draw_cbl`]: frames of a corridor from a pose, and the paper's bisector
 //!   overlay;
 //! * [`Vehicle`], [`Link`], [`Simulation`]: AR.Drone-like dynamics with wind and turbulence, the

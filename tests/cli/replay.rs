@@ -336,3 +336,23 @@ fn sweep_scores_every_combination_as_replay_and_analyze_would() {
     assert_eq!(out.status.code(), Some(1));
     assert!(stderr(&out).contains("unknown controller key"));
 }
+
+#[test]
+fn replaying_a_directory_twice_does_not_replay_the_replays() {
+    let dir = tempfile::tempdir().unwrap();
+    let flights = dir.path().join("flights");
+    std::fs::create_dir(&flights).unwrap();
+    std::fs::copy(sim_sample(), flights.join("a.mcap")).unwrap();
+    for _ in 0..2 {
+        let out = cbl(["replay", s(&flights), "--reuse-estimates", "--json"]);
+        assert!(out.status.success(), "{}", stderr(&out));
+        let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+        assert_eq!(v.as_array().unwrap().len(), 1, "{v}");
+    }
+    let mut names: Vec<String> = std::fs::read_dir(&flights)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    names.sort();
+    assert_eq!(names, ["a.controller.mcap", "a.mcap"]);
+}

@@ -1,4 +1,4 @@
-"""Our flight logs, read by tools we did not write (DESIGN.md §5).
+"""Our flight logs, read by tools we did not write (docs/FORMAT.md).
 
 * the Python `mcap` reader with `mcap-ros2-support` decodes every message of every topic from
   the embedded ros2msg schemas alone, and the values equal what cbl wrote;

@@ -105,7 +105,7 @@ fn entity(label: &str) -> String {
 }
 
 /// The CBL in the image for (θ, d): through the vanishing point (d·W, H/2), pointing down the
-/// image at θ from the bottom edge (DESIGN §4: θ = atan2(Δv_up, −Δu)).
+/// image at θ from the bottom edge (docs/CONVENTIONS.md: θ = atan2(Δv_up, −Δu)).
 pub fn cbl_segment(theta_rad: f64, d: f64, width: f64, height: f64) -> Option<[[f32; 2]; 2]> {
     if !theta_rad.is_finite() || !d.is_finite() || theta_rad.sin() <= 1e-6 {
         return None;
