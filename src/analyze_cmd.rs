@@ -417,12 +417,35 @@ fn print_comparison(c: &Comparison) {
     if !c.same_flight {
         println!("(the two runs are not of the same flight: frame alignment may mean little)");
     }
+    // The figures a reviewer reads first; `--json` has every one.
+    const SHOWN: [&str; 17] = [
+        "success",
+        "crashed",
+        "landed",
+        "duration_s",
+        "distance_m",
+        "time_near_cbl_share",
+        "truth_time_near_cbl_share",
+        "corrections_per_min",
+        "roll_reversals_per_min",
+        "yaw_reversals_per_min",
+        "frames_processed",
+        "decision_rate_hz",
+        "latency_end_to_end_p50_ms",
+        "latency_end_to_end_p95_ms",
+        "theta_mae_deg",
+        "theta_wrong_side_share",
+        "failure_windows",
+    ];
     let mut t = table(&["metric", "A", "B", "B − A"]);
     let f = |v: Option<f64>| v.map(|v| format!("{v:.3}")).unwrap_or_else(|| "-".into());
-    for (k, s) in &c.metrics {
-        t.add_row(vec![k.clone(), f(s.a), f(s.b), f(s.delta)]);
+    for k in SHOWN {
+        if let Some(s) = c.metrics.get(k) {
+            t.add_row(vec![k.to_string(), f(s.a), f(s.b), f(s.delta)]);
+        }
     }
     println!("{t}");
+    println!("  ({} metrics in all with --json)", c.metrics.len());
     println!(
         "  estimates   {} frames in both; |Δθ| mean {} max {} deg; |Δd| mean {} max {}",
         c.frames_both,
