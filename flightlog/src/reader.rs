@@ -912,6 +912,17 @@ fn read_record(reader: &mut impl Read, offset: u64, file_len: u64) -> Framed {
         };
     }
     let available = remaining - 9;
+    if len == u64::MAX {
+        // The mcap writer puts this placeholder in a record's length until the record is
+        // complete: the writer stopped (crash, kill, full disk) while writing it.
+        return Framed::Cut {
+            offset,
+            reason: format!(
+                "unfinished {} record (the writer stopped while writing it; {available} bytes of it are in the file)",
+                opcode_name(opcode)
+            ),
+        };
+    }
     if len > available {
         return Framed::Cut {
             offset,
@@ -1213,6 +1224,26 @@ impl Iterator for LinearWalk {
                 op::DATA_END | op::FOOTER => return self.end(Integrity::Complete),
                 _ => {}
             }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn an_unfinished_record_says_so_in_words() {
+        let mut bytes = vec![op::CHUNK];
+        bytes.extend_from_slice(&u64::MAX.to_le_bytes());
+        bytes.extend_from_slice(&[0u8; 100]);
+        let len = bytes.len() as u64;
+        match read_record(&mut std::io::Cursor::new(bytes), 0, len) {
+            Framed::Cut { reason, .. } => {
+                assert!(reason.contains("unfinished"), "{reason}");
+                assert!(!reason.contains("18446744073709551615"), "{reason}");
+            }
+            _ => panic!("an unfinished chunk is a cut"),
         }
     }
 }
