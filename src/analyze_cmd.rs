@@ -291,6 +291,20 @@ pub fn run(args: Args) -> Result<Outcome> {
         .collect();
     let mut outcome = Outcome::Clean;
     let mut rows = Vec::new();
+    let mut summary = table(&[
+        "flight",
+        "ending",
+        "s",
+        "m",
+        "near CBL",
+        "near CBL (truth)",
+        "corrections/min",
+        "roll rev/min",
+        "e2e p50 ms",
+        "θ MAE °",
+        "failures",
+    ]);
+    let mut analysed = 0;
     for result in results {
         match result {
             Ok(m) => {
@@ -303,6 +317,28 @@ pub fn run(args: Args) -> Result<Outcome> {
                     print_report(&m);
                     println!();
                 }
+                let f2 =
+                    |v: Option<f64>| v.map(|v| format!("{v:.2}")).unwrap_or_else(|| "-".into());
+                summary.add_row(vec![
+                    std::path::Path::new(&m.file)
+                        .file_name()
+                        .map(|n| n.to_string_lossy().into_owned())
+                        .unwrap_or_default(),
+                    m.outcome.ending.clone(),
+                    format!("{:.1}", m.duration_s),
+                    f2(m.outcome.distance_m),
+                    pct(m.near_cbl.both_share),
+                    m.near_cbl_truth
+                        .as_ref()
+                        .map(|n| pct(n.both_share))
+                        .unwrap_or_else(|| "-".into()),
+                    format!("{:.1}", m.corrections.per_min),
+                    format!("{:.1}", m.corrections.roll_reversals_per_min),
+                    f2(m.latency.get("end_to_end").map(|q| q.p50_ms)),
+                    f2(m.accuracy_theta.as_ref().map(|a| a.mae)),
+                    m.failures.len().to_string(),
+                ]);
+                analysed += 1;
             }
             Err(e) => {
                 eprintln!("cbl: {}", crate::output::one_line(&e));
@@ -312,6 +348,9 @@ pub fn run(args: Args) -> Result<Outcome> {
     }
     if args.json {
         print_json(&json!({"flights": rows, "definitions": definitions_json()}))?;
+    } else if analysed > 1 {
+        println!("{analysed} flights side by side");
+        println!("{summary}");
     }
     Ok(outcome)
 }
