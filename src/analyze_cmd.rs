@@ -47,19 +47,8 @@ pub struct ThresholdArgs {
 }
 
 impl ThresholdArgs {
-    fn for_flight(&self, flight: &Flight) -> Result<Thresholds> {
-        let mut t = Thresholds::for_flight(flight);
-        for set in &self.sets {
-            let Some((k, v)) = set.split_once('=') else {
-                bail!("--set {set:?}: expected KEY=VALUE");
-            };
-            t.set(k.trim(), v)?;
-        }
-        Ok(t)
-    }
-
-    fn check(&self) -> Result<()> {
-        let mut t = Thresholds::default();
+    /// Applies the `--set` values to `t`.
+    fn apply(&self, t: &mut Thresholds) -> Result<()> {
         for set in &self.sets {
             let Some((k, v)) = set.split_once('=') else {
                 bail!("--set {set:?}: expected KEY=VALUE");
@@ -67,6 +56,17 @@ impl ThresholdArgs {
             t.set(k.trim(), v)?;
         }
         Ok(())
+    }
+
+    fn for_flight(&self, flight: &Flight) -> Result<Thresholds> {
+        let mut t = Thresholds::for_flight(flight);
+        self.apply(&mut t)?;
+        Ok(t)
+    }
+
+    /// Checks the `--set` values before anything is read.
+    fn check(&self) -> Result<()> {
+        self.apply(&mut Thresholds::default())
     }
 }
 

@@ -372,6 +372,26 @@ fn run_all(
     Ok(outcome)
 }
 
+/// The source flights, with `-o` / `--out-dir` checked against them (the directory made).
+fn sources_and_outputs(
+    flights: &[PathBuf],
+    output: Option<&PathBuf>,
+    out_dir: Option<&PathBuf>,
+) -> Result<Vec<PathBuf>> {
+    let inputs = expand_sources(flights)?;
+    if output.is_some() && inputs.len() > 1 {
+        bail!(
+            "-o names one output; with {} inputs use --out-dir",
+            inputs.len()
+        );
+    }
+    if let Some(dir) = out_dir {
+        std::fs::create_dir_all(dir)
+            .with_context(|| format!("{}: cannot create", dir.display()))?;
+    }
+    Ok(inputs)
+}
+
 /// A progress callback that advances `bar` by the frames a flight has received.
 fn advance(bar: &indicatif::ProgressBar) -> impl FnMut(&flightloop::Progress) + '_ {
     let mut seen = 0;
@@ -385,17 +405,7 @@ fn advance(bar: &indicatif::ProgressBar) -> impl FnMut(&flightloop::Progress) + 
 
 /// Runs `cbl replay`.
 pub fn run(args: Args) -> Result<Outcome> {
-    let inputs = expand_sources(&args.flights)?;
-    if args.output.is_some() && inputs.len() > 1 {
-        bail!(
-            "-o names one output; with {} inputs use --out-dir",
-            inputs.len()
-        );
-    }
-    if let Some(dir) = &args.out_dir {
-        std::fs::create_dir_all(dir)
-            .with_context(|| format!("{}: cannot create", dir.display()))?;
-    }
+    let inputs = sources_and_outputs(&args.flights, args.output.as_ref(), args.out_dir.as_ref())?;
     let overrides = args.overrides.overrides()?;
     let runtime = if args.reuse_estimates {
         None
@@ -463,17 +473,7 @@ pub struct ReflyArgs {
 
 /// Runs `cbl refly`.
 pub fn run_refly(args: ReflyArgs) -> Result<Outcome> {
-    let inputs = expand_sources(&args.flights)?;
-    if args.output.is_some() && inputs.len() > 1 {
-        bail!(
-            "-o names one output; with {} inputs use --out-dir",
-            inputs.len()
-        );
-    }
-    if let Some(dir) = &args.out_dir {
-        std::fs::create_dir_all(dir)
-            .with_context(|| format!("{}: cannot create", dir.display()))?;
-    }
+    let inputs = sources_and_outputs(&args.flights, args.output.as_ref(), args.out_dir.as_ref())?;
     let options = ReflyOptions {
         overrides: args.overrides.overrides()?,
         recorder: toolkit(),

@@ -33,7 +33,7 @@ pub use metrics::{
 pub use read::{
     Command, Estimate, Event, Flight, Frame, Timing, Truth, read_flight, read_flight_with_images,
 };
-pub use table::{COLUMNS, STAGES, export_table, frame_table, write_table};
+pub use table::{COLUMNS, STAGES, export_table, frame_table, stage_durations_ms, write_table};
 pub use windows::{FailureWindow, Severity, failure_windows};
 
 /// Everything that can go wrong in analysis.

@@ -363,21 +363,9 @@ fn draw_latency(path: &Path, flight: &Flight) -> Result<()> {
         ("end to end", vec![]),
     ];
     for f in &flight.frames {
-        let Some(t) = &f.timing else { continue };
-        let ms = |a: i64, b: i64| (a >= 0 && b >= 0).then(|| (a - b) as f64 * 1e-6);
-        if let Some(v) = ms(t.receive_ns, t.capture_ns) {
-            stages[0].1.push(v);
-        }
-        let decode = if t.measured_decode_ns >= 0 {
-            t.measured_decode_ns
-        } else {
-            flight.metadata.flight.compute.unwrap_or_default().decode_ns as i64
-        };
-        if let Some(v) = ms(t.decode_done_ns - decode, t.receive_ns) {
-            stages[1].1.push(v);
-        }
-        if let Some(v) = ms(t.sent_ns, t.capture_ns) {
-            stages[2].1.push(v);
+        let d = crate::table::stage_durations_ms(flight, f);
+        for (slot, value) in stages.iter_mut().zip([d[0], d[1], d[8]]) {
+            slot.1.extend(value);
         }
     }
     save(path, W, 420, |root| {

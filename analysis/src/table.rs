@@ -93,6 +93,31 @@ fn decode_ns(flight: &Flight, frame: &Frame) -> i64 {
     flight.metadata.flight.compute.unwrap_or_default().decode_ns as i64
 }
 
+/// The stage durations of a frame, ms, in [`STAGES`] order (`None` where a stage did not run
+/// or the frame was not processed). Processing started at the decode stamp minus the decode
+/// time (measured when recorded, else the modelled one).
+pub fn stage_durations_ms(flight: &Flight, frame: &Frame) -> [Option<f64>; 9] {
+    let Some(t) = &frame.timing else {
+        return [None; 9];
+    };
+    let (capture, receive) = (stamp(t.capture_ns), stamp(t.receive_ns));
+    let (decoded, preprocessed) = (stamp(t.decode_done_ns), stamp(t.preprocess_done_ns));
+    let (angle, distance) = (stamp(t.angle_done_ns), stamp(t.distance_done_ns));
+    let (decided, sent) = (stamp(t.decided_ns), stamp(t.sent_ns));
+    let started = decoded.map(|d| d - decode_ns(flight, frame));
+    [
+        ms(receive, capture),
+        ms(started, receive),
+        ms(decoded, started),
+        ms(preprocessed, decoded),
+        ms(angle, preprocessed),
+        ms(distance, angle),
+        ms(decided, distance.or(angle)),
+        ms(sent, decided),
+        ms(sent, capture),
+    ]
+}
+
 /// The frame table of `flight`.
 pub fn frame_table(flight: &Flight) -> Result<DataFrame> {
     let frames = &flight.frames;
@@ -108,7 +133,6 @@ pub fn frame_table(flight: &Flight) -> Result<DataFrame> {
     let timing = |f: &Frame, get: fn(&crate::read::Timing) -> i64| {
         f.timing.as_ref().and_then(|t| stamp(get(t)))
     };
-    let started = |f: &Frame| timing(f, |t| t.decode_done_ns).map(|d| d - decode_ns(flight, f));
     fn estimate(f: &Frame) -> Option<&crate::read::Estimate> {
         f.estimate.as_ref()
     }
@@ -148,39 +172,15 @@ pub fn frame_table(flight: &Flight) -> Result<DataFrame> {
         col!("distance_done_ns", |f| timing(f, |t| t.distance_done_ns)),
         col!("decided_ns", |f| timing(f, |t| t.decided_ns)),
         col!("sent_ns", |f| timing(f, |t| t.sent_ns)),
-        col!("transmission_ms", |f| ms(
-            timing(f, |t| t.receive_ns),
-            timing(f, |t| t.capture_ns)
-        )),
-        col!("queue_ms", |f| ms(started(f), timing(f, |t| t.receive_ns))),
-        col!("decode_ms", |f| ms(
-            timing(f, |t| t.decode_done_ns),
-            started(f)
-        )),
-        col!("preprocess_ms", |f| ms(
-            timing(f, |t| t.preprocess_done_ns),
-            timing(f, |t| t.decode_done_ns)
-        )),
-        col!("angle_ms", |f| ms(
-            timing(f, |t| t.angle_done_ns),
-            timing(f, |t| t.preprocess_done_ns)
-        )),
-        col!("distance_ms", |f| ms(
-            timing(f, |t| t.distance_done_ns),
-            timing(f, |t| t.angle_done_ns)
-        )),
-        col!("control_ms", |f| ms(
-            timing(f, |t| t.decided_ns),
-            timing(f, |t| t.distance_done_ns).or(timing(f, |t| t.angle_done_ns))
-        )),
-        col!("send_ms", |f| ms(
-            timing(f, |t| t.sent_ns),
-            timing(f, |t| t.decided_ns)
-        )),
-        col!("end_to_end_ms", |f| ms(
-            timing(f, |t| t.sent_ns),
-            timing(f, |t| t.capture_ns)
-        )),
+        col!("transmission_ms", |f| stage_durations_ms(flight, f)[0]),
+        col!("queue_ms", |f| stage_durations_ms(flight, f)[1]),
+        col!("decode_ms", |f| stage_durations_ms(flight, f)[2]),
+        col!("preprocess_ms", |f| stage_durations_ms(flight, f)[3]),
+        col!("angle_ms", |f| stage_durations_ms(flight, f)[4]),
+        col!("distance_ms", |f| stage_durations_ms(flight, f)[5]),
+        col!("control_ms", |f| stage_durations_ms(flight, f)[6]),
+        col!("send_ms", |f| stage_durations_ms(flight, f)[7]),
+        col!("end_to_end_ms", |f| stage_durations_ms(flight, f)[8]),
         col!("x_m", |f| truth(f).map(|t| t.x_m)),
         col!("y_m", |f| truth(f).map(|t| t.y_m)),
         col!("yaw_deg", |f| truth(f).map(|t| t.yaw_rad.to_degrees())),

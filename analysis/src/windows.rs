@@ -35,17 +35,17 @@ pub struct FailureWindow {
     pub reason: String,
 }
 
-/// Groups flagged times into windows: times closer than `gap_s` belong to one window; each
-/// window ends `tail_s` after its last flagged time.
-fn runs(times: &[f64], gap_s: f64, tail_s: f64) -> Vec<(f64, f64, usize)> {
+/// Groups flagged times into windows (start, end, count): times closer than `gap_s` belong to
+/// one window.
+fn runs(times: &[f64], gap_s: f64) -> Vec<(f64, f64, usize)> {
     let mut out: Vec<(f64, f64, usize)> = Vec::new();
     for &t in times {
         match out.last_mut() {
-            Some((_, end, n)) if t - (*end - tail_s) <= gap_s => {
-                *end = t + tail_s;
+            Some((_, end, n)) if t - *end <= gap_s => {
+                *end = t;
                 *n += 1;
             }
-            _ => out.push((t, t + tail_s, 1)),
+            _ => out.push((t, t, 1)),
         }
     }
     out
@@ -205,7 +205,7 @@ pub fn failure_windows(
             }
         }
     }
-    for (from, to, n) in runs(&spikes, 0.5, 0.0) {
+    for (from, to, n) in runs(&spikes, 0.5) {
         out.push(window(
             from,
             to,
@@ -214,7 +214,7 @@ pub fn failure_windows(
             format!("latency spike: {n} frames with end to end above {:.0} ms (worst {worst_spike:.0} ms)", median.map(|m| (2.0 * m).max(m + t.spike_margin_ms)).unwrap_or(0.0)),
         ));
     }
-    for (from, to, n) in runs(&oob, 0.5, 0.0) {
+    for (from, to, n) in runs(&oob, 0.5) {
         out.push(window(
             from,
             to,
@@ -226,7 +226,7 @@ pub fn failure_windows(
             ),
         ));
     }
-    for (from, to, n) in runs(&wrong, 0.5, 0.0).into_iter().filter(|r| r.2 >= 2) {
+    for (from, to, n) in runs(&wrong, 0.5).into_iter().filter(|r| r.2 >= 2) {
         out.push(window(
             from,
             to,
@@ -238,7 +238,7 @@ pub fn failure_windows(
             ),
         ));
     }
-    for (from, to, n) in runs(&lost, 0.5, 0.0) {
+    for (from, to, n) in runs(&lost, 0.5) {
         out.push(window(
             from,
             to,

@@ -43,7 +43,7 @@ impl RecordedFlight {
         // The file's hash on another thread while it is read.
         std::thread::scope(|scope| {
             let hash = scope.spawn(|| flightlog::sha256_file(path));
-            let flight = Self::read(path, String::new());
+            let flight = Self::read(path);
             let sha256 = hash
                 .join()
                 .map_err(|_| Error::Input(format!("{}: hashing failed", path.display())))??;
@@ -54,7 +54,7 @@ impl RecordedFlight {
         })
     }
 
-    fn read(path: &Path, sha256: String) -> Result<Self> {
+    fn read(path: &Path) -> Result<Self> {
         let log = FlightLog::open(path)?;
         let mut problems: Vec<String> = log
             .problems()
@@ -127,7 +127,7 @@ impl RecordedFlight {
         problems.dedup();
         Ok(Self {
             path: path.to_path_buf(),
-            sha256,
+            sha256: String::new(), // filled in by `open`
             metadata,
             estimates,
             commands,

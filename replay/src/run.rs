@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 use std::sync::atomic::AtomicBool;
 
 use flightlog::messages::*;
-use flightlog::metadata::{FlightMetadata, ModelInfo, RecorderInfo, ReplayInfo, VirtualCompute};
+use flightlog::metadata::{FlightMetadata, ModelInfo, RecorderInfo, ReplayInfo};
 use flightloop::sim_record::SimSetup;
 use flightloop::{
     FlightReport, FlyOptions, FrameProcessor, Progress, Selection, SimSource, SourceFrame, TimeMode,
@@ -159,20 +159,6 @@ fn load_pilot(runtime: &Runtime, resolved: &Resolved) -> Result<Pilot> {
     )?)
 }
 
-fn models_that_ran(pilot: &Pilot) -> Vec<ModelInfo> {
-    pilot
-        .models()
-        .into_iter()
-        .map(|m| ModelInfo {
-            role: m.role.name().to_string(),
-            file: m.file_name(),
-            sha256: m.sha256.clone(),
-            input_shape: m.input_shape_text(),
-            output_shape: m.output_shape_text(),
-        })
-        .collect()
-}
-
 fn file_name(path: &Path) -> String {
     path.file_name()
         .map(|n| n.to_string_lossy().into_owned())
@@ -227,7 +213,7 @@ pub fn replay_flight(
 ) -> Result<ReplayOutcome> {
     check_output(&flight.path, output)?;
     let needs_models = !options.reuse_estimates;
-    let resolved = resolve(
+    let mut resolved = resolve(
         &flight.path,
         &flight.metadata,
         &options.overrides,
@@ -263,9 +249,25 @@ pub fn replay_flight(
         controller: Controller::new(resolved.controller.clone()),
         distance_missing: 0,
     };
-    let models = pilot.as_ref().map(models_that_ran).unwrap_or_default();
-    let recorded_compute = settings_compute(flight);
-    let starts = flight.processed_starts(&recorded_compute);
+    let pilot_info = pilot.as_ref().zip(runtime).map(|(p, rt)| p.metadata(rt));
+    let models = pilot_info
+        .as_ref()
+        .map(|i| i.models.clone())
+        .unwrap_or_default();
+    let max_duration_ns = match flight.metadata.flight.duration_limit_ns {
+        Some(limit) => limit,
+        None => match original_timeout_ns(flight) {
+            Some(limit) => {
+                resolved.assumed.push(format!(
+                    "time limit: {:.3} s, where the original timed out (not recorded in this flight)",
+                    limit as f64 * 1e-9
+                ));
+                limit
+            }
+            None => u64::MAX,
+        },
+    };
+    let starts = flight.processed_starts(&flight.metadata.flight.compute.unwrap_or_default());
     let selection = match (options.reuse_estimates, options.selection) {
         (true, _) | (false, FrameSelection::Recorded) => Selection::Given(starts.clone()),
         (false, FrameSelection::Schedule) => Selection::Newest,
@@ -276,8 +278,8 @@ pub fn replay_flight(
     metadata.flight.time_mode = "virtual".into();
     metadata.flight.compute = Some(resolved.compute);
     metadata.recorder = options.recorder.clone();
-    if let (Some(pilot), Some(runtime)) = (&pilot, runtime) {
-        metadata.pilot = Some(pilot.metadata(runtime));
+    if pilot_info.is_some() {
+        metadata.pilot = pilot_info;
     } else if let Some(p) = &mut metadata.pilot {
         p.controller_toml = resolved.controller.to_toml();
     }
@@ -305,23 +307,6 @@ pub fn replay_flight(
         extra: Default::default(),
     });
 
-    let mut assumed = resolved.assumed.clone();
-    let max_duration_ns = match flight.metadata.flight.duration_limit_ns {
-        Some(limit) => limit,
-        None => match original_timeout_ns(flight) {
-            Some(limit) => {
-                assumed.push(format!(
-                    "time limit: {:.3} s, where the original timed out (not recorded in this flight)",
-                    limit as f64 * 1e-9
-                ));
-                limit
-            }
-            None => u64::MAX,
-        },
-    };
-    if let Some(r) = &mut metadata.replay {
-        r.assumed = assumed.clone();
-    }
     metadata.flight.duration_limit_ns = Some(max_duration_ns).filter(|l| *l != u64::MAX);
     let fly_options = FlyOptions {
         time_mode: TimeMode::Virtual(resolved.compute),
@@ -348,8 +333,6 @@ pub fn replay_flight(
         progress,
     );
     let (report, summary) = finish(sink, output, report)?;
-    let mut resolved = resolved;
-    resolved.assumed = assumed;
     let mut source_problems = flight.problems.clone();
     source_problems.extend(source.problems.iter().cloned());
     // Frames the original processed, up to the last frame this run saw, that never arrived
@@ -389,10 +372,6 @@ fn original_timeout_ns(flight: &RecordedFlight) -> Option<u64> {
         .find(|e| e.message.kind == EventKind::Timeout)?
         .log_time_ns;
     Some(timeout.saturating_sub(takeoff))
-}
-
-fn settings_compute(flight: &RecordedFlight) -> VirtualCompute {
-    flight.metadata.flight.compute.unwrap_or_default()
 }
 
 /// How to re-fly.
@@ -470,7 +449,7 @@ pub fn refly(
     let mut resolved = resolve(input, &flight.metadata, &options.overrides, true)?;
     resolved.assumed.extend(assumed);
     let mut pilot = load_pilot(runtime, &resolved)?;
-    let models = models_that_ran(&pilot);
+    let models = pilot.metadata(runtime).models;
     let duration_limit_ns = match flight.metadata.flight.duration_limit_ns {
         Some(limit) => limit,
         None => {

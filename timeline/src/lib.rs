@@ -376,16 +376,11 @@ fn log_runs(rec: &rerun::RecordingStream, runs: &[Run<'_>], options: &Options) -
         let mut theta = Vec::new();
         let mut d = Vec::new();
         let mut action = Vec::new();
-        let mut latency: Vec<(&str, Vec<Point>)> = vec![
-            ("end_to_end", vec![]),
-            ("transmission", vec![]),
-            ("queue", vec![]),
-            ("decode", vec![]),
-            ("preprocess", vec![]),
-            ("angle", vec![]),
-            ("distance", vec![]),
-            ("control", vec![]),
-        ];
+        // Every stage but `send` (always 0 here), by the names of analysis::STAGES.
+        let mut latency: Vec<(&str, Vec<Point>)> = analysis::STAGES
+            .iter()
+            .map(|s| (s.trim_end_matches("_ms"), Vec::new()))
+            .collect();
         for f in &fl.frames {
             let Some(cap) = f.capture_ns.filter(|c| keep(*c)) else {
                 continue;
@@ -401,41 +396,8 @@ fn log_runs(rec: &rerun::RecordingStream, runs: &[Run<'_>], options: &Options) -
                 let code = Action::ALL.iter().position(|a| *a == c.action).unwrap_or(0) as f64;
                 action.push((f.frame_seq, t, cap, code));
             }
-            if let Some(tm) = &f.timing {
-                let ms = |a: i64, b: i64| (a >= 0 && b >= 0).then(|| (a - b) as f64 * 1e-6);
-                if let Some(v) = ms(tm.sent_ns, tm.capture_ns) {
-                    latency[0].1.push((f.frame_seq, t, cap, v));
-                }
-                if let Some(v) = ms(tm.receive_ns, tm.capture_ns) {
-                    latency[1].1.push((f.frame_seq, t, cap, v));
-                }
-                let decode = if tm.measured_decode_ns >= 0 {
-                    tm.measured_decode_ns
-                } else {
-                    fl.metadata.flight.compute.unwrap_or_default().decode_ns as i64
-                };
-                if let Some(v) = ms(tm.decode_done_ns - decode, tm.receive_ns) {
-                    latency[2].1.push((f.frame_seq, t, cap, v));
-                }
-                let stages = [
-                    ms(tm.decode_done_ns, tm.decode_done_ns - decode),
-                    ms(tm.preprocess_done_ns, tm.decode_done_ns),
-                    ms(tm.angle_done_ns, tm.preprocess_done_ns),
-                    ms(tm.distance_done_ns, tm.angle_done_ns),
-                    ms(
-                        tm.decided_ns,
-                        if tm.distance_done_ns >= 0 {
-                            tm.distance_done_ns
-                        } else {
-                            tm.angle_done_ns
-                        },
-                    ),
-                ];
-                for (k, v) in stages.into_iter().enumerate() {
-                    if let Some(v) = v {
-                        latency[3 + k].1.push((f.frame_seq, t, cap, v));
-                    }
-                }
+            for (slot, v) in latency.iter_mut().zip(analysis::stage_durations_ms(fl, f)) {
+                slot.1.extend(v.map(|v| (f.frame_seq, t, cap, v)));
             }
         }
         series(
@@ -459,7 +421,7 @@ fn log_runs(rec: &rerun::RecordingStream, runs: &[Run<'_>], options: &Options) -
             &format!("action {} (0 HOVER … 6 LAND)", run.label),
             rgb,
         )?;
-        for (stage, points) in &latency {
+        for (stage, points) in latency.iter().filter(|(s, _)| *s != "send") {
             series(
                 rec,
                 &format!("plots/latency/{name}/{stage}"),
@@ -491,6 +453,7 @@ fn log_runs(rec: &rerun::RecordingStream, runs: &[Run<'_>], options: &Options) -
                     .1
                     .push((f.frame_seq, ts, cap, -tr.corridor_width_m / 2.0));
             }
+            // A constant line at each processed frame's time.
             let band =
                 |v: f64| -> Vec<Point> { theta.iter().map(|p| (p.0, p.1, p.2, v)).collect() };
             series(
@@ -514,20 +477,18 @@ fn log_runs(rec: &rerun::RecordingStream, runs: &[Run<'_>], options: &Options) -
                 "90° − δθ",
                 [160, 160, 160],
             )?;
-            let dband =
-                |v: f64| -> Vec<Point> { theta.iter().map(|p| (p.0, p.1, p.2, v)).collect() };
             series(rec, "plots/d/truth", &truth_d, "d truth", [90, 90, 90])?;
             series(
                 rec,
                 "plots/d/band_high",
-                &dband(0.5 + t.delta_d),
+                &band(0.5 + t.delta_d),
                 "0.5 + δd",
                 [160, 160, 160],
             )?;
             series(
                 rec,
                 "plots/d/band_low",
-                &dband(0.5 - t.delta_d),
+                &band(0.5 - t.delta_d),
                 "0.5 − δd",
                 [160, 160, 160],
             )?;
