@@ -603,7 +603,7 @@ pub fn run_fleet(args: FleetArgs) -> Result<Outcome> {
             let mut all: Vec<PathBuf> = std::fs::read_dir(p)
                 .with_context(|| format!("{}: cannot list", p.display()))?
                 .filter_map(|e| e.ok().map(|e| e.path()))
-                .filter(|p| p.is_file())
+                .filter(|p| p.is_file() && p.extension().is_some_and(|e| e == "mcap"))
                 .collect();
             all.sort();
             inputs.extend(all);
@@ -618,7 +618,7 @@ pub fn run_fleet(args: FleetArgs) -> Result<Outcome> {
         )
         .expect("static template"),
     );
-    let results: Vec<Result<(FlightMetrics, String)>> = inputs
+    let results: Vec<Result<(FlightMetrics, String, String)>> = inputs
         .par_iter()
         .map(|p| {
             let r = analyse(p, &args.thresholds).map(|(f, m)| {
@@ -628,7 +628,7 @@ pub fn run_fleet(args: FleetArgs) -> Result<Outcome> {
                     .as_ref()
                     .map(|p| p.controller_toml.clone())
                     .unwrap_or_default();
-                (m, toml)
+                (m, toml, conditions(&f.metadata))
             });
             bar.inc(1);
             r
@@ -636,14 +636,16 @@ pub fn run_fleet(args: FleetArgs) -> Result<Outcome> {
         .collect();
     bar.finish_and_clear();
     let mut rows = Vec::new();
+    let mut labels = Vec::new();
     let mut outcome = Outcome::Clean;
     for (path, r) in inputs.iter().zip(results) {
         match r {
-            Ok((m, toml)) => {
+            Ok((m, toml, condition)) => {
                 if warn_damage(&m) {
                     outcome = Outcome::DataLost;
                 }
                 rows.push((m, toml));
+                labels.push(condition);
             }
             Err(e) => {
                 eprintln!(
@@ -658,7 +660,8 @@ pub fn run_fleet(args: FleetArgs) -> Result<Outcome> {
     if rows.is_empty() {
         bail!("no flight could be analysed among {} files", inputs.len());
     }
-    let mut flights = analysis::fleet::flights_table(&rows)?;
+    let mut flights =
+        analysis::fleet::flights_table_with(&rows, &[("conditions".to_string(), labels)])?;
     let mut groups = analysis::fleet::group_table(&flights)?;
     if let Some(out) = &args.output {
         analysis::write_table(&mut flights, out)?;
@@ -676,44 +679,96 @@ pub fn run_fleet(args: FleetArgs) -> Result<Outcome> {
     Ok(outcome)
 }
 
+/// What a simulated flight flew in: the wind and the vehicle model (`-` for other sources).
+fn conditions(metadata: &flightlog::metadata::FlightMetadata) -> String {
+    let Some(sim) = &metadata.sim else {
+        return "-".into();
+    };
+    // `model` of the [vehicle] table, read by line: the record's corridor seed is a u64 that a
+    // generic TOML table (i64 integers) refuses.
+    let model = sim
+        .config_toml
+        .lines()
+        .skip_while(|l| l.trim() != "[vehicle]")
+        .skip(1)
+        .take_while(|l| !l.trim_start().starts_with('['))
+        .find_map(|l| {
+            let (key, value) = l.split_once('=')?;
+            (key.trim() == "model").then(|| value.trim().trim_matches('"').to_string())
+        })
+        // The key came with the tilt model; before it, every flight used the velocity model.
+        .unwrap_or_else(|| "velocity".into());
+    format!("wind {} m/s, {model}", sim.wind_mps)
+}
+
 fn print_groups(groups: &[std::collections::BTreeMap<String, analysis::fleet::Cell>]) {
     use analysis::fleet::Cell;
-    let get = |row: &std::collections::BTreeMap<String, Cell>, name: &str| -> String {
-        match row.get(name) {
-            Some(Cell::Number(v)) => format!("{v:.3}"),
-            Some(Cell::Text(t)) => t.clone(),
-            _ => "-".into(),
+    let get = |row: &std::collections::BTreeMap<String, Cell>, name: &str, digits: usize| match row
+        .get(name)
+    {
+        Some(Cell::Number(v)) => format!("{v:.digits$}"),
+        Some(Cell::Text(t)) => t.clone(),
+        _ => "-".into(),
+    };
+    // "angle=angle_v2.onnx@e774cb71 distance=…" → "angle_v2 distance_v2 (e774cb71 d7e31bb8)"
+    let short_models = |models: String| {
+        let (names, shas): (Vec<&str>, Vec<&str>) = models
+            .split_whitespace()
+            .filter_map(|m| m.split_once('=').map(|(_, v)| v))
+            .filter_map(|v| v.split_once('@'))
+            .map(|(file, sha)| (file.trim_end_matches(".onnx"), sha))
+            .unzip();
+        if names.is_empty() {
+            models
+        } else {
+            format!("{} ({})", names.join(" "), shas.join(" "))
         }
     };
     let mut t = table(&[
         "models",
         "controller",
+        "conditions",
         "flights",
-        "success",
-        "crashes",
-        "lands",
+        "reached end",
+        "crashed",
+        "landed",
+        "timed out",
         "near CBL (truth)",
         "corrections/min",
         "roll rev/min",
+        "speed m/s",
     ]);
     for row in groups {
-        let pm = |base: &str| {
+        let pm = |base: &str, digits: usize| {
             format!(
                 "{} ± {}",
-                get(row, &format!("{base}_mean")),
-                get(row, &format!("{base}_std"))
+                get(row, &format!("{base}_mean"), digits),
+                get(row, &format!("{base}_std"), digits)
             )
         };
+        let share = |base: &str| match (
+            row.get(&format!("{base}_mean")),
+            row.get(&format!("{base}_std")),
+        ) {
+            (Some(Cell::Number(m)), Some(Cell::Number(s))) => {
+                format!("{:.1} ± {:.1} %", m * 100.0, s * 100.0)
+            }
+            (Some(Cell::Number(m)), _) => format!("{:.1} %", m * 100.0),
+            _ => "-".into(),
+        };
         t.add_row(vec![
-            get(row, "models"),
-            get(row, "controller"),
-            get(row, "flights"),
-            get(row, "success_rate"),
-            get(row, "crashes"),
-            get(row, "lands"),
-            pm("truth_time_near_cbl_share"),
-            pm("corrections_per_min"),
-            pm("roll_reversals_per_min"),
+            short_models(get(row, "models", 0)),
+            get(row, "controller", 0),
+            get(row, "conditions", 0),
+            get(row, "flights", 0),
+            get(row, "reached_end", 0),
+            get(row, "crashes", 0),
+            get(row, "lands", 0),
+            get(row, "timeouts", 0),
+            share("truth_time_near_cbl_share"),
+            pm("corrections_per_min", 1),
+            pm("roll_reversals_per_min", 1),
+            pm("speed_mps", 2),
         ]);
     }
     println!("{t}");

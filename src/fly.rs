@@ -77,6 +77,16 @@ pub struct Args {
     /// In virtual mode, also record measured durations (the file is then not reproducible).
     #[arg(long)]
     record_measured: bool,
+    /// Do not record camera frames (telemetry, truth and events only: a small file, and the
+    /// simulator renders only the frames the pilot processes, which see the same JPEG bytes as
+    /// a recorded flight's). `cbl refly` brings the images back.
+    #[arg(long)]
+    no_images: bool,
+    /// Vehicle response model (sim): `tilt` (the AR.Drone: setpoints tilt the vehicle, drag
+    /// sets the speed, all-zero hovers) or `velocity` (setpoints are speeds; the first
+    /// simulator's model).
+    #[arg(long, value_enum, default_value_t = VehicleModelArg::Tilt)]
+    vehicle_model: VehicleModelArg,
     /// JPEG quality of recorded simulator frames.
     #[arg(long, default_value_t = 90, value_parser = clap::value_parser!(u8).range(1..=100))]
     jpeg_quality: u8,
@@ -89,6 +99,12 @@ pub struct Args {
     /// Print the summary as JSON.
     #[arg(long)]
     json: bool,
+}
+
+#[derive(Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+enum VehicleModelArg {
+    Tilt,
+    Velocity,
 }
 
 #[derive(Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -175,6 +191,10 @@ pub fn run(args: Args) -> Result<Outcome> {
         }
         setup.config.seed = args.seed;
         setup.config.vehicle.gust_sigma_mps = args.wind.max(0.0);
+        setup.config.vehicle.model = match args.vehicle_model {
+            VehicleModelArg::Tilt => sim::VehicleModel::Tilt,
+            VehicleModelArg::Velocity => sim::VehicleModel::Velocity,
+        };
         setup.config.start = Pose {
             x_m: args.start_x,
             y_m: args.start_y,
@@ -236,6 +256,7 @@ pub fn run(args: Args) -> Result<Outcome> {
         max_duration_ns: (args.duration * 1e9) as u64,
         record_measured: args.record_measured,
         selection: flightloop::Selection::Newest,
+        record_images: !args.no_images,
     };
     let mut flight = source.describe();
     flight.id = id;

@@ -33,7 +33,9 @@ pub struct OverrideArgs {
     /// Override one value, applied last: a controller key (delta_theta_deg, delta_d,
     /// theta_min_deg, theta_max_deg, land_after_s, pitch_forward, roll, yaw,
     /// always_run_distance, hysteresis.enabled, hysteresis.enter_delta_theta_deg,
-    /// hysteresis.enter_delta_d, hysteresis.min_dwell_s) or a modelled compute time in ms
+    /// hysteresis.enter_delta_d, hysteresis.min_dwell_s, shaping.enabled, shaping.lead_s,
+    /// shaping.rate_smoothing_s, shaping.roll_per_deg, shaping.roll_min,
+    /// shaping.pitch_while_correcting) or a modelled compute time in ms
     /// (compute.decode_ms, compute.preprocess_ms, compute.angle_ms, compute.distance_ms,
     /// compute.control_ms). Repeatable.
     #[arg(long = "set", value_name = "KEY=VALUE")]
@@ -466,6 +468,10 @@ pub struct ReflyArgs {
     /// Flights re-flown at once.
     #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=64))]
     jobs: u32,
+    /// Leave the camera frames out (telemetry, truth and events only; the pilot still sees
+    /// the frames it would see).
+    #[arg(long)]
+    no_images: bool,
     /// Print the results as JSON.
     #[arg(long)]
     json: bool,
@@ -477,6 +483,7 @@ pub fn run_refly(args: ReflyArgs) -> Result<Outcome> {
     let options = ReflyOptions {
         overrides: args.overrides.overrides()?,
         recorder: toolkit(),
+        no_images: args.no_images,
     };
     let runtime = Runtime::get()?;
     run_all(&inputs, args.jobs, args.json, "refly", &|input, bar| {

@@ -88,12 +88,14 @@ pub fn flights_table_with(
     Ok(DataFrame::new(rows.len(), columns)?)
 }
 
-/// The metrics aggregated per (models, controller): flights, success rate, and mean and
-/// standard deviation of the main figures.
+/// The metrics aggregated per (models, controller, and `conditions` when the table has that
+/// column): flights, how they ended (success rate; reached the end, crashes, lands, time
+/// limits), and mean and standard deviation of the main figures.
 pub fn group_table(flights: &DataFrame) -> Result<DataFrame> {
     let figures = [
         "duration_s",
         "distance_m",
+        "speed_mps",
         "time_near_cbl_share",
         "truth_time_near_cbl_share",
         "corrections_per_min",
@@ -113,6 +115,18 @@ pub fn group_table(flights: &DataFrame) -> Result<DataFrame> {
         col("crashed").sum().alias("crashes"),
         col("landed").sum().alias("lands"),
     ];
+    for (column, alias) in [
+        ("end_of_corridor", "reached_end"),
+        ("timed_out", "timeouts"),
+    ] {
+        if flights.column(column).is_ok() {
+            aggs.push(col(column).sum().alias(alias));
+        }
+    }
+    let mut keys = vec!["models", "controller"];
+    if flights.column("conditions").is_ok() {
+        keys.push("conditions");
+    }
     for f in &present {
         aggs.push(col(*f).mean().alias(format!("{f}_mean")));
         aggs.push(col(*f).std(1).alias(format!("{f}_std")));
@@ -120,9 +134,9 @@ pub fn group_table(flights: &DataFrame) -> Result<DataFrame> {
     Ok(flights
         .clone()
         .lazy()
-        .group_by_stable([col("models"), col("controller")])
+        .group_by_stable(keys.iter().map(|k| col(*k)).collect::<Vec<_>>())
         .agg(aggs)
-        .sort(["models", "controller"], SortMultipleOptions::default())
+        .sort(keys, SortMultipleOptions::default())
         .collect()?)
 }
 

@@ -808,8 +808,15 @@ impl FlightMetrics {
             "end_of_corridor",
             f64::from(u8::from(self.outcome.end_of_corridor)),
         );
+        put(
+            "timed_out",
+            f64::from(u8::from(self.outcome.ending == EventKind::Timeout.name())),
+        );
         if let Some(d) = self.outcome.distance_m {
             put("distance_m", d);
+            if self.duration_s > 0.0 {
+                put("speed_mps", d / self.duration_s);
+            }
         }
         put("frames_received", self.frames.received as f64);
         put("frames_processed", self.frames.processed as f64);

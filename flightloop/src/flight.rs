@@ -80,6 +80,9 @@ pub struct FlyOptions {
     pub record_measured: bool,
     /// Which frames are processed.
     pub selection: Selection,
+    /// Record the camera frames (off: the pilot still sees every frame it processes, but
+    /// frames are not logged, and a simulator renders only the frames the pilot takes).
+    pub record_images: bool,
 }
 
 impl Default for FlyOptions {
@@ -90,6 +93,7 @@ impl Default for FlyOptions {
             max_duration_ns: 120_000_000_000,
             record_measured: false,
             selection: Selection::Newest,
+            record_images: true,
         }
     }
 }
@@ -251,6 +255,7 @@ pub fn fly(
         distance_flown_m: None,
         actions: Default::default(),
     };
+    let on_demand = !options.record_images && source.images_on_demand();
     let mut next = source.next_frame()?;
     let Some(first) = &next else {
         return Ok(report);
@@ -276,17 +281,26 @@ pub fn fly(
         }
     };
 
-    let start_processing =
-        |frame: SourceFrame, at_ns: u64, processor: &mut dyn FrameProcessor| -> Busy {
-            let step = processor.process(&frame);
-            let measured = step.as_ref().map(|s| s.measured).unwrap_or_default();
-            Busy {
-                stages: stages(&options.time_mode, &measured),
-                frame,
-                start_ns: at_ns,
-                step,
-            }
+    let start_processing = |mut frame: SourceFrame,
+                            at_ns: u64,
+                            source: &mut dyn Source,
+                            processor: &mut dyn FrameProcessor|
+     -> Busy {
+        let step = match on_demand {
+            true => match source.materialize(&mut frame) {
+                Ok(()) => processor.process(&frame),
+                Err(e) => Err(e.to_string()),
+            },
+            false => processor.process(&frame),
         };
+        let measured = step.as_ref().map(|s| s.measured).unwrap_or_default();
+        Busy {
+            stages: stages(&options.time_mode, &measured),
+            frame,
+            start_ns: at_ns,
+            step,
+        }
+    };
     let insert = |in_flight: &mut Vec<Busy>, busy: Busy| {
         let key = |b: &Busy| (b.done_ns(), b.frame.seq);
         let index = in_flight.partition_point(|b| key(b) <= key(&busy));
@@ -348,7 +362,7 @@ pub fn fly(
                 break;
             }
             if let Some(p) = pending.take() {
-                let busy = start_processing(p, t, processor);
+                let busy = start_processing(p, t, source, processor);
                 insert(&mut in_flight, busy);
             }
             continue;
@@ -373,13 +387,15 @@ pub fn fly(
         pace(frame.arrival_ns);
         now_ns = now_ns.max(frame.arrival_ns);
         report.frames += 1;
-        let image = CompressedImage {
-            header: Header::new(frame.capture_ns, "camera"),
-            format: frame.format.clone(),
-            data: frame.data.clone(),
-        };
-        if !sink.image(frame.arrival_ns, frame.seq, image) {
-            report.dropped += 1;
+        if options.record_images {
+            let image = CompressedImage {
+                header: Header::new(frame.capture_ns, "camera"),
+                format: frame.format.clone(),
+                data: frame.data.clone(),
+            };
+            if !sink.image(frame.arrival_ns, frame.seq, image) {
+                report.dropped += 1;
+            }
         }
         if let Some(truth) = &frame.truth {
             sink.truth(frame.arrival_ns, truth.clone());
@@ -414,7 +430,7 @@ pub fn fly(
         match &options.selection {
             Selection::Newest if in_flight.is_empty() => {
                 let at = frame.arrival_ns;
-                let busy = start_processing(frame, at, processor);
+                let busy = start_processing(frame, at, source, processor);
                 insert(&mut in_flight, busy);
             }
             // Busy: this frame waits; an older waiting frame is superseded (recorded, never
@@ -422,13 +438,13 @@ pub fn fly(
             Selection::Newest => pending = Some(frame),
             Selection::Every => {
                 let at = frame.arrival_ns;
-                let busy = start_processing(frame, at, processor);
+                let busy = start_processing(frame, at, source, processor);
                 insert(&mut in_flight, busy);
             }
             Selection::Given(starts) => {
                 if let Some(&start) = starts.get(&frame.seq) {
                     let at = start.max(frame.arrival_ns);
-                    let busy = start_processing(frame, at, processor);
+                    let busy = start_processing(frame, at, source, processor);
                     insert(&mut in_flight, busy);
                 }
             }

@@ -66,6 +66,17 @@ pub trait Source {
     fn ran_to_time_limit(&self) -> bool {
         false
     }
+    /// Asks the source to deliver frames without their bytes and make them only for the frames
+    /// the pilot processes ([`Source::materialize`]); returns whether it will. Used when frame
+    /// images are not recorded.
+    fn images_on_demand(&mut self) -> bool {
+        false
+    }
+    /// Fills in the bytes of a frame delivered without them (a no-op for a frame that has
+    /// them).
+    fn materialize(&mut self, _frame: &mut SourceFrame) -> Result<()> {
+        Ok(())
+    }
 }
 
 /// JPEG bytes of an RGB frame.
@@ -81,6 +92,7 @@ pub struct SimSource {
     jpeg_quality: u8,
     start_x_m: f64,
     last_x_m: f64,
+    on_demand: bool,
 }
 
 impl SimSource {
@@ -93,6 +105,7 @@ impl SimSource {
             jpeg_quality,
             start_x_m,
             last_x_m: start_x_m,
+            on_demand: false,
         }
     }
 
@@ -125,15 +138,21 @@ impl Source for SimSource {
     }
 
     fn next_frame(&mut self) -> Result<Option<SourceFrame>> {
-        let frame = self.sim.capture();
+        let (seq, capture_ns, arrival_ns, sim_truth) = self.sim.capture_unrendered();
+        let data = if self.on_demand {
+            Vec::new()
+        } else {
+            let image = self.sim.render(&sim_truth.state.pose, seq);
+            encode_jpeg(&image, self.jpeg_quality)?
+        };
         let config = self.sim.config();
-        let state = frame.truth.state;
+        let state = sim_truth.state;
         let (vx, vy) = state.velocity_mps();
         self.last_x_m = state.pose.x_m;
-        let labels = frame.truth.labels;
+        let labels = sim_truth.labels;
         let truth = TruthState {
-            header: Header::new(frame.capture_ns, "corridor"),
-            frame_seq: frame.seq,
+            header: Header::new(capture_ns, "corridor"),
+            frame_seq: seq,
             x_m: state.pose.x_m,
             y_m: state.pose.y_m,
             z_m: config.camera.height_m,
@@ -147,13 +166,34 @@ impl Source for SimSource {
             distance: labels.map(|l| l.distance).unwrap_or(f64::NAN),
         };
         Ok(Some(SourceFrame {
-            seq: frame.seq,
-            capture_ns: frame.capture_ns,
-            arrival_ns: frame.arrival_ns,
-            data: encode_jpeg(&frame.image, self.jpeg_quality)?,
+            seq,
+            capture_ns,
+            arrival_ns,
+            data,
             format: "jpeg".into(),
             truth: Some(truth),
         }))
+    }
+
+    fn images_on_demand(&mut self) -> bool {
+        self.on_demand = true;
+        true
+    }
+
+    fn materialize(&mut self, frame: &mut SourceFrame) -> Result<()> {
+        if !frame.data.is_empty() {
+            return Ok(());
+        }
+        let Some(truth) = &frame.truth else {
+            return Ok(());
+        };
+        let pose = sim::Pose {
+            x_m: truth.x_m,
+            y_m: truth.y_m,
+            yaw_rad: truth.yaw_rad,
+        };
+        frame.data = encode_jpeg(&self.sim.render(&pose, frame.seq), self.jpeg_quality)?;
+        Ok(())
     }
 
     fn closed_loop(&self) -> bool {

@@ -14,7 +14,9 @@
 //! Where the paper is silent: a non-finite θ (or a non-finite d when d is needed) gives HOVER
 //! while the land timer runs; LAND, once given, is kept. Beyond the paper and off by default:
 //! hysteresis (narrower bands to become centred or aligned than to stay so) and a minimum dwell
-//! time per action, both against the oscillation flight analysis counts.
+//! time per action, both against the oscillation flight analysis counts; and setpoint shaping
+//! ([`Shaping`]): θ judged where it will be after the loop's latency (extrapolated with its
+//! smoothed rate), a roll setpoint proportional to the error, and pitch kept while correcting.
 
 use std::f64::consts::FRAC_PI_2;
 
@@ -45,6 +47,42 @@ pub struct ControllerConfig {
     pub always_run_distance: bool,
     /// Beyond the paper: hysteresis and dwell time.
     pub hysteresis: Hysteresis,
+    /// Beyond the paper: setpoint shaping (lead, proportional roll, pitch while correcting).
+    pub shaping: Shaping,
+}
+
+/// Beyond the paper, off by default: how the setpoints are shaped. The actions are still
+/// Algorithm 1's; only which band θ is judged in and how hard each action pushes change.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Shaping {
+    /// Use the values below.
+    pub enabled: bool,
+    /// Latency compensation: judge θ where it will be this many seconds after the frame,
+    /// extrapolated with its smoothed rate of change (0: the frame's θ, as the paper), s.
+    pub lead_s: f64,
+    /// Time constant of the exponential smoothing of θ's rate of change, s.
+    pub rate_smoothing_s: f64,
+    /// Proportional roll: the roll setpoint is this times |θ − 90°| (in degrees, after the
+    /// lead), between `roll_min` and the configuration's `roll` (0: always `roll`).
+    pub roll_per_deg: f64,
+    /// The smallest roll setpoint of proportional roll.
+    pub roll_min: f64,
+    /// Pitch setpoint kept during ROLL_* and YAW_* (0: stop pitching, as the paper).
+    pub pitch_while_correcting: f64,
+}
+
+impl Default for Shaping {
+    fn default() -> Self {
+        Self {
+            enabled: false,
+            lead_s: 0.0,
+            rate_smoothing_s: 0.3,
+            roll_per_deg: 0.0,
+            roll_min: 0.02,
+            pitch_while_correcting: 0.0,
+        }
+    }
 }
 
 /// Beyond the paper, off by default.
@@ -85,6 +123,7 @@ impl Default for ControllerConfig {
             yaw: 0.3,
             always_run_distance: false,
             hysteresis: Hysteresis::default(),
+            shaping: Shaping::default(),
         }
     }
 }
@@ -174,6 +213,11 @@ impl ControllerConfig {
             self.hysteresis.enter_delta_theta_deg,
             self.hysteresis.enter_delta_d,
             self.hysteresis.min_dwell_s,
+            self.shaping.lead_s,
+            self.shaping.rate_smoothing_s,
+            self.shaping.roll_per_deg,
+            self.shaping.roll_min,
+            self.shaping.pitch_while_correcting,
         ];
         if finite.iter().any(|v| !v.is_finite()) {
             return Err("every controller value must be a finite number".into());
@@ -194,6 +238,20 @@ impl ControllerConfig {
             ("pitch_forward", self.pitch_forward),
             ("roll", self.roll),
             ("yaw", self.yaw),
+        ] {
+            if !(0.0..=1.0).contains(&v) {
+                return Err(format!("{name} = {v} is outside [0, 1]"));
+            }
+        }
+        let sh = &self.shaping;
+        if sh.lead_s < 0.0 || sh.rate_smoothing_s < 0.0 || sh.roll_per_deg < 0.0 {
+            return Err(
+                "shaping.lead_s, rate_smoothing_s and roll_per_deg must not be negative".into(),
+            );
+        }
+        for (name, v) in [
+            ("shaping.roll_min", sh.roll_min),
+            ("shaping.pitch_while_correcting", sh.pitch_while_correcting),
         ] {
             if !(0.0..=1.0).contains(&v) {
                 return Err(format!("{name} = {v} is outside [0, 1]"));
@@ -235,6 +293,12 @@ pub struct Controller {
     centred: bool,
     aligned: bool,
     current: Option<(Action, u64)>,
+    /// The last finite θ and when (shaping's rate estimate).
+    last_angle: Option<(u64, f64)>,
+    /// Smoothed dθ/dt, rad/s.
+    angle_rate: f64,
+    /// θ as judged for the last decision (after the lead), rad.
+    judged_angle: f64,
 }
 
 impl Controller {
@@ -247,7 +311,33 @@ impl Controller {
             centred: false,
             aligned: false,
             current: None,
+            last_angle: None,
+            angle_rate: 0.0,
+            judged_angle: FRAC_PI_2,
         }
+    }
+
+    /// θ as shaping judges it at `t_ns`: extrapolated `lead_s` ahead with the smoothed rate
+    /// (the frame's θ when shaping or the lead is off, or θ is not finite).
+    fn judge(&mut self, t_ns: u64, angle_rad: f64) -> f64 {
+        let s = &self.config.shaping;
+        if !s.enabled || !angle_rad.is_finite() {
+            return angle_rad;
+        }
+        if let Some((t0, a0)) = self.last_angle
+            && t_ns > t0
+        {
+            let dt = (t_ns - t0) as f64 * 1e-9;
+            let rate = (angle_rad - a0) / dt;
+            let keep = if s.rate_smoothing_s > 0.0 {
+                (-dt / s.rate_smoothing_s).exp()
+            } else {
+                0.0
+            };
+            self.angle_rate = keep * self.angle_rate + (1.0 - keep) * rate;
+        }
+        self.last_angle = Some((t_ns, angle_rad));
+        angle_rad + s.lead_s * self.angle_rate
     }
 
     /// Its configuration.
@@ -276,8 +366,18 @@ impl Controller {
     /// Whether the distance model should run on a frame whose angle is `angle_rad` (the paper
     /// runs it only when θ ≈ 90°; `always_run_distance` runs it always).
     pub fn wants_distance(&self, angle_rad: f64) -> bool {
+        let s = &self.config.shaping;
+        // With a lead, `decide` judges θ ahead; this estimate uses the rate before this frame.
+        let ahead = angle_rad
+            + if s.enabled {
+                s.lead_s * self.angle_rate
+            } else {
+                0.0
+            };
         self.config.always_run_distance
-            || (angle_rad.is_finite() && !self.landed && self.centred_band(angle_rad))
+            || (angle_rad.is_finite()
+                && !self.landed
+                && (self.centred_band(angle_rad) || self.centred_band(ahead)))
     }
 
     /// Decides for a frame at `t_ns` with angle `angle_rad` and, when it was computed, distance.
@@ -304,11 +404,17 @@ impl Controller {
             self.landed = true;
             return self.finish(Action::Land, t_ns, out_of_bounds_s);
         }
+        // The land rule above sees the frame's θ; the bands below see it as shaping judges it.
+        let angle_rad = self.judge(t_ns, angle_rad);
+        self.judged_angle = angle_rad;
         let proposal = if !angle_rad.is_finite() {
             Action::Hover
         } else if self.centred_band(angle_rad) {
             self.centred = true;
             match distance.filter(|d| d.is_finite()) {
+                // Shaping's lead judged θ centred where the raw θ was not, so the distance
+                // model did not run: keep going if the vehicle was aligned.
+                None if self.config.shaping.enabled && self.aligned => Action::Forward,
                 None => Action::Hover,
                 Some(d) if self.aligned_band(d) => {
                     self.aligned = true;
@@ -350,12 +456,24 @@ impl Controller {
             self.current = Some((action, t_ns));
         }
         let c = &self.config;
+        let (along, roll) = if c.shaping.enabled {
+            let s = &c.shaping;
+            let roll = if s.roll_per_deg > 0.0 {
+                let error_deg = (self.judged_angle - FRAC_PI_2).abs().to_degrees();
+                (s.roll_per_deg * error_deg).clamp(s.roll_min.min(c.roll), c.roll)
+            } else {
+                c.roll
+            };
+            (s.pitch_while_correcting, roll)
+        } else {
+            (0.0, c.roll)
+        };
         let (pitch, roll, yaw) = match action {
             Action::Forward => (c.pitch_forward, 0.0, 0.0),
-            Action::YawLeft => (0.0, 0.0, c.yaw),
-            Action::YawRight => (0.0, 0.0, -c.yaw),
-            Action::RollLeft => (0.0, c.roll, 0.0),
-            Action::RollRight => (0.0, -c.roll, 0.0),
+            Action::YawLeft => (along, 0.0, c.yaw),
+            Action::YawRight => (along, 0.0, -c.yaw),
+            Action::RollLeft => (along, roll, 0.0),
+            Action::RollRight => (along, -roll, 0.0),
             Action::Hover | Action::Land => (0.0, 0.0, 0.0),
         };
         Decision {
@@ -587,5 +705,78 @@ mod tests {
                 .contains("speed")
         );
         assert!(ControllerConfig::from_toml("theta_min_deg = 120\ntheta_max_deg = 60").is_err());
+    }
+
+    fn shaped(lead_s: f64, roll_per_deg: f64, pitch_while_correcting: f64) -> ControllerConfig {
+        ControllerConfig {
+            shaping: Shaping {
+                enabled: true,
+                lead_s,
+                rate_smoothing_s: 0.0,
+                roll_per_deg,
+                roll_min: 0.02,
+                pitch_while_correcting,
+            },
+            ..ControllerConfig::default()
+        }
+    }
+
+    #[test]
+    fn shaping_off_is_the_paper() {
+        // Every shaping value set but `enabled` false: the same decisions as the defaults.
+        let mut config = shaped(0.5, 0.02, 0.3);
+        config.shaping.enabled = false;
+        let mut shaped_off = Controller::new(config);
+        let mut paper = Controller::new(ControllerConfig::default());
+        for k in 0..40u64 {
+            let angle = deg(90.0 + 12.0 * ((k as f64) * 0.4).sin());
+            let d = Some(0.5 + 0.08 * ((k as f64) * 0.3).cos());
+            assert_eq!(
+                shaped_off.decide(k * S / 10, angle, d),
+                paper.decide(k * S / 10, angle, d)
+            );
+        }
+    }
+
+    #[test]
+    fn lead_counter_rolls_before_the_centre_is_crossed() {
+        // θ rising 10°/s toward 90° from the left side: at 84° the paper still rolls right;
+        // a 1.2 s lead sees 96° and counter-rolls left.
+        let mut paper = Controller::new(ControllerConfig::default());
+        let mut lead = Controller::new(shaped(1.2, 0.0, 0.0));
+        let mut last = (None, None);
+        for (k, a) in [78.0, 80.0, 82.0, 84.0].into_iter().enumerate() {
+            let t = k as u64 * S / 5;
+            last = (
+                Some(paper.decide(t, deg(a), None).action),
+                Some(lead.decide(t, deg(a), Some(0.5)).action),
+            );
+        }
+        assert_eq!(last.0, Some(Action::RollRight));
+        assert_eq!(last.1, Some(Action::RollLeft));
+    }
+
+    #[test]
+    fn proportional_roll_and_pitch_while_correcting() {
+        let mut c = Controller::new(shaped(0.0, 0.02, 0.25));
+        let small = c.decide(0, deg(84.0), None);
+        assert_eq!(small.action, Action::RollRight);
+        assert!((small.roll + 0.12).abs() < 1e-9, "{small:?}");
+        assert_eq!(small.pitch, 0.25);
+        let big = c.decide(S, deg(60.0), None);
+        assert_eq!(big.roll, -0.3, "capped at `roll`");
+        let tiny = Controller::new(shaped(0.0, 0.001, 0.0)).decide(0, deg(80.0), None);
+        assert_eq!(tiny.roll, -0.02, "at least roll_min");
+        let forward = c.decide(2 * S, deg(90.0), Some(0.5));
+        assert_eq!(
+            (forward.action, forward.pitch, forward.roll),
+            (Action::Forward, 0.3, 0.0)
+        );
+        assert!(ControllerConfig::from_toml("[shaping]\nroll_min = 2").is_err());
+        assert!(ControllerConfig::from_toml("[shaping]\nlead_s = -1").is_err());
+        assert!(
+            ControllerConfig::keys().contains(&"shaping.lead_s".to_string()),
+            "--set reaches shaping"
+        );
     }
 }

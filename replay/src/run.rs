@@ -314,6 +314,7 @@ pub fn replay_flight(
         max_duration_ns,
         record_measured: false,
         selection,
+        record_images: true,
     };
     let mut sink = DirectRecorder::create(output, &metadata, &writer_options())?;
     if !include_frames {
@@ -381,6 +382,9 @@ pub struct ReflyOptions {
     pub overrides: Overrides,
     /// The toolkit writing the output (`cbl.recorder`).
     pub recorder: RecorderInfo,
+    /// Leave the camera frames out of the output (only the frames the pilot processes are
+    /// rendered; the pilot sees the same bytes).
+    pub no_images: bool,
 }
 
 /// The simulated set-up of a flight: its `cbl.sim` record, or for flights recorded before it
@@ -426,10 +430,12 @@ pub fn sim_setup(
     })?;
     let mut setup = SimSetup::new(family, index, 90);
     setup.config.seed = flight.seed.parse().unwrap_or(0);
+    // The only vehicle model before cbl.sim existed.
+    setup.config.vehicle.model = sim::VehicleModel::Velocity;
     if flight.start_time_ns != 0 {
         setup.config.start_ns = flight.start_time_ns;
     }
-    assumed.push("simulation: no cbl.sim record; corridor and seed from cbl.flight, wind 0.1 m/s, start pose x=1 y=0 yaw=0, JPEG quality 90 and the default vehicle, link and camera assumed".into());
+    assumed.push("simulation: no cbl.sim record; corridor and seed from cbl.flight, wind 0.1 m/s, start pose x=1 y=0 yaw=0, JPEG quality 90, the velocity vehicle model (the only one then) and the default link and camera assumed".into());
     Ok(setup)
 }
 
@@ -492,6 +498,7 @@ pub fn refly(
         max_duration_ns: duration_limit_ns,
         record_measured: false,
         selection: Selection::Newest,
+        record_images: !options.no_images,
     };
     let mut source = SimSource::from_setup(&setup);
     let mut sink = DirectRecorder::create(output, &metadata, &writer_options())?;

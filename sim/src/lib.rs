@@ -36,7 +36,7 @@ pub use camera::{Camera, Labels, Pose};
 pub use corridor::{Color, Corridor, CorridorFamily, FeatureKind, FloorPattern, Side, WallFeature};
 pub use link::{Link, LinkModel};
 pub use render::{OVERLAY_RED, Renderer, draw_cbl};
-pub use vehicle::{Contact, Setpoint, Vehicle, VehicleParams, VehicleState};
+pub use vehicle::{Contact, Setpoint, Vehicle, VehicleModel, VehicleParams, VehicleState};
 pub use world::{SIM_EPOCH_NS, SimConfig, SimFrame, Simulation, Truth};
 
 /// Errors of the simulator's file output.

@@ -197,21 +197,37 @@ impl Simulation {
 
     /// Advances to the next capture time and renders the frame.
     pub fn capture(&mut self) -> SimFrame {
+        let (seq, capture_ns, arrival_ns, truth) = self.capture_unrendered();
+        let image = self.render(&truth.state.pose, seq);
+        SimFrame {
+            seq,
+            capture_ns,
+            arrival_ns,
+            image,
+            truth,
+        }
+    }
+
+    /// Advances to the next capture time like [`Simulation::capture`] but does not render:
+    /// frame number, capture and arrival times, truth. [`Simulation::render`] with the truth's
+    /// pose and the frame number makes the same image later.
+    pub fn capture_unrendered(&mut self) -> (u64, u64, u64, Truth) {
         let seq = self.next_seq;
         let capture_ns = self.capture_ns(seq);
         self.advance_to(capture_ns);
         self.next_seq += 1;
         let truth = self.truth();
-        let image = self
-            .renderer
-            .render(&self.config.camera, &truth.state.pose, seq);
-        SimFrame {
+        (
             seq,
             capture_ns,
-            arrival_ns: self.link.frame_arrival_ns(capture_ns),
-            image,
+            self.link.frame_arrival_ns(capture_ns),
             truth,
-        }
+        )
+    }
+
+    /// The image of frame `seq` taken at `pose` (a pure function of both).
+    pub fn render(&self, pose: &Pose, seq: u64) -> RgbImage {
+        self.renderer.render(&self.config.camera, pose, seq)
     }
 }
 

@@ -192,12 +192,15 @@ fn fleet_groups_flights_and_skips_what_is_not_a_flight() {
         s(&flights.join("b.mcap")),
     ]);
     assert!(out.status.success(), "{}", stderr(&out));
+    // In a directory only *.mcap files are flights; one that is not is reported and skipped.
     std::fs::write(flights.join("notes.txt"), "not a flight").unwrap();
+    std::fs::write(flights.join("junk.mcap"), "not a flight").unwrap();
     let csv = dir.path().join("flights.csv");
     let groups = dir.path().join("groups.csv");
     let out = cbl(["fleet", s(&flights), "-o", s(&csv), "--groups", s(&groups)]);
     assert_eq!(out.status.code(), Some(3), "{}", stderr(&out));
-    assert!(stderr(&out).contains("skipped") && stderr(&out).contains("notes.txt"));
+    assert!(stderr(&out).contains("skipped") && stderr(&out).contains("junk.mcap"));
+    assert!(!stderr(&out).contains("notes.txt"), "{}", stderr(&out));
     assert!(stdout(&out).contains("2 flights"), "{}", stdout(&out));
     assert_eq!(std::fs::read_to_string(&csv).unwrap().lines().count(), 3);
     // Two controller configurations: two groups.

@@ -248,3 +248,91 @@ fn an_image_folder_flies_open_loop_with_its_timestamps() {
         stderr(&output)
     );
 }
+
+#[test]
+fn no_images_flies_the_same_decisions_and_refly_brings_the_frames_back() {
+    let dir = tempfile::tempdir().unwrap();
+    let with = dir.path().join("with.mcap");
+    let without = dir.path().join("without.mcap");
+    let common = ["--duration", "3", "--seed", "4"];
+    let output = cbl(fly_args(&with, &common));
+    assert!(output.status.success(), "{}", stderr(&output));
+    let mut extra = common.to_vec();
+    extra.push("--no-images");
+    let output = cbl(fly_args(&without, &extra));
+    assert!(output.status.success(), "{}", stderr(&output));
+    let telemetry = |path: &Path| {
+        let out = cbl([
+            "cat",
+            path.to_str().unwrap(),
+            "--topic",
+            "/cbl/estimate",
+            "--topic",
+            "/cbl/command",
+            "--topic",
+            "/sim/truth",
+        ]);
+        assert!(out.status.success(), "{}", stderr(&out));
+        String::from_utf8(out.stdout).unwrap()
+    };
+    let recorded = telemetry(&with);
+    assert!(recorded.lines().count() > 100);
+    assert_eq!(
+        recorded,
+        telemetry(&without),
+        "the pilot saw the same frames"
+    );
+    let size = |path: &Path| std::fs::metadata(path).unwrap().len();
+    assert!(
+        size(&without) * 10 < size(&with),
+        "{} {}",
+        size(&without),
+        size(&with)
+    );
+    // Re-flown from the image-less log, the frames come back, byte for byte.
+    let back = dir.path().join("back.mcap");
+    let fixtures = PathBuf::from(fixture("angle_tiny.onnx"));
+    let out = cbl([
+        "refly",
+        without.to_str().unwrap(),
+        "--models",
+        fixtures.parent().unwrap().to_str().unwrap(),
+        "-o",
+        back.to_str().unwrap(),
+    ]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let images = |path: &Path| {
+        let out = cbl([
+            "cat",
+            path.to_str().unwrap(),
+            "--topic",
+            "/camera/image/compressed",
+            "--json",
+        ]);
+        String::from_utf8(out.stdout).unwrap()
+    };
+    assert!(images(&with).lines().count() > 60);
+    assert_eq!(images(&without).lines().count(), 0);
+    assert_eq!(images(&back), images(&with));
+}
+
+#[test]
+fn the_vehicle_model_is_recorded_and_chosen() {
+    let dir = tempfile::tempdir().unwrap();
+    let info_of = |model: &str| {
+        let out_path = dir.path().join(format!("{model}.mcap"));
+        let output = cbl(fly_args(
+            &out_path,
+            &["--duration", "2", "--no-images", "--vehicle-model", model],
+        ));
+        assert!(output.status.success(), "{}", stderr(&output));
+        let info = cbl(["info", out_path.to_str().unwrap(), "--json"]);
+        let info: serde_json::Value = serde_json::from_slice(&info.stdout).unwrap();
+        info[0]["metadata"]["cbl.sim"]["config_toml"]
+            .as_str()
+            .unwrap()
+            .to_string()
+    };
+    assert!(info_of("tilt").contains("model = \"tilt\""));
+    assert!(info_of("velocity").contains("model = \"velocity\""));
+}
