@@ -79,9 +79,23 @@ struct FileReport {
     duration_s: f64,
     topics: Vec<TopicReport>,
     frames: FrameReport,
+    /// Metadata records by name (the last of a repeated name).
     metadata: BTreeMap<String, BTreeMap<String, String>>,
+    /// Metadata records in the file, repeated names included.
+    metadata_count: usize,
+    attachments: Vec<AttachmentReport>,
     models: Vec<ModelReport>,
     problems: Vec<ProblemReport>,
+}
+
+#[derive(Serialize)]
+struct AttachmentReport {
+    name: String,
+    media_type: String,
+    log_time_ns: u64,
+    create_time_ns: u64,
+    bytes: u64,
+    offset: u64,
 }
 
 #[derive(Serialize)]
@@ -266,6 +280,19 @@ fn report(path: &Path) -> Result<FileReport> {
         topics,
         frames,
         metadata,
+        metadata_count: log.metadata_records().len(),
+        attachments: log
+            .attachments()
+            .iter()
+            .map(|a| AttachmentReport {
+                name: a.name.clone(),
+                media_type: a.media_type.clone(),
+                log_time_ns: a.log_time_ns,
+                create_time_ns: a.create_time_ns,
+                bytes: a.data_len,
+                offset: a.offset,
+            })
+            .collect(),
         models,
         problems: problems
             .into_iter()
@@ -378,6 +405,15 @@ fn print_human(r: &FileReport) {
                 };
                 println!("      {k:<22} {v}");
             }
+        }
+    }
+    if !r.attachments.is_empty() {
+        println!("  attachments");
+        for a in &r.attachments {
+            println!(
+                "    {:<24} {:<24} {} bytes  log time {}",
+                a.name, a.media_type, a.bytes, a.log_time_ns
+            );
         }
     }
     for p in &r.problems {

@@ -43,15 +43,17 @@ pub fn run(args: Args) -> Result<Outcome> {
             "messages_recovered": report.messages_recovered(),
             "messages_per_topic": report.messages_per_topic,
             "metadata_records": report.metadata_records,
+            "attachments": report.attachments,
             "problems": report.problems.iter().map(|p| json!({"offset": p.offset, "what": p.what})).collect::<Vec<_>>(),
         }))?;
     } else {
         println!(
-            "{} → {}: {} messages, {} metadata records ({})",
+            "{} → {}: {} messages, {} metadata records, {} attachments ({})",
             report.input.display(),
             report.output.display(),
             report.messages_recovered(),
             report.metadata_records,
+            report.attachments,
             bytes(report.output_bytes as f64)
         );
         for (topic, n) in &report.messages_per_topic {

@@ -45,8 +45,8 @@ mod writer;
 
 pub use part_file::PartFile;
 pub use reader::{
-    ChannelInfo, FlightLog, FrameRow, Integrity, Messages, Problem, RawMessage, Stamped,
-    TopicSummary,
+    Attachment, AttachmentInfo, ChannelInfo, FlightLog, FrameRow, Integrity, Messages, Problem,
+    RawMessage, Stamped, TopicSummary,
 };
 pub use recover::{RecoveryReport, recover};
 pub use writer::{FlightWriter, FrameNumbered, WriteSummary, WriterOptions};

@@ -1,11 +1,14 @@
-//! Reading flight logs, complete or cut short.
+//! Reading MCAP files, complete or cut short, as the MCAP specification allows them.
 //!
-//! A complete file is read through its summary: channels and statistics come from the summary
-//! section, messages chunk by chunk through the chunk index. A file without a readable summary
-//! (the writer crashed or was killed, or the end of the file is damaged) is read front to back:
-//! every chunk that is whole and passes its CRC gives its messages, a damaged chunk is reported
-//! and skipped, and reading stops where the file stops making sense. Only one chunk is in memory
-//! at a time.
+//! A complete file is read through its summary when the summary says where everything is
+//! (statistics, a chunk index of every chunk, channels and schemas repeated, metadata and
+//! attachment indexes): channels and counts come from the summary, messages chunk by chunk
+//! through the chunk index. Any other file is read front to back, which is not damage: a file
+//! without summary, with messages outside chunks, or with channels only inside its chunks is
+//! valid MCAP. A damaged file (the writer crashed or was killed, the end of the file is lost)
+//! is read front to back too: every chunk that is whole and passes its CRC gives its messages,
+//! a damaged chunk is reported and skipped, and reading stops where the file stops making
+//! sense. Only one chunk is in memory at a time.
 
 use std::collections::{BTreeMap, VecDeque};
 use std::fs::File;
@@ -142,6 +145,32 @@ pub struct TopicSummary {
     pub bytes_max: u64,
 }
 
+/// An attachment record of the file (its bytes are read on demand).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct AttachmentInfo {
+    /// Offset of the attachment record.
+    pub offset: u64,
+    /// Attachment name.
+    pub name: String,
+    /// Media type, e.g. `text/plain`.
+    pub media_type: String,
+    /// Log time, ns.
+    pub log_time_ns: u64,
+    /// Creation time, ns.
+    pub create_time_ns: u64,
+    /// Size of its data, bytes.
+    pub data_len: u64,
+}
+
+/// An attachment with its bytes.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Attachment {
+    /// Where and what.
+    pub info: AttachmentInfo,
+    /// The data.
+    pub data: Vec<u8>,
+}
+
 #[derive(Debug, Clone)]
 enum Plan {
     /// Chunk record offsets from the summary's chunk index, in file order, with the channels
@@ -158,6 +187,7 @@ pub struct FlightLog {
     file_len: u64,
     channels: BTreeMap<u16, ChannelInfo>,
     metadata: Vec<(String, BTreeMap<String, String>)>,
+    attachments: Vec<AttachmentInfo>,
     integrity: Integrity,
     problems: Vec<Problem>,
     counts: BTreeMap<u16, u64>,
@@ -226,26 +256,25 @@ impl FlightLog {
             });
         }
 
-        let summary_result = if force_linear {
-            Err("summary not used".to_string())
-        } else {
-            read_summary(&mut file, file_len)
-        };
-        match summary_result {
-            Ok(summary) => Self::from_summary(path, file, file_len, summary),
-            Err(summary_problem) => Self::scan(path, file_len, summary_problem),
+        let summary = read_summary(&mut file, file_len);
+        if !force_linear
+            && let SummaryState::Present(summary) = &summary
+            && let Ok(()) = summary.covers_the_data()
+        {
+            return Self::from_summary(path, file, file_len, summary);
         }
+        Self::scan(path, file_len, &summary)
     }
 
     fn from_summary(
         path: &Path,
         mut file: File,
         file_len: u64,
-        summary: mcap::Summary,
+        summary: &SummaryInfo,
     ) -> Result<Self> {
         let mut channels = BTreeMap::new();
         for (id, channel) in &summary.channels {
-            let schema = channel.schema.as_deref();
+            let schema = summary.schemas.get(&channel.schema_id);
             channels.insert(
                 *id,
                 ChannelInfo {
@@ -253,10 +282,10 @@ impl FlightLog {
                     topic: channel.topic.clone(),
                     message_encoding: channel.message_encoding.clone(),
                     metadata: channel.metadata.clone(),
-                    schema_id: schema.map(|s| s.id).unwrap_or(0),
-                    schema_name: schema.map(|s| s.name.clone()).unwrap_or_default(),
-                    schema_encoding: schema.map(|s| s.encoding.clone()).unwrap_or_default(),
-                    schema_data: schema.map(|s| s.data.to_vec()).unwrap_or_default(),
+                    schema_id: channel.schema_id,
+                    schema_name: schema.map(|s| s.0.clone()).unwrap_or_default(),
+                    schema_encoding: schema.map(|s| s.1.clone()).unwrap_or_default(),
+                    schema_data: schema.map(|s| s.2.clone()).unwrap_or_default(),
                 },
             );
         }
@@ -286,6 +315,19 @@ impl FlightLog {
                 }),
             }
         }
+        let mut attachments: Vec<AttachmentInfo> = summary
+            .attachment_indexes
+            .iter()
+            .map(|a| AttachmentInfo {
+                offset: a.offset,
+                name: a.name.clone(),
+                media_type: a.media_type.clone(),
+                log_time_ns: a.log_time,
+                create_time_ns: a.create_time,
+                data_len: a.data_size,
+            })
+            .collect();
+        attachments.sort_by_key(|a| a.offset);
         let stats = summary.stats.clone().unwrap_or_default();
         let mut chunks: Vec<_> = summary
             .chunk_indexes
@@ -307,6 +349,7 @@ impl FlightLog {
             file_len,
             channels,
             metadata,
+            attachments,
             integrity: Integrity::Complete,
             problems,
             counts: stats.channel_message_counts.into_iter().collect(),
@@ -316,12 +359,13 @@ impl FlightLog {
         })
     }
 
-    fn scan(path: &Path, file_len: u64, summary_problem: String) -> Result<Self> {
+    fn scan(path: &Path, file_len: u64, summary: &SummaryState) -> Result<Self> {
         let mut log = Self {
             path: path.to_path_buf(),
             file_len,
             channels: BTreeMap::new(),
             metadata: Vec::new(),
+            attachments: Vec::new(),
             integrity: Integrity::Complete,
             problems: Vec::new(),
             counts: BTreeMap::new(),
@@ -368,27 +412,33 @@ impl FlightLog {
                     }
                 }
                 WalkEvent::Metadata { name, map } => log.metadata.push((name, map)),
+                WalkEvent::Attachment(info) => log.attachments.push(info),
                 WalkEvent::Problem(problem) => log.problems.push(problem),
                 WalkEvent::End(end) => integrity = Some(end),
             }
         }
         log.compression.sort();
-        log.integrity = match integrity {
-            Some(Integrity::Complete) | None => Integrity::SummaryMissing {
-                reason: summary_problem,
-            },
-            Some(other) => other,
-        };
-        if log.channels.is_empty() && log.counts.is_empty() && log.metadata.is_empty() {
-            let reason = match &log.integrity {
-                Integrity::Truncated { offset, reason } => {
-                    format!("no complete record could be read (byte {offset}: {reason})")
+        log.integrity = match (integrity, summary) {
+            // The data section ended with its Data End record: the file is whole when its
+            // footer is good, whether or not it has a summary (the summary is optional).
+            (Some(Integrity::Complete) | None, SummaryState::Present(_) | SummaryState::Absent) => {
+                Integrity::Complete
+            }
+            (Some(Integrity::Complete) | None, SummaryState::Unreadable(reason)) => {
+                Integrity::SummaryMissing {
+                    reason: reason.clone(),
                 }
-                _ => "MCAP file without channels, messages or metadata".to_string(),
-            };
+            }
+            (Some(other), _) => other,
+        };
+        let nothing = log.channels.is_empty()
+            && log.counts.is_empty()
+            && log.metadata.is_empty()
+            && log.attachments.is_empty();
+        if nothing && let Integrity::Truncated { offset, reason } = &log.integrity {
             return Err(Error::Unreadable {
                 path: path.to_path_buf(),
-                reason,
+                reason: format!("no complete record could be read (byte {offset}: {reason})"),
             });
         }
         Ok(log)
@@ -453,6 +503,63 @@ impl FlightLog {
     /// Metadata records in file order.
     pub fn metadata_records(&self) -> &[(String, BTreeMap<String, String>)] {
         &self.metadata
+    }
+
+    /// Attachment records in file order (their bytes: [`FlightLog::read_attachment`]).
+    pub fn attachments(&self) -> &[AttachmentInfo] {
+        &self.attachments
+    }
+
+    /// An attachment with its bytes, read from the file and checked against its CRC.
+    pub fn read_attachment(&self, info: &AttachmentInfo) -> Result<Attachment> {
+        let at = |what: String| Error::At {
+            path: self.path.clone(),
+            offset: info.offset,
+            what,
+        };
+        let mut file = File::open(&self.path).map_err(io_error(&self.path))?;
+        let (opcode, body) = read_record_at(&mut file, info.offset, self.file_len).map_err(at)?;
+        if opcode != op::ATTACHMENT {
+            return Err(at(format!(
+                "attachment index points at a {} record",
+                opcode_name(opcode)
+            )));
+        }
+        match mcap::parse_record(op::ATTACHMENT, &body) {
+            Ok(Record::Attachment { header, data, crc }) => {
+                if crc != 0 {
+                    // The CRC covers the record's fields up to the CRC itself (records may
+                    // carry extra bytes after it).
+                    let crc_at = 8
+                        + 8
+                        + 4
+                        + header.name.len()
+                        + 4
+                        + header.media_type.len()
+                        + 8
+                        + data.len();
+                    let covered = body.get(..crc_at).unwrap_or_default();
+                    if crc32fast::hash(covered) != crc {
+                        return Err(at(format!(
+                            "attachment {:?} fails its CRC check",
+                            header.name
+                        )));
+                    }
+                }
+                Ok(Attachment {
+                    info: AttachmentInfo {
+                        offset: info.offset,
+                        name: header.name,
+                        media_type: header.media_type,
+                        log_time_ns: header.log_time,
+                        create_time_ns: header.create_time,
+                        data_len: data.len() as u64,
+                    },
+                    data: data.into_owned(),
+                })
+            }
+            Ok(_) | Err(_) => Err(at("attachment record does not parse".to_string())),
+        }
     }
 
     /// The typed view of the `cbl.*` metadata records.
@@ -779,50 +886,202 @@ fn read_up_to(reader: &mut impl Read, buf: &mut [u8]) -> std::io::Result<usize> 
     Ok(filled)
 }
 
-/// Reads the summary section through the footer; any failure is a reason, not an error.
-fn read_summary(file: &mut File, file_len: u64) -> Result<mcap::Summary, String> {
-    use mcap::sans_io::summary_reader::{SummaryReadEvent, SummaryReader, SummaryReaderOptions};
-    let mut reader = SummaryReader::new_with_options(
-        SummaryReaderOptions::default()
-            .with_file_size(file_len)
-            .with_record_length_limit(MAX_RECORD_BYTES as usize),
-    );
-    while let Some(event) = reader.next_event() {
-        match event.map_err(|e| format!("summary unreadable: {e}"))? {
-            SummaryReadEvent::ReadRequest(need) => {
-                let buf = reader.insert(need);
-                let n = read_up_to(file, buf).map_err(|e| e.to_string())?;
-                reader.notify_read(n);
-            }
-            SummaryReadEvent::SeekRequest(to) => {
-                let pos = file.seek(to).map_err(|e| e.to_string())?;
-                reader.notify_seeked(pos);
+/// What the summary section holds, as far as reading uses it.
+#[derive(Debug, Default)]
+struct SummaryInfo {
+    schemas: BTreeMap<u16, (String, String, Vec<u8>)>,
+    channels: BTreeMap<u16, mcap::records::Channel>,
+    chunk_indexes: Vec<mcap::records::ChunkIndex>,
+    attachment_indexes: Vec<mcap::records::AttachmentIndex>,
+    metadata_indexes: Vec<mcap::records::MetadataIndex>,
+    stats: Option<mcap::records::Statistics>,
+}
+
+impl SummaryInfo {
+    /// Whether the summary alone says where every message, channel, metadata record and
+    /// attachment is, so the file can be read through it; otherwise why not (the file is then
+    /// read front to back, which is not damage: the MCAP summary is optional in all of this).
+    fn covers_the_data(&self) -> std::result::Result<(), String> {
+        let stats = self.stats.as_ref().ok_or("no statistics record")?;
+        if stats.chunk_count as usize != self.chunk_indexes.len() {
+            return Err("not every chunk is in the chunk index".into());
+        }
+        if stats.message_count > 0 && self.chunk_indexes.is_empty() {
+            return Err("messages outside chunks".into());
+        }
+        if stats.message_count != stats.channel_message_counts.values().sum::<u64>() {
+            return Err("no per-channel message counts".into());
+        }
+        if (stats.metadata_count as usize) > self.metadata_indexes.len() {
+            return Err("metadata records without an index".into());
+        }
+        if (stats.attachment_count as usize) > self.attachment_indexes.len() {
+            return Err("attachments without an index".into());
+        }
+        if (stats.channel_count as usize) > self.channels.len()
+            || (stats.schema_count as usize) > self.schemas.len()
+        {
+            return Err("channels or schemas not repeated in the summary".into());
+        }
+        for channel in self.channels.values() {
+            if channel.schema_id != 0 && !self.schemas.contains_key(&channel.schema_id) {
+                return Err(format!(
+                    "channel {} refers to schema {} which the summary does not repeat",
+                    channel.id, channel.schema_id
+                ));
             }
         }
+        for chunk in &self.chunk_indexes {
+            if chunk.chunk_start_offset < mcap::MAGIC.len() as u64 {
+                return Err("a chunk index points into the magic".into());
+            }
+        }
+        Ok(())
     }
-    let summary = reader
-        .finish()
-        .ok_or_else(|| "the footer says the file has no summary".to_string())?;
-    let mut end_magic = [0u8; 8];
-    file.seek(SeekFrom::Start(file_len.saturating_sub(8)))
-        .and_then(|_| file.read_exact(&mut end_magic))
-        .map_err(|e| e.to_string())?;
-    if end_magic != *mcap::MAGIC {
-        return Err("the file does not end with the MCAP magic".to_string());
+}
+
+/// The summary of a file, as its footer describes it.
+#[derive(Debug)]
+enum SummaryState {
+    /// The footer says the file has no summary section (valid MCAP).
+    Absent,
+    /// A summary section that reads and passes its CRC.
+    Present(SummaryInfo),
+    /// No good footer, or a summary that does not read: why.
+    Unreadable(String),
+}
+
+/// Bytes of a footer record: opcode, length, summary start, summary offset start, CRC.
+const FOOTER_RECORD_BYTES: u64 = 1 + 8 + 8 + 8 + 4;
+
+/// Reads the footer and the summary section it points at; any failure is a reason, not an
+/// error. The summary is checked against the footer's CRC (when it has one) before any of it
+/// is believed, and every length against the bytes really there.
+fn read_summary(file: &mut File, file_len: u64) -> SummaryState {
+    match try_read_summary(file, file_len) {
+        Ok(Some(summary)) => SummaryState::Present(summary),
+        Ok(None) => SummaryState::Absent,
+        Err(reason) => SummaryState::Unreadable(reason),
     }
-    for chunk in &summary.chunk_indexes {
-        if chunk.chunk_start_offset.saturating_add(chunk.chunk_length) > file_len {
+}
+
+fn try_read_summary(
+    file: &mut File,
+    file_len: u64,
+) -> std::result::Result<Option<SummaryInfo>, String> {
+    let magic_len = mcap::MAGIC.len() as u64;
+    let Some(footer_at) = file_len.checked_sub(magic_len + FOOTER_RECORD_BYTES) else {
+        return Err("the file is too short for a footer".into());
+    };
+    if footer_at < magic_len {
+        return Err("the file is too short for a footer".into());
+    }
+    let mut tail = [0u8; (FOOTER_RECORD_BYTES + 8) as usize];
+    file.seek(SeekFrom::Start(footer_at))
+        .and_then(|_| file.read_exact(&mut tail))
+        .map_err(|e| format!("footer unreadable: {e}"))?;
+    let (footer_bytes, end_magic) = tail.split_at(FOOTER_RECORD_BYTES as usize);
+    if end_magic != mcap::MAGIC {
+        return Err("the file does not end with the MCAP magic".into());
+    }
+    let footer = match footer_bytes.split_first() {
+        Some((&op::FOOTER, rest)) if rest.get(..8) == Some(&20u64.to_le_bytes()[..]) => {
+            match mcap::parse_record(op::FOOTER, rest.get(8..).unwrap_or_default()) {
+                Ok(Record::Footer(footer)) => footer,
+                _ => return Err("the footer record does not parse".into()),
+            }
+        }
+        _ => return Err("no footer record before the closing magic".into()),
+    };
+    if footer.summary_start == 0 {
+        return Ok(None);
+    }
+    if footer.summary_start < magic_len || footer.summary_start > footer_at {
+        return Err(format!(
+            "the footer's summary start {} is outside the file",
+            footer.summary_start
+        ));
+    }
+    // The summary's length is bounded by the file: a hostile footer cannot make this allocate
+    // more than the file holds.
+    let len = (footer_at - footer.summary_start) as usize;
+    let mut section = vec![0u8; len];
+    file.seek(SeekFrom::Start(footer.summary_start))
+        .and_then(|_| file.read_exact(&mut section))
+        .map_err(|e| format!("summary unreadable: {e}"))?;
+    if footer.summary_crc != 0 {
+        let mut crc = crc32fast::Hasher::new();
+        crc.update(&section);
+        // The CRC covers the footer up to (not including) its CRC field.
+        crc.update(
+            footer_bytes
+                .get(..FOOTER_RECORD_BYTES as usize - 4)
+                .unwrap_or_default(),
+        );
+        if crc.finalize() != footer.summary_crc {
+            return Err("the summary fails its CRC check".into());
+        }
+    }
+    let mut summary = SummaryInfo::default();
+    let mut rest: &[u8] = &section;
+    let mut offset = footer.summary_start;
+    while !rest.is_empty() {
+        let Some((head, tail)) = rest.split_first_chunk::<9>() else {
+            return Err(format!("summary record header cut at byte {offset}"));
+        };
+        let opcode = head[0];
+        let len = u64::from_le_bytes([
+            head[1], head[2], head[3], head[4], head[5], head[6], head[7], head[8],
+        ]);
+        if len > tail.len() as u64 {
             return Err(format!(
-                "chunk index points past the end of the file (byte {})",
-                chunk.chunk_start_offset
+                "{} record of {len} bytes at byte {offset} overruns the summary",
+                opcode_name(opcode)
             ));
         }
+        let (body, next) = tail.split_at(len as usize);
+        let unparsable = |e: mcap::McapError| {
+            format!(
+                "{} record at byte {offset} in the summary does not parse: {e}",
+                opcode_name(opcode)
+            )
+        };
+        match opcode {
+            op::SCHEMA
+            | op::CHANNEL
+            | op::CHUNK_INDEX
+            | op::ATTACHMENT_INDEX
+            | op::METADATA_INDEX
+            | op::STATISTICS => match mcap::parse_record(opcode, body).map_err(unparsable)? {
+                Record::Schema { header, data } => {
+                    summary
+                        .schemas
+                        .insert(header.id, (header.name, header.encoding, data.into_owned()));
+                }
+                Record::Channel(channel) => {
+                    summary.channels.insert(channel.id, channel);
+                }
+                Record::ChunkIndex(index) => {
+                    if index.chunk_start_offset.saturating_add(index.chunk_length) > file_len {
+                        return Err(format!(
+                            "chunk index points past the end of the file (byte {})",
+                            index.chunk_start_offset
+                        ));
+                    }
+                    summary.chunk_indexes.push(index);
+                }
+                Record::AttachmentIndex(index) => summary.attachment_indexes.push(index),
+                Record::MetadataIndex(index) => summary.metadata_indexes.push(index),
+                Record::Statistics(stats) => summary.stats = Some(stats),
+                _ => {}
+            },
+            // Summary offsets and records this reader does not know are skipped.
+            _ => {}
+        }
+        offset += 9 + len;
+        rest = next;
     }
-    let messages = summary.stats.as_ref().map(|s| s.message_count).unwrap_or(0);
-    if summary.chunk_indexes.is_empty() && messages > 0 {
-        return Err("summary has no chunk index".to_string());
-    }
-    Ok(summary)
+    Ok(Some(summary))
 }
 
 /// Reads the whole record at `offset`: (opcode, body).
@@ -975,6 +1234,7 @@ enum WalkEvent {
         name: String,
         map: BTreeMap<String, String>,
     },
+    Attachment(AttachmentInfo),
     Problem(Problem),
     End(Integrity),
 }
@@ -1082,6 +1342,14 @@ fn top_level_event(record: Record<'_>, offset: u64) -> Option<WalkEvent> {
             name: m.name,
             map: m.metadata,
         }),
+        Record::Attachment { header, data, .. } => Some(WalkEvent::Attachment(AttachmentInfo {
+            offset,
+            name: header.name,
+            media_type: header.media_type,
+            log_time_ns: header.log_time,
+            create_time_ns: header.create_time,
+            data_len: data.len() as u64,
+        })),
         _ => None,
     }
 }
@@ -1206,7 +1474,7 @@ impl Iterator for LinearWalk {
                     Ok(items) => self.pending.extend(items),
                     Err(what) => return Some(WalkEvent::Problem(Problem { offset, what })),
                 },
-                op::SCHEMA | op::CHANNEL | op::MESSAGE | op::METADATA => {
+                op::SCHEMA | op::CHANNEL | op::MESSAGE | op::METADATA | op::ATTACHMENT => {
                     match mcap::parse_record(opcode, &body) {
                         Ok(record) => {
                             if let Some(event) = top_level_event(record, offset) {

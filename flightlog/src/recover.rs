@@ -25,6 +25,8 @@ pub struct RecoveryReport {
     pub messages_per_topic: BTreeMap<String, u64>,
     /// Metadata records copied.
     pub metadata_records: usize,
+    /// Attachments copied.
+    pub attachments: usize,
     /// Damage skipped over (corrupt chunks, messages on channels whose definition was lost).
     pub problems: Vec<Problem>,
     /// Size of the output.
@@ -44,7 +46,8 @@ impl RecoveryReport {
 }
 
 /// Reads `input` front to back, ignoring its summary, and writes every message of every intact
-/// chunk, with the schemas, channels and metadata, into a complete, indexed file at `output`
+/// chunk, with the schemas, channels, metadata and attachments, into a complete, indexed file at
+/// `output`
 /// (written as `output.part`, renamed when done).
 pub fn recover(input: &Path, output: &Path) -> Result<RecoveryReport> {
     if let (Ok(a), Ok(b)) = (input.canonicalize(), output.canonicalize())
@@ -100,6 +103,30 @@ pub fn recover(input: &Path, output: &Path) -> Result<RecoveryReport> {
     writer.flush().map_err(mcap_err)?;
 
     let mut problems = log.problems().to_vec();
+    let mut attachments = 0;
+    for info in log.attachments() {
+        match log.read_attachment(info) {
+            Ok(a) => {
+                writer
+                    .attach(&mcap::Attachment {
+                        log_time: a.info.log_time_ns,
+                        create_time: a.info.create_time_ns,
+                        name: a.info.name,
+                        media_type: a.info.media_type,
+                        data: a.data.into(),
+                    })
+                    .map_err(mcap_err)?;
+                attachments += 1;
+            }
+            Err(Error::At { offset, what, .. }) => {
+                problems.push(Problem {
+                    offset,
+                    what: format!("{what}; not copied"),
+                });
+            }
+            Err(other) => return Err(other),
+        }
+    }
     let mut per_topic: BTreeMap<String, u64> = log
         .channels()
         .values()
@@ -159,6 +186,7 @@ pub fn recover(input: &Path, output: &Path) -> Result<RecoveryReport> {
         bytes_lost_at_end,
         messages_per_topic: per_topic,
         metadata_records: log.metadata_records().len(),
+        attachments,
         problems,
         output_bytes,
     })
