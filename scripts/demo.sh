@@ -8,6 +8,8 @@
 #   4. analysis: the v1 flight, its replay and its re-fly (time near the CBL, corrections,
 #      latency, accuracy, failure windows); v1 against v2 frame for frame (cbl compare); a
 #      threshold sweep on the recorded estimates (cbl sweep); the frame table as Parquet
+#      and many flights: the paper's controller against samples/configs/tuned.toml on 8
+#      corridors the models never saw (scripts/study.sh, cbl fleet)
 #   5. cbl info; model accuracy of v1 and v2 on the test corridors (cbl eval)
 #   6. a crash: the v1 log cut at 60 %, read anyway, and cbl recover'ed into a complete file
 #   7. the Rerun timeline of the v1 flight and its v2 replay, from Rust (cbl rerun) of the v1 flight (through Rerun's own MCAP importer for now)
@@ -49,6 +51,13 @@ step "4c. which δθ and δd would have corrected least on this flight (controll
 "$cbl" sweep "$out/flight-v1.mcap" --grid delta_theta_deg=2:8:1 --grid delta_d=0.03,0.05,0.08 \
   --sort corrections_per_min --ascending --top 8 -o "$out/sweep.csv"
 "$cbl" table "$out/flight-v1.mcap" -o "$out/frames-v1.parquet"
+
+step "4d. many flights: the paper's Algorithm 1 against samples/configs/tuned.toml, v2 models, 8 unseen corridors (docs/flight-quality.md has the 100-corridor study)"
+for config in paper tuned; do
+  "$root/scripts/study.sh" --out "$out/study/$config" --models v2 --family 7 --corridors 8 \
+    --duration 60 --config "$root/samples/configs/$config.toml" | grep "flights in"
+done
+"$cbl" fleet "$out/study/paper" "$out/study/tuned" --groups "$out/study/groups.csv"
 
 step "5. what was recorded, and how accurate each model is on the 21 test corridors"
 "$cbl" info "$out/flight-v1.mcap"

@@ -5,7 +5,6 @@ use std::path::{Path, PathBuf};
 
 use analysis::{Comparison, Condition, Flight, FlightMetrics, Thresholds};
 use anyhow::{Context, Result, bail};
-use rayon::prelude::*;
 use serde_json::json;
 
 use crate::Outcome;
@@ -277,9 +276,8 @@ pub struct Args {
 pub fn run(args: Args) -> Result<Outcome> {
     args.thresholds.check()?;
     let inputs = expand_flights(&args.flights)?;
-    let results: Vec<Result<FlightMetrics>> = inputs
-        .par_iter()
-        .map(|p| {
+    let results: Vec<Result<FlightMetrics>> =
+        crate::parallel::map(&inputs, crate::parallel::default_jobs(), |p| {
             let (flight, m) = analyse(p, &args.thresholds)?;
             if let Some(dir) = &args.plot {
                 for png in analysis::plot::plot_flight(&flight, &m, dir)? {
@@ -287,8 +285,7 @@ pub fn run(args: Args) -> Result<Outcome> {
                 }
             }
             Ok(m)
-        })
-        .collect();
+        });
     let mut outcome = Outcome::Clean;
     let mut rows = Vec::new();
     let mut summary = table(&[
@@ -618,9 +615,8 @@ pub fn run_fleet(args: FleetArgs) -> Result<Outcome> {
         )
         .expect("static template"),
     );
-    let results: Vec<Result<(FlightMetrics, String, String)>> = inputs
-        .par_iter()
-        .map(|p| {
+    let results: Vec<Result<(FlightMetrics, String, String)>> =
+        crate::parallel::map(&inputs, crate::parallel::default_jobs(), |p| {
             let r = analyse(p, &args.thresholds).map(|(f, m)| {
                 let toml = f
                     .metadata
@@ -632,8 +628,7 @@ pub fn run_fleet(args: FleetArgs) -> Result<Outcome> {
             });
             bar.inc(1);
             r
-        })
-        .collect();
+        });
     bar.finish_and_clear();
     let mut rows = Vec::new();
     let mut labels = Vec::new();
@@ -674,7 +669,7 @@ pub fn run_fleet(args: FleetArgs) -> Result<Outcome> {
         print_json(&json!({"flights": rows.len(), "groups": records}))?;
     } else {
         println!("{} flights", rows.len());
-        print_groups(&records);
+        print_groups(&records, &known_configs());
     }
     Ok(outcome)
 }
@@ -701,7 +696,38 @@ fn conditions(metadata: &flightlog::metadata::FlightMetadata) -> String {
     format!("wind {} m/s, {model}", sim.wind_mps)
 }
 
-fn print_groups(groups: &[std::collections::BTreeMap<String, analysis::fleet::Cell>]) {
+/// Names for the controller configurations people know: the defaults (the paper's) and every
+/// file in samples/configs/, by the short hash `cbl fleet` groups on.
+fn known_configs() -> std::collections::BTreeMap<String, String> {
+    let mut names = std::collections::BTreeMap::new();
+    if let Some(dir) = crate::fly::samples_dir().map(|d| d.join("configs"))
+        && let Ok(entries) = std::fs::read_dir(&dir)
+    {
+        let mut files: Vec<PathBuf> = entries.filter_map(|e| e.ok().map(|e| e.path())).collect();
+        files.sort();
+        for file in files {
+            let config = std::fs::read_to_string(&file)
+                .ok()
+                .and_then(|text| pilot::ControllerConfig::from_toml(&text).ok());
+            if let (Some(config), Some(name)) = (config, file.file_name()) {
+                names
+                    .entry(analysis::fleet::config_hash(&config.to_toml()))
+                    .or_insert_with(|| name.to_string_lossy().into_owned());
+            }
+        }
+    }
+    names
+        .entry(analysis::fleet::config_hash(
+            &pilot::ControllerConfig::default().to_toml(),
+        ))
+        .or_insert_with(|| "defaults".into());
+    names
+}
+
+fn print_groups(
+    groups: &[std::collections::BTreeMap<String, analysis::fleet::Cell>],
+    known_configs: &std::collections::BTreeMap<String, String>,
+) {
     use analysis::fleet::Cell;
     let get = |row: &std::collections::BTreeMap<String, Cell>, name: &str, digits: usize| match row
         .get(name)
@@ -758,7 +784,13 @@ fn print_groups(groups: &[std::collections::BTreeMap<String, analysis::fleet::Ce
         };
         t.add_row(vec![
             short_models(get(row, "models", 0)),
-            get(row, "controller", 0),
+            {
+                let hash = get(row, "controller", 0);
+                match known_configs.get(&hash) {
+                    Some(name) => format!("{name} ({hash})"),
+                    None => hash,
+                }
+            },
             get(row, "conditions", 0),
             get(row, "flights", 0),
             get(row, "reached_end", 0),

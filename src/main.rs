@@ -10,6 +10,7 @@ mod eval;
 mod fly;
 mod info;
 mod output;
+mod parallel;
 mod predict;
 mod recover;
 mod replay_cmd;

@@ -6,7 +6,6 @@ use std::path::PathBuf;
 use analysis::{FlightMetrics, Thresholds};
 use anyhow::{Context, Result, bail};
 use pilot::Runtime;
-use rayon::prelude::*;
 use replay::{FrameSelection, RecordedFlight, ReplayOptions};
 use serde_json::json;
 
@@ -89,53 +88,46 @@ pub fn run(args: Args) -> Result<Outcome> {
         )
         .expect("static template"),
     );
-    let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(args.jobs as usize)
-        .build()
-        .context("cannot start the worker threads")?;
-    let results: Vec<Result<(FlightMetrics, String)>> = pool.install(|| {
-        runs.par_iter()
-            .map(|&(f, c)| {
-                let flight = &flights[f];
-                let mut run_overrides = overrides.clone();
-                run_overrides.sets.extend(combinations[c].iter().cloned());
-                let options = ReplayOptions {
-                    overrides: run_overrides,
-                    selection: FrameSelection::Recorded,
-                    reuse_estimates: !with_models,
-                    include_frames: false,
-                    recorder: toolkit(),
-                };
-                let out = scratch.path().join(format!("run-{f}-{c}.mcap"));
-                let r = (|| -> Result<(FlightMetrics, String)> {
-                    replay::replay_flight(flight, &out, &options, runtime, &mut |_| {})?;
-                    let replayed = analysis::read_flight(&out)?;
-                    // Every run is scored with the source flight's thresholds, so the swept
-                    // values do not move the yardstick.
-                    let source_toml = flight
-                        .metadata
-                        .pilot
-                        .as_ref()
-                        .map(|p| p.controller_toml.as_str())
-                        .unwrap_or_default();
-                    let mut metrics =
-                        analysis::analyze(&replayed, &Thresholds::for_controller(source_toml))?;
-                    metrics.file = flight.path.display().to_string();
-                    let toml = replayed
-                        .metadata
-                        .pilot
-                        .as_ref()
-                        .map(|p| p.controller_toml.clone())
-                        .unwrap_or_default();
-                    let _ = std::fs::remove_file(&out);
-                    Ok((metrics, toml))
-                })()
-                .with_context(|| format!("{}: run {:?}", flight.path.display(), combinations[c]));
-                bar.inc(1);
-                r
-            })
-            .collect()
-    });
+    let results: Vec<Result<(FlightMetrics, String)>> =
+        crate::parallel::map(&runs, args.jobs as usize, |&(f, c)| {
+            let flight = &flights[f];
+            let mut run_overrides = overrides.clone();
+            run_overrides.sets.extend(combinations[c].iter().cloned());
+            let options = ReplayOptions {
+                overrides: run_overrides,
+                selection: FrameSelection::Recorded,
+                reuse_estimates: !with_models,
+                include_frames: false,
+                recorder: toolkit(),
+            };
+            let out = scratch.path().join(format!("run-{f}-{c}.mcap"));
+            let r = (|| -> Result<(FlightMetrics, String)> {
+                replay::replay_flight(flight, &out, &options, runtime, &mut |_| {})?;
+                let replayed = analysis::read_flight(&out)?;
+                // Every run is scored with the source flight's thresholds, so the swept
+                // values do not move the yardstick.
+                let source_toml = flight
+                    .metadata
+                    .pilot
+                    .as_ref()
+                    .map(|p| p.controller_toml.as_str())
+                    .unwrap_or_default();
+                let mut metrics =
+                    analysis::analyze(&replayed, &Thresholds::for_controller(source_toml))?;
+                metrics.file = flight.path.display().to_string();
+                let toml = replayed
+                    .metadata
+                    .pilot
+                    .as_ref()
+                    .map(|p| p.controller_toml.clone())
+                    .unwrap_or_default();
+                let _ = std::fs::remove_file(&out);
+                Ok((metrics, toml))
+            })()
+            .with_context(|| format!("{}: run {:?}", flight.path.display(), combinations[c]));
+            bar.inc(1);
+            r
+        });
     bar.finish_and_clear();
 
     let mut outcome = Outcome::Clean;

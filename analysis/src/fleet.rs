@@ -18,8 +18,12 @@ pub fn group_key(metrics: &FlightMetrics, controller_toml: &str) -> (String, Str
         .map(|(role, file, sha)| format!("{role}={file}@{}", &sha[..sha.len().min(8)]))
         .collect::<Vec<_>>()
         .join(" ");
-    let config = flightlog::hex(&sha2_short(controller_toml.as_bytes()));
-    (models, config)
+    (models, config_hash(controller_toml))
+}
+
+/// The short hash naming a controller configuration (its TOML as `cbl.pilot` records it).
+pub fn config_hash(controller_toml: &str) -> String {
+    flightlog::hex(&sha2_short(controller_toml.as_bytes()))
 }
 
 fn sha2_short(bytes: &[u8]) -> [u8; 4] {

@@ -34,7 +34,7 @@ mod model;
 mod preprocess;
 mod runtime;
 
-pub use controller::{Controller, ControllerConfig, Decision, Hysteresis};
+pub use controller::{Controller, ControllerConfig, Decision, Hysteresis, Shaping};
 pub use model::{Model, ModelInfo, Prediction, Role};
 pub use preprocess::{ChannelOrder, Preprocessing, decode_image};
 pub use runtime::{ONNXRUNTIME_VERSION, Runtime, search_path};

@@ -292,3 +292,18 @@ fn plots_are_written_as_pictures_with_something_drawn() {
         assert!(distinct.len() > 20, "{name}: {} colours", distinct.len());
     }
 }
+
+#[test]
+fn fleet_reads_hundreds_of_flights() {
+    // 400 flights overflowed a stack when analysis ran on rayon workers waiting on polars'
+    // own pool (they stole more flights while waiting, nesting them).
+    let dir = tempfile::tempdir().unwrap();
+    let sample = sim_sample();
+    for i in 0..400 {
+        std::os::unix::fs::symlink(&sample, dir.path().join(format!("f{i:03}.mcap"))).unwrap();
+    }
+    let out = cbl(["fleet", s(dir.path()), "--json"]);
+    assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
+    let json: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(json["flights"], 400);
+}
