@@ -311,7 +311,10 @@ fn seconds(ns: u64) -> String {
 fn print_human(r: &FileReport) {
     println!("{}", r.path.display());
     let status = match (r.integrity, &r.integrity_detail) {
-        ("complete", _) => "complete, indexed".to_string(),
+        ("complete", _) if r.indexed => "complete, indexed".to_string(),
+        ("complete", _) => {
+            "complete (read front to back: the summary does not index it all)".to_string()
+        }
         ("truncated", Some(d)) => format!(
             "TRUNCATED at byte {} of {} ({d})",
             r.truncated_at.unwrap_or(0),

@@ -79,3 +79,23 @@ def test_info_and_recover(cbl_bin, path, tmp_path):
     assert sorted(got) == sorted(want["messages"])
     assert metadata == want["metadata"]
     assert attachments == want["attachments"]
+
+
+def test_a_python_written_file_without_chunks_is_complete(cbl_bin, tmp_path):
+    from mcap.writer import Writer
+
+    path = tmp_path / "unchunked.mcap"
+    with open(path, "wb") as f:
+        w = Writer(f, use_chunking=False)
+        w.start()
+        schema = w.register_schema(name="x", encoding="jsonschema", data=b"{}")
+        channel = w.register_channel(topic="/t", message_encoding="json", schema_id=schema)
+        for i in range(5):
+            w.add_message(channel_id=channel, log_time=i, data=b"{}", publish_time=i)
+        w.add_attachment(create_time=1, log_time=2, name="a.txt", media_type="text/plain", data=b"hi")
+        w.finish()
+    info = json.loads(run_cbl(cbl_bin, "info", path, "--json").stdout)[0]
+    assert info["integrity"] == "complete"
+    assert info["message_count"] == 5
+    assert [a["name"] for a in info["attachments"]] == ["a.txt"]
+    assert len(run_cbl(cbl_bin, "cat", path).stdout.splitlines()) == 5
