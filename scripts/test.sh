@@ -2,11 +2,22 @@
 # The test command (README): set up, build once in release, run every test.
 #   1. scripts/setup.sh          Python interop tools into .venv
 #   2. cargo test --release      unit, crash-safety and end-to-end tests of the cbl binary
-#   3. pytest tests/interop      our files read by mcap, mcap-ros2-support and rerun
+#   3. pytest tests/interop      our files read by mcap, mcap-ros2-support and rerun; the HTML
+#                                report rendered by headless Chromium (Debian's chromium)
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$root"
 "$root/scripts/setup.sh"
+# Headless Chromium for the report test (Debian's package; needs root and the Debian mirror).
+if ! command -v chromium > /dev/null; then
+  echo "test: installing chromium (Debian) for the HTML report test" >&2
+  if [[ $(id -u) -eq 0 ]]; then
+    apt-get install -y --no-install-recommends chromium > /dev/null \
+      || { apt-get update > /dev/null && apt-get install -y --no-install-recommends chromium > /dev/null; }
+  else
+    echo "test: not root; install chromium yourself (apt-get install chromium)" >&2
+  fi
+fi
 target="${CARGO_TARGET_DIR:-$root/target}"
 
 cargo build --release --workspace --all-targets

@@ -14,6 +14,7 @@ mod parallel;
 mod predict;
 mod recover;
 mod replay_cmd;
+mod report_cmd;
 mod rerun_cmd;
 mod sim_cmd;
 mod sweep_cmd;
@@ -74,6 +75,8 @@ enum Command {
     Compare(analyze_cmd::CompareArgs),
     /// Many flights: one row each, aggregates by models and configuration.
     Fleet(analyze_cmd::FleetArgs),
+    /// A self-contained HTML report of a flight, or of an A/B pair.
+    Report(report_cmd::Args),
 }
 
 /// How a command that did not fail ended.
@@ -130,6 +133,7 @@ fn main() -> ExitCode {
         Command::Rerun(args) => rerun_cmd::run(args),
         Command::Compare(args) => analyze_cmd::run_compare(args),
         Command::Fleet(args) => analyze_cmd::run_fleet(args),
+        Command::Report(args) => report_cmd::run(args),
     };
     match result {
         Ok(Outcome::Clean) => ExitCode::SUCCESS,

@@ -8,6 +8,7 @@ mod info;
 mod predict;
 mod recover;
 mod replay;
+mod report;
 mod rerun;
 mod sim;
 
