@@ -12,7 +12,10 @@
 #      corridors the models never saw (scripts/study.sh, cbl fleet)
 #   5. cbl info; model accuracy of v1 and v2 on the test corridors (cbl eval)
 #   6. a crash: the v1 log cut at 60 %, read anyway, and cbl recover'ed into a complete file
-#   7. the Rerun timeline of the v1 flight and its v2 replay, from Rust (cbl rerun) of the v1 flight (through Rerun's own MCAP importer for now)
+#   7. the Rerun timeline of the v1 flight and its v2 replay (cbl rerun), plots (cbl analyze
+#      --plot) and the HTML report of the v1 flight against its v2 re-fly (cbl report)
+# CBL_DEMO_OUT changes the output directory; CBL_DEMO_QUICK=1 shortens the flights (the demo
+# test, tests/interop/test_demo.py).
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$root"
@@ -21,8 +24,10 @@ target="${CARGO_TARGET_DIR:-$root/target}"
 cargo build --release --workspace --all-targets
 cbl="$target/release/cbl"
 models="$root/samples/models"
-out="$root/out/demo"
+out="${CBL_DEMO_OUT:-$root/out/demo}"
 mkdir -p "$out"
+seconds=40 corridors=8
+if [[ "${CBL_DEMO_QUICK:-0}" == 1 ]]; then seconds=10 corridors=2; fi
 
 step() { printf '\n== %s\n' "$*"; }
 
@@ -32,8 +37,8 @@ step "1. the simulator: frames with exact labels, and the test corridors of the 
 rm -rf "$out/dataset"
 "$cbl" sim dataset --out "$out/dataset" --translation-train 0 --rotation-train 0
 
-step "2. fly corridor 15 with the v1 models (virtual time, 40 s)"
-"$cbl" fly --duration 40 -o "$out/flight-v1.mcap"
+step "2. fly corridor 15 with the v1 models (virtual time, $seconds s)"
+"$cbl" fly --duration "$seconds" -o "$out/flight-v1.mcap"
 
 step "3. replay the v1 flight: through the v2 models, with δθ = 3°, and re-flown with v2"
 v2=(--angle-model "$models/angle_v2.onnx" --distance-model "$models/distance_v2.onnx")
@@ -52,9 +57,9 @@ step "4c. which δθ and δd would have corrected least on this flight (controll
   --sort corrections_per_min --ascending --top 8 -o "$out/sweep.csv"
 "$cbl" table "$out/flight-v1.mcap" -o "$out/frames-v1.parquet"
 
-step "4d. many flights: the paper's Algorithm 1 against samples/configs/tuned.toml, v2 models, 8 unseen corridors (docs/flight-quality.md has the 100-corridor study)"
+step "4d. many flights: the paper's Algorithm 1 against samples/configs/tuned.toml, v2 models, $corridors unseen corridors (docs/flight-quality.md has the 100-corridor study)"
 for config in paper tuned; do
-  "$root/scripts/study.sh" --out "$out/study/$config" --models v2 --family 7 --corridors 8 \
+  "$root/scripts/study.sh" --out "$out/study/$config" --models v2 --family 7 --corridors "$corridors" \
     --duration 60 --config "$root/samples/configs/$config.toml" | grep "flights in"
 done
 "$cbl" fleet "$out/study/paper" "$out/study/tuned" --groups "$out/study/groups.csv"
@@ -76,6 +81,13 @@ step "7. Rerun timeline: v1 and its v2 replay on the same frames, failures marke
 "$cbl" rerun "$out/flight-v1.mcap" "$out/flight-v1.replay-v2.mcap" --save "$out/flight-v1.rrd"
 CI=1 "$root/.venv/bin/rerun" rrd verify "$out/flight-v1.rrd"
 
+step "8. plots and the HTML report: the v1 flight against its re-fly with the v2 models"
+rm -rf "$out/plots"
+"$cbl" analyze "$out/flight-v1.mcap" "$out/flight-v1.refly-v2.mcap" --plot "$out/plots" > /dev/null
+"$cbl" compare "$out/flight-v1.mcap" "$out/flight-v1.refly-v2.mcap" --plot "$out/plots" > /dev/null
+"$cbl" report "$out/flight-v1.mcap" "$out/flight-v1.refly-v2.mcap" -o "$out/report.html"
+
 step "done: what was written"
 ls -1 "$out" | sed "s|^|  $out/|"
 echo "open the timeline with: $root/.venv/bin/rerun $out/flight-v1.rrd"
+echo "open the report with:   a browser on file://$out/report.html"

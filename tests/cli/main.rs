@@ -10,6 +10,7 @@ mod recover;
 mod replay;
 mod report;
 mod rerun;
+mod samples;
 mod sim;
 
 use std::path::{Path, PathBuf};

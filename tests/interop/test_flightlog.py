@@ -71,7 +71,9 @@ def assert_same(ours, theirs, where):
 SAMPLES = Path(__file__).resolve().parents[2] / "samples" / "flights"
 
 
-@pytest.mark.parametrize("name", ["synthetic.mcap", "sim-v1.mcap"])
+@pytest.mark.parametrize(
+    "name", ["synthetic.mcap", "sim-v1.mcap", "clean.mcap", "windy.mcap", "crash.mcap"]
+)
 def test_every_message_decodes_from_the_embedded_schemas(cbl_bin, name):
     sample_flight = SAMPLES / name
     theirs = python_messages(sample_flight)
@@ -138,7 +140,9 @@ def rerun(*args, **kw):
     return subprocess.run([str(exe), *map(str, args)], capture_output=True, text=True, env=env, **kw)
 
 
-@pytest.mark.parametrize("name", ["synthetic.mcap", "sim-v1.mcap"])
+@pytest.mark.parametrize(
+    "name", ["synthetic.mcap", "sim-v1.mcap", "clean.mcap", "windy.mcap", "crash.mcap"]
+)
 def test_rerun_converts_the_flight_and_shows_the_camera(name, tmp_path):
     sample_flight = SAMPLES / name
     rrd = tmp_path / "flight.rrd"

@@ -1,0 +1,49 @@
+"""The demo (the README's first command) end to end on a short setting, and every artefact it
+writes read by tools we did not write: each flight decoded by `mcap-ros2-support`, the Rerun
+recording accepted by `rerun rrd verify`, the HTML report rendered by headless Chromium."""
+
+import os
+import shutil
+import subprocess
+
+import pytest
+
+from conftest import ROOT
+from test_flightlog import TOPICS, python_messages
+from test_report import CHROMIUM, chromium
+
+
+@pytest.mark.skipif(CHROMIUM is None, reason="chromium not installed (scripts/test.sh installs it)")
+def test_the_demo_writes_what_it_says(tmp_path):
+    out = tmp_path / "demo"
+    env = dict(os.environ, CBL_DEMO_OUT=str(out), CBL_DEMO_QUICK="1")
+    proc = subprocess.run(
+        [str(ROOT / "scripts" / "demo.sh")], env=env, capture_output=True, text=True, timeout=1200
+    )
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    for step in ["== 2.", "== 3.", "== 4.", "== 4b.", "== 4c.", "== 4d.", "== 5.", "== 6.",
+                 "== 7.", "== 8.", "== done"]:
+        assert step in proc.stdout, step
+    # The A/B table of v1 against v2, and the study's table with a failure in it.
+    assert "B − A" in proc.stdout
+    assert "paper.toml" in proc.stdout and "tuned.toml" in proc.stdout
+
+    flights = ["flight-v1.mcap", "flight-v1.replay-v2.mcap", "flight-v1.dtheta3.mcap",
+               "flight-v1.refly-v2.mcap", "recovered.mcap"]
+    for name in flights:
+        messages = python_messages(out / name)
+        assert messages, name
+        assert {topic for topic, *_ in messages} <= set(TOPICS), name
+    study = sorted((out / "study").rglob("*.mcap"))
+    assert len(study) == 4
+    for path in study:
+        assert python_messages(path), path
+
+    rerun = ROOT / ".venv" / "bin" / "rerun"
+    verify = subprocess.run([str(rerun), "rrd", "verify", str(out / "flight-v1.rrd")],
+                            capture_output=True, text=True, env=dict(os.environ, CI="1"))
+    assert verify.returncode == 0, verify.stderr
+
+    assert len(list((out / "plots").glob("*.png"))) >= 5
+    dom = chromium(tmp_path, "--dump-dom", (out / "report.html").as_uri())
+    assert dom.returncode == 0 and "A/B report" in dom.stdout and "Failure windows" in dom.stdout
