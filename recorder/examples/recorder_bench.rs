@@ -94,6 +94,7 @@ fn main() {
     );
 
     let mut bare_s = Vec::new();
+    let mut bare_fsync_s = Vec::new();
     let mut direct_s = Vec::new();
     let mut recorder_s = Vec::new();
     let mut enqueue_us = Vec::new();
@@ -161,8 +162,12 @@ fn main() {
             }
         }
         w.finish().expect("finish");
-        drop(w);
+        let file = w.into_inner().into_inner().expect("flush");
         bare_s.push(start.elapsed().as_secs_f64());
+        // Like for like: the flightlog writer fsyncs before it renames the finished file.
+        file.sync_all().expect("fsync");
+        bare_fsync_s.push(start.elapsed().as_secs_f64());
+        drop(file);
         std::fs::remove_file(&path).ok();
 
         // flightlog's writer alone, on this thread: the recorder minus the queue.
@@ -216,22 +221,29 @@ fn main() {
         v.sort_by(f64::total_cmp);
         v[v.len() / 2]
     };
-    let (bare, direct, rec, enq) = (
+    let (bare_nosync, bare, direct, rec, enq) = (
         median(bare_s),
+        median(bare_fsync_s),
         median(direct_s),
         median(recorder_s),
         median(enqueue_us),
     );
-    println!("bare mcap        {:8.0} frames/s", n as f64 / bare);
     println!(
-        "FlightWriter     {:8.0} frames/s   ratio {:.2}",
+        "bare mcap, no fsync   {:8.0} frames/s",
+        n as f64 / bare_nosync
+    );
+    println!("bare mcap + fsync     {:8.0} frames/s   (the baseline)", n as f64 / bare);
+    println!(
+        "FlightWriter          {:8.0} frames/s   ratio {:.2} (against bare without fsync {:.2})",
         n as f64 / direct,
-        bare / direct
+        bare / direct,
+        bare_nosync / direct
     );
     println!(
-        "cbl recorder     {:8.0} frames/s   ratio {:.2}",
+        "cbl recorder          {:8.0} frames/s   ratio {:.2} (against bare without fsync {:.2})",
         n as f64 / rec,
-        bare / rec
+        bare / rec,
+        bare_nosync / rec
     );
     per_frame_us.sort_by(f64::total_cmp);
     let p99 = per_frame_us[per_frame_us.len() * 99 / 100];

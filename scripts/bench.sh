@@ -1,0 +1,51 @@
+#!/usr/bin/env bash
+# Every benchmark, one command: scripts/bench.sh [--quick]
+# Each case prints its ratios measured side by side in the same run; BENCHMARKS.md lists the
+# figures measured with it, the machine and the exact command of each case. --quick runs every
+# case on smaller inputs (to check that they run, not for the figures).
+set -euo pipefail
+root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+cd "$root"
+quick=0
+[[ "${1:-}" == "--quick" ]] && quick=1
+"$root/scripts/setup.sh"
+cargo build --release --workspace --all-targets
+target="${CARGO_TARGET_DIR:-$root/target}"
+examples="$target/release/examples"
+run_case() { printf '\n== %s\n$ %s\n' "$1" "${*:2}"; "${@:2}"; }
+if ((quick)); then
+  render=200 rec=(600 3) pilot=(60 3) replay=(10 3) analysis=(2 1 50) rerun=(20 2) study=(2 1) read=3000
+else
+  render=2000 rec=(3000 9) pilot=(200 7) replay=(20 7) analysis=(60 3 1000) rerun=(60 5) study=(4 3) read=36000
+fi
+run_case "simulator: render fps, and render + JPEG" "$examples/render_bench" "$render"
+run_case "recorder: enqueue µs per frame, writer vs bare mcap (with and without fsync)" \
+  "$examples/recorder_bench" "${rec[@]}"
+run_case "pilot: Pilot::step and Model::run vs bare ort (bench CNN)" "$examples/pilot_bench" "${pilot[@]}"
+run_case "replay vs real time and vs bare ort; controller-only decisions/s" \
+  "$examples/replay_bench" "${replay[@]}"
+run_case "analysis of a long flight vs a bare read; a fleet" "$examples/analysis_bench" "${analysis[@]}"
+run_case "Rerun export: cbl rerun vs rerun mcap convert" "$root/scripts/bench-rerun-export.sh" "${rerun[@]}"
+run_case "study mode: cbl fly --no-images vs a recorded flight" "$root/scripts/bench-study.sh" "${study[@]}"
+
+printf '\n== reading a flight: flightlog vs the Python mcap reader (every message, raw)\n'
+work="$(mktemp -d)"; trap 'rm -rf "$work"' EXIT
+"$examples/synthetic_flight" "$work/flight.mcap" "$read" > /dev/null
+printf '%s frames of flightlog::synthetic, %s\n' "$read" "$(du -h "$work/flight.mcap" | cut -f1)"
+py='import sys, time
+from mcap.reader import make_reader
+t = time.perf_counter(); n = b = 0
+with open(sys.argv[1], "rb") as f:
+    for _, _, m in make_reader(f).iter_messages(log_time_order=False):
+        n += 1; b += len(m.data)
+print(f"{n} messages, {b} bytes, {time.perf_counter() - t:.3f} s")'
+ours=() theirs=()
+for _ in 1 2 3; do
+  ours+=("$("$examples/read_all" "$work/flight.mcap" | awk '{print $5}')")
+  theirs+=("$("$root/.venv/bin/python" -c "$py" "$work/flight.mcap" | awk '{print $5}')")
+done
+median() { printf '%s\n' "$@" | sort -g | awk '{a[NR]=$1} END {print a[int((NR+1)/2)]}'; }
+o=$(median "${ours[@]}"); t=$(median "${theirs[@]}")
+"$examples/read_all" "$work/flight.mcap"
+printf 'flightlog %.3f s, Python mcap %.3f s (medians of 3): flightlog / Python %.2f×\n' \
+  "$o" "$t" "$(echo "$o / $t" | bc -l)"
