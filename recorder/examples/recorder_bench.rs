@@ -232,7 +232,10 @@ fn main() {
         "bare mcap, no fsync   {:8.0} frames/s",
         n as f64 / bare_nosync
     );
-    println!("bare mcap + fsync     {:8.0} frames/s   (the baseline)", n as f64 / bare);
+    println!(
+        "bare mcap + fsync     {:8.0} frames/s   (the baseline)",
+        n as f64 / bare
+    );
     println!(
         "FlightWriter          {:8.0} frames/s   ratio {:.2} (against bare without fsync {:.2})",
         n as f64 / direct,
