@@ -95,9 +95,13 @@ pub enum Outcome {
 /// Dies quietly on a closed pipe (`cbl cat f | head`), as command-line tools do, and turns a
 /// panic (a bug) into one line on stderr instead of a backtrace.
 fn install_process_behaviour() {
-    // SAFETY: restoring the default disposition of SIGPIPE before any thread starts.
+    // SAFETY: setting signal dispositions (SIGPIPE default, SIGXFSZ ignored) before any thread
+    // starts.
     unsafe {
         libc::signal(libc::SIGPIPE, libc::SIG_DFL);
+        // Past a file size limit (`ulimit -f`) a write fails with EFBIG, reported like a full
+        // disk, instead of the signal killing the process mid-record.
+        libc::signal(libc::SIGXFSZ, libc::SIG_IGN);
     }
     std::panic::set_hook(Box::new(|info| {
         let message = info

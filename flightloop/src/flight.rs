@@ -113,6 +113,8 @@ pub enum Ending {
     SourceEnded,
     /// SIGINT or SIGTERM.
     Interrupted,
+    /// The recorder could not write (disk full, file size limit): the flight stopped.
+    RecordingFailed,
 }
 
 impl Ending {
@@ -125,6 +127,7 @@ impl Ending {
             Ending::Timeout => "time limit".into(),
             Ending::SourceEnded => "source ended".into(),
             Ending::Interrupted => "interrupted".into(),
+            Ending::RecordingFailed => "stopped: the flight log could not be written".into(),
         }
     }
 }
@@ -308,6 +311,11 @@ pub fn fly(
     };
 
     loop {
+        if sink.failed() {
+            // Nothing more can be recorded: flying on would only lose it.
+            report.ending = Ending::RecordingFailed;
+            break;
+        }
         if stop.load(Ordering::Relaxed) {
             sink.event(
                 now_ns,

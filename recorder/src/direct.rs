@@ -106,6 +106,9 @@ impl FlightSink for DirectRecorder {
     fn frames_dropped(&self) -> u64 {
         0
     }
+    fn failed(&self) -> bool {
+        self.error.is_some()
+    }
     fn close(self: Box<Self>) -> Result<RecordingSummary> {
         DirectRecorder::finish(*self)
     }

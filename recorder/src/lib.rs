@@ -141,6 +141,12 @@ impl Recorder {
         })
     }
 
+    /// Whether the writer thread has stopped before `finish`: it stops only on a write error
+    /// (disk full, file size limit), which `finish` reports.
+    pub fn failed(&self) -> bool {
+        self.thread.as_ref().is_some_and(|t| t.is_finished())
+    }
+
     fn send(&self, item: Item) {
         // A closed channel means the writer stopped on an error, which `finish` reports.
         let _ = self.tx.send(item);

@@ -25,6 +25,11 @@ pub trait FlightSink {
     fn truth(&mut self, t_ns: u64, m: TruthState);
     /// Images dropped so far.
     fn frames_dropped(&self) -> u64;
+    /// Whether writing has failed (disk full, file size limit, I/O error): nothing more can be
+    /// recorded, so the flight loop stops. `close` reports the error.
+    fn failed(&self) -> bool {
+        false
+    }
     /// Finishes the file (summary, rename into place), reporting the first error met.
     fn close(self: Box<Self>) -> crate::Result<RecordingSummary>;
 }
@@ -50,6 +55,9 @@ impl FlightSink for Recorder {
     }
     fn frames_dropped(&self) -> u64 {
         Recorder::frames_dropped(self)
+    }
+    fn failed(&self) -> bool {
+        Recorder::failed(self)
     }
     fn close(self: Box<Self>) -> crate::Result<RecordingSummary> {
         Recorder::finish(*self)

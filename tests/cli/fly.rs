@@ -336,3 +336,57 @@ fn the_vehicle_model_is_recorded_and_chosen() {
     assert!(info_of("tilt").contains("model = \"tilt\""));
     assert!(info_of("velocity").contains("model = \"velocity\""));
 }
+
+#[test]
+fn a_full_disk_stops_the_flight_with_one_line_and_a_recoverable_file() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("full.mcap");
+    let config = straight_config(dir.path());
+    // A file size limit of 3 MiB (bash counts KiB): the 60 s flight needs about 25 MiB.
+    let args = fly_args(
+        &out,
+        &["--duration", "60", "--wind", "0", "--config", &config],
+    );
+    let quoted: Vec<String> = args.iter().map(|a| format!("'{a}'")).collect();
+    let script = format!(
+        "ulimit -f 3072; exec '{}' {}",
+        env!("CARGO_BIN_EXE_cbl"),
+        quoted.join(" ")
+    );
+    let started = Instant::now();
+    let output = Command::new("bash")
+        .arg("-c")
+        .arg(&script)
+        .output()
+        .unwrap();
+    assert!(
+        started.elapsed() < Duration::from_secs(60),
+        "it must not hang"
+    );
+    let err = stderr(&output);
+    assert_eq!(output.status.code(), Some(1), "{err}");
+    assert_eq!(err.trim().lines().count(), 1, "one line: {err}");
+    assert!(
+        err.contains("full.mcap") && err.contains("too large"),
+        "{err}"
+    );
+    assert!(!out.exists(), "nothing under the final name");
+    // What was written stays a readable, recoverable file.
+    let part = dir.path().join("full.mcap.part");
+    let log = FlightLog::open(&part).unwrap();
+    assert!(matches!(log.integrity(), Integrity::Truncated { .. }));
+    let recovered = dir.path().join("recovered.mcap");
+    let rec = cbl([
+        "recover",
+        part.to_str().unwrap(),
+        "-o",
+        recovered.to_str().unwrap(),
+        "--json",
+    ]);
+    assert_eq!(rec.status.code(), Some(3), "{}", stderr(&rec));
+    let report: serde_json::Value = serde_json::from_slice(&rec.stdout).unwrap();
+    assert!(
+        report["messages_recovered"].as_u64().unwrap() > 100,
+        "{report}"
+    );
+}
