@@ -327,6 +327,7 @@ pub fn run(args: Args) -> Result<Outcome> {
             "processed": report.processed,
             "dropped": summary.frames_dropped,
             "bad_frames": report.bad_frames,
+            "source_damage": report.source_damage,
             "ending": report.ending.describe(),
             "crashed": matches!(report.ending, flightloop::Ending::Crashed(_)),
             "landed": report.ending == flightloop::Ending::Landed,
@@ -373,10 +374,15 @@ pub fn run(args: Args) -> Result<Outcome> {
             summary.file.path.display()
         );
     }
+    for damage in &report.source_damage {
+        eprintln!("cbl: source damaged, read past: {damage}");
+    }
     // An interrupted flight's file is complete; lost frames are what exit 3 reports.
-    Ok(if summary.frames_dropped > 0 || report.bad_frames > 0 {
-        Outcome::DataLost
-    } else {
-        Outcome::Clean
-    })
+    Ok(
+        if summary.frames_dropped > 0 || report.bad_frames > 0 || !report.source_damage.is_empty() {
+            Outcome::DataLost
+        } else {
+            Outcome::Clean
+        },
+    )
 }

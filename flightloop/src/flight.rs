@@ -143,6 +143,9 @@ pub struct FlightReport {
     pub dropped: u64,
     /// Frames that could not be decoded (recorded, not processed).
     pub bad_frames: u64,
+    /// Damage the source read past (a corrupt chunk of a bag, a message that is not a frame),
+    /// each also logged as a WARNING event.
+    pub source_damage: Vec<String>,
     /// How it ended.
     pub ending: Ending,
     /// Flight time from the first to the last event, s.
@@ -253,6 +256,7 @@ pub fn fly(
         processed: 0,
         dropped: 0,
         bad_frames: 0,
+        source_damage: Vec::new(),
         ending: Ending::SourceEnded,
         duration_s: 0.0,
         distance_flown_m: None,
@@ -261,6 +265,7 @@ pub fn fly(
     let on_demand = !options.record_images && source.images_on_demand();
     let mut next = source.next_frame()?;
     let Some(first) = &next else {
+        report.source_damage = source.take_damage();
         return Ok(report);
     };
     let start_ns = first.capture_ns;
@@ -270,6 +275,18 @@ pub fn fly(
         start_ns,
         event(start_ns, EventKind::Takeoff, None, source.describe().source),
     );
+    for damage in source.take_damage() {
+        sink.event(
+            start_ns,
+            event(
+                start_ns,
+                EventKind::Warning,
+                None,
+                format!("source: {damage}"),
+            ),
+        );
+        report.source_damage.push(damage);
+    }
     // Frames being processed, soonest finished first (at most one with `Selection::Newest`).
     let mut in_flight: Vec<Busy> = Vec::new();
     let mut pending: Option<SourceFrame> = None;
@@ -458,6 +475,18 @@ pub fn fly(
             }
         }
         next = source.next_frame()?;
+        for damage in source.take_damage() {
+            sink.event(
+                now_ns,
+                event(
+                    now_ns,
+                    EventKind::Warning,
+                    None,
+                    format!("source: {damage}"),
+                ),
+            );
+            report.source_damage.push(damage);
+        }
         progress(&Progress {
             frames: report.frames,
             processed: report.processed,

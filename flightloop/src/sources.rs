@@ -77,6 +77,12 @@ pub trait Source {
     fn materialize(&mut self, _frame: &mut SourceFrame) -> Result<()> {
         Ok(())
     }
+    /// Damage the source met and read past since the last call (a corrupt chunk of a bag, a
+    /// frame that does not decode), one line each naming the place; the loop logs each as a
+    /// WARNING event and the flight goes on.
+    fn take_damage(&mut self) -> Vec<String> {
+        Vec::new()
+    }
 }
 
 /// JPEG bytes of an RGB frame.
@@ -239,6 +245,7 @@ pub struct BagSource {
     messages: flightlog::Messages,
     seq: u64,
     jpeg_quality: u8,
+    damage: Vec<String>,
 }
 
 impl BagSource {
@@ -275,6 +282,7 @@ impl BagSource {
             messages,
             seq: 0,
             jpeg_quality,
+            damage: Vec::new(),
         })
     }
 }
@@ -328,9 +336,22 @@ impl Source for BagSource {
         }
     }
 
+    fn take_damage(&mut self) -> Vec<String> {
+        std::mem::take(&mut self.damage)
+    }
+
     fn next_frame(&mut self) -> Result<Option<SourceFrame>> {
-        if let Some(item) = self.messages.next() {
-            let raw = item?;
+        while let Some(item) = self.messages.next() {
+            let raw = match item {
+                Ok(raw) => raw,
+                // A damaged chunk: its frames are lost, the bag goes on after it.
+                Err(flightlog::Error::At { offset, what, .. }) => {
+                    self.damage
+                        .push(format!("{}: byte {offset}: {what}", self.path.display()));
+                    continue;
+                }
+                Err(other) => return Err(other.into()),
+            };
             let place = || {
                 format!(
                     "{}: {} message {} (log time {} ns)",
@@ -340,24 +361,34 @@ impl Source for BagSource {
                     raw.log_time_ns
                 )
             };
-            let (header, data, format) = if self.schema == "sensor_msgs/msg/CompressedImage" {
-                let m: CompressedImage = messages::decode(&raw.data)
-                    .map_err(|e| Error::Source(format!("{}: {e}", place())))?;
-                let format = if m.format.to_ascii_lowercase().contains("png") {
-                    "png"
-                } else {
-                    "jpeg"
-                };
-                (m.header, m.data, format.to_string())
+            let decoded = if self.schema == "sensor_msgs/msg/CompressedImage" {
+                messages::decode::<CompressedImage>(&raw.data)
+                    .map_err(|e| e.to_string())
+                    .map(|m| {
+                        let format = if m.format.to_ascii_lowercase().contains("png") {
+                            "png"
+                        } else {
+                            "jpeg"
+                        };
+                        (m.header, m.data, format.to_string())
+                    })
             } else {
-                let m: messages::Image = messages::decode(&raw.data)
-                    .map_err(|e| Error::Source(format!("{}: {e}", place())))?;
-                let rgb = raw_to_rgb(&m).map_err(|e| Error::Source(format!("{}: {e}", place())))?;
-                (
-                    m.header,
-                    encode_jpeg(&rgb, self.jpeg_quality)?,
-                    "jpeg".to_string(),
-                )
+                messages::decode::<messages::Image>(&raw.data)
+                    .map_err(|e| e.to_string())
+                    .and_then(|m| {
+                        let rgb = raw_to_rgb(&m)?;
+                        let jpeg =
+                            encode_jpeg(&rgb, self.jpeg_quality).map_err(|e| e.to_string())?;
+                        Ok((m.header, jpeg, "jpeg".to_string()))
+                    })
+            };
+            // A message that is not a usable frame is data about the bag, not the end of it.
+            let (header, data, format) = match decoded {
+                Ok(frame) => frame,
+                Err(why) => {
+                    self.damage.push(format!("{}: {why}; skipped", place()));
+                    continue;
+                }
             };
             let stamp = header.stamp.as_ns();
             let capture_ns = if stamp == 0 {

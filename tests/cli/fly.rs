@@ -390,3 +390,44 @@ fn a_full_disk_stops_the_flight_with_one_line_and_a_recoverable_file() {
         "{report}"
     );
 }
+
+#[test]
+fn a_bag_with_a_damaged_chunk_flies_the_rest_and_says_what_was_lost() {
+    let dir = tempfile::tempdir().unwrap();
+    // A recorded flight is a ROS 2 bag of camera frames; corrupt one of its image chunks.
+    let sample = Path::new(env!("CARGO_MANIFEST_DIR")).join("samples/flights/clean.mcap");
+    let mut bytes = std::fs::read(&sample).unwrap();
+    let (mut at, mut chunks) = (8usize, Vec::new());
+    while at + 9 <= bytes.len() - 8 && bytes[at] != 0x0f {
+        let len = u64::from_le_bytes(bytes[at + 1..at + 9].try_into().unwrap()) as usize;
+        if bytes[at] == 0x06 && len > 50_000 {
+            chunks.push((at, len));
+        }
+        at += 9 + len;
+    }
+    assert!(chunks.len() >= 3, "image chunks: {chunks:?}");
+    let (start, len) = chunks[1];
+    bytes[start + 9 + len / 2] ^= 0xff;
+    let bag = dir.path().join("damaged.mcap");
+    std::fs::write(&bag, &bytes).unwrap();
+    let out = dir.path().join("flown.mcap");
+    let source = format!("bag:{}", bag.display());
+    let output = cbl(fly_args(&out, &["--source", &source, "--json"]));
+    assert_eq!(output.status.code(), Some(3), "{}", stderr(&output));
+    assert!(stderr(&output).contains("CRC"), "{}", stderr(&output));
+    let summary: serde_json::Value = serde_json::from_slice(&output.stdout).unwrap();
+    let frames = summary["frames"].as_u64().unwrap();
+    assert!(
+        (150..240).contains(&frames),
+        "the other chunks flew: {frames} of 240"
+    );
+    assert_eq!(summary["source_damage"].as_array().unwrap().len(), 1);
+    let log = FlightLog::open(&out).unwrap();
+    let warnings: Vec<FlightEvent> = log
+        .read::<FlightEvent>()
+        .unwrap()
+        .map(|e| e.unwrap().message)
+        .filter(|e| e.kind == EventKind::Warning && e.detail.contains("CRC"))
+        .collect();
+    assert_eq!(warnings.len(), 1, "the loss is in the flight's own log");
+}
