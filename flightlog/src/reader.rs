@@ -243,10 +243,11 @@ impl FlightLog {
         let mut file = File::open(path).map_err(io_error(path))?;
         let mut magic = [0u8; 8];
         let got = read_up_to(&mut file, &mut magic).map_err(io_error(path))?;
-        if magic[..got] != mcap::MAGIC[..got] {
+        let start = magic.get(..got).unwrap_or_default();
+        if Some(start) != mcap::MAGIC.get(..got) {
             return Err(Error::NotMcap {
                 path: path.to_path_buf(),
-                found: printable_prefix(&magic[..got]),
+                found: printable_prefix(start),
             });
         }
         if got < mcap::MAGIC.len() {
@@ -875,8 +876,8 @@ impl Iterator for Messages {
 /// Reads `buf.len()` bytes or up to the end of the file.
 fn read_up_to(reader: &mut impl Read, buf: &mut [u8]) -> std::io::Result<usize> {
     let mut filled = 0;
-    while filled < buf.len() {
-        match reader.read(&mut buf[filled..]) {
+    while let Some(rest) = buf.get_mut(filled..).filter(|rest| !rest.is_empty()) {
+        match reader.read(rest) {
             Ok(0) => break,
             Ok(n) => filled += n,
             Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
@@ -1398,10 +1399,10 @@ impl LinearWalk {
                 return None;
             }
             for i in 0..got.saturating_sub(8).min(BLOCK) {
-                if block[i] != op::CHUNK {
+                if block.get(i) != Some(&op::CHUNK) {
                     continue;
                 }
-                let len = u64::from_le_bytes(block[i + 1..i + 9].try_into().ok()?);
+                let len = u64::from_le_bytes(block.get(i + 1..i + 9)?.try_into().ok()?);
                 let at = start + i as u64;
                 // A chunk header alone is 40 bytes; the record must end inside the file.
                 if len < 40 || len > self.file_len.saturating_sub(at + 9) || len > MAX_RECORD_BYTES

@@ -145,11 +145,19 @@ impl FlightWriter {
         self.part.part_path()
     }
 
-    fn slot(topic: &str) -> usize {
+    /// The index of `topic` in [`TOPICS`] (every `FlightMessage` topic is there).
+    fn slot(topic: &'static str) -> Result<usize> {
         TOPICS
             .iter()
             .position(|(t, _)| *t == topic)
-            .expect("every FlightMessage topic is in TOPICS")
+            .ok_or(Error::Encode {
+                type_name: topic,
+                reason: "its topic is not one of the flight log's".to_string(),
+            })
+    }
+
+    fn channel_id(&self, slot: usize) -> u16 {
+        self.channel_ids.get(slot).copied().unwrap_or_default()
     }
 
     fn mcap_err(&self) -> impl Fn(mcap::McapError) -> Error + '_ {
@@ -167,7 +175,7 @@ impl FlightWriter {
         sequence: u32,
     ) -> Result<()> {
         let header = mcap::records::MessageHeader {
-            channel_id: self.channel_ids[slot],
+            channel_id: self.channel_id(slot),
             sequence,
             log_time: log_time_ns,
             publish_time: publish_time_ns,
@@ -186,13 +194,16 @@ impl FlightWriter {
         log_time_ns: u64,
         msg: &M,
     ) -> Result<()> {
-        let slot = Self::slot(M::TOPIC);
+        let slot = Self::slot(M::TOPIC)?;
         let sequence = match msg.frame_seq() {
             Some(seq) => seq as u32,
-            None => {
-                self.counters[slot] = self.counters[slot].wrapping_add(1);
-                self.counters[slot]
-            }
+            None => match self.counters.get_mut(slot) {
+                Some(counter) => {
+                    *counter = counter.wrapping_add(1);
+                    *counter
+                }
+                None => 0,
+            },
         };
         self.scratch.clear();
         messages::encode_into(msg, &mut self.scratch)?;
@@ -200,7 +211,7 @@ impl FlightWriter {
             return self.write_slot(slot, log_time_ns, msg.header().stamp.as_ns(), sequence);
         }
         let header = mcap::records::MessageHeader {
-            channel_id: self.channel_ids[slot],
+            channel_id: self.channel_id(slot),
             sequence,
             log_time: log_time_ns,
             publish_time: msg.header().stamp.as_ns(),
@@ -237,7 +248,7 @@ impl FlightWriter {
         frame_seq: u64,
         image: &CompressedImage,
     ) -> Result<()> {
-        let slot = Self::slot(CompressedImage::TOPIC);
+        let slot = Self::slot(CompressedImage::TOPIC)?;
         self.scratch.clear();
         messages::encode_into(image, &mut self.scratch)?;
         self.write_slot(

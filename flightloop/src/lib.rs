@@ -10,6 +10,11 @@
 //! * [`sim_record`]: the `cbl.sim` record of a simulated flight, and the simulation rebuilt
 //!   from it.
 #![deny(missing_docs)]
+// Library code reads untrusted files and frames: no hidden panics (tests may unwrap).
+#![cfg_attr(
+    not(test),
+    deny(clippy::unwrap_used, clippy::expect_used, clippy::indexing_slicing)
+)]
 
 mod flight;
 pub mod sim_record;

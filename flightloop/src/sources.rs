@@ -301,7 +301,13 @@ fn raw_to_rgb(image: &messages::Image) -> std::result::Result<RgbImage, String> 
         }
     };
     let step = image.step as usize;
-    if w == 0 || h == 0 || step < w * channels || image.data.len() < step * (h - 1) + w * channels {
+    let row_bytes = w.saturating_mul(channels);
+    // Checked: the sizes come from the bag, and must be covered by the bytes it really holds.
+    let needed = h
+        .checked_sub(1)
+        .and_then(|rows| step.checked_mul(rows))
+        .and_then(|n| n.checked_add(row_bytes));
+    if w == 0 || h == 0 || step < row_bytes || needed.is_none_or(|n| image.data.len() < n) {
         return Err(format!(
             "{}x{} {} image with {} bytes (step {step}) is inconsistent",
             w,
@@ -310,9 +316,12 @@ fn raw_to_rgb(image: &messages::Image) -> std::result::Result<RgbImage, String> 
             image.data.len()
         ));
     }
-    let mut rgb = Vec::with_capacity(w * h * 3);
+    let mut rgb = Vec::with_capacity(w.saturating_mul(h).saturating_mul(3));
     for row in 0..h {
-        let line = &image.data[row * step..row * step + w * channels];
+        let start = row.saturating_mul(step);
+        let Some(line) = image.data.get(start..start.saturating_add(row_bytes)) else {
+            return Err("image rows overrun its data".to_string());
+        };
         for px in line.chunks_exact(channels) {
             let [r, g, b] = match (image.encoding.as_str(), px) {
                 ("bgr8" | "bgra8", [b, g, r, ..]) => [*r, *g, *b],
