@@ -42,6 +42,8 @@ pub fn action_colour(a: Action) -> RGBColor {
 const A_COLOUR: RGBColor = RGBColor(25, 118, 210);
 const B_COLOUR: RGBColor = RGBColor(211, 47, 47);
 const TRUTH: RGBColor = RGBColor(60, 60, 60);
+/// Run B's own truth, when B flew elsewhere (a re-fly).
+const TRUTH_B: RGBColor = RGBColor(150, 150, 150);
 
 fn err(path: &Path) -> impl Fn(String) -> Error + '_ {
     move |e| Error::Input(format!("{}: cannot draw the plot: {e}", path.display()))
@@ -133,10 +135,12 @@ fn truth_series(flight: &Flight) -> (Points, Points, Points, f64) {
 }
 
 /// θ (top), d (middle) and the command bands (bottom) of one or two runs.
+#[allow(clippy::too_many_arguments)]
 fn draw_estimates(
     path: &Path,
     runs: &[Series],
     truth: (&Points, &Points),
+    truth_b: Option<(&Points, &Points)>,
     t: &Thresholds,
     duration_s: f64,
     failures: &[(f64, f64, Severity)],
@@ -204,6 +208,18 @@ fn draw_estimates(
                 .label("truth")
                 .legend(|(x, y)| PathElement::new([(x, y), (x + 20, y)], TRUTH.stroke_width(2)));
         }
+        if let Some((theta_b, _)) = truth_b {
+            chart
+                .draw_series(LineSeries::new(
+                    theta_b
+                        .iter()
+                        .map(|&(x, y)| (x, y.clamp(theta_lo, theta_hi))),
+                    TRUTH_B.stroke_width(2),
+                ))
+                .map_err(|x| e(x.to_string()))?
+                .label("truth of B (it flew elsewhere)")
+                .legend(|(x, y)| PathElement::new([(x, y), (x + 20, y)], TRUTH_B.stroke_width(2)));
+        }
         for run in runs {
             let clipped = run
                 .theta
@@ -253,6 +269,14 @@ fn draw_estimates(
                 .draw_series(LineSeries::new(
                     truth.1.iter().map(|&(x, y)| (x, y.clamp(0.3, 0.7))),
                     TRUTH.stroke_width(2),
+                ))
+                .map_err(|x| e(x.to_string()))?;
+        }
+        if let Some((_, d_b)) = truth_b {
+            chart
+                .draw_series(LineSeries::new(
+                    d_b.iter().map(|&(x, y)| (x, y.clamp(0.3, 0.7))),
+                    TRUTH_B.stroke_width(2),
                 ))
                 .map_err(|x| e(x.to_string()))?;
         }
@@ -438,6 +462,7 @@ pub fn plot_flight(flight: &Flight, metrics: &FlightMetrics, dir: &Path) -> Resu
         &p,
         &[series(flight, "estimate", A_COLOUR)],
         (&theta_t, &d_t),
+        None,
         &metrics.thresholds,
         metrics.duration_s,
         &failures,
@@ -471,6 +496,9 @@ pub fn plot_comparison(
         source: e,
     })?;
     let (theta_t, d_t, _, _) = truth_series(a);
+    // A replay keeps A's frames and truth; a re-fly (or another flight) has its own.
+    let (theta_b, d_b, _, _) = truth_series(b);
+    let truth_b = (theta_b != theta_t && !theta_b.is_empty()).then_some((&theta_b, &d_b));
     let p = dir.join("compare-estimates.png");
     draw_estimates(
         &p,
@@ -479,6 +507,7 @@ pub fn plot_comparison(
             series(b, &format!("B {}", b.name()), B_COLOUR),
         ],
         (&theta_t, &d_t),
+        truth_b,
         &ma.thresholds,
         ma.duration_s.max(mb.duration_s),
         &windows_of(mb),
