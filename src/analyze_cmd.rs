@@ -109,6 +109,66 @@ fn warn_damage(m: &FlightMetrics) -> bool {
     !m.damage.is_empty()
 }
 
+/// Columns of [`action_rows`].
+pub const ACTION_HEADER: [&str; 7] = [
+    "action",
+    "episodes",
+    "per min",
+    "mean s",
+    "longest s",
+    "time s",
+    "share",
+];
+
+/// One row per action: episodes, per minute, mean and longest episode, time, share of the flight.
+pub fn action_rows(m: &FlightMetrics) -> Vec<Vec<String>> {
+    m.corrections
+        .by_action
+        .iter()
+        .map(|(name, e)| {
+            vec![
+                name.clone(),
+                e.count.to_string(),
+                format!("{:.1}", e.per_min),
+                format!("{:.2}", e.mean_s),
+                format!("{:.2}", e.longest_s),
+                format!("{:.1}", e.total_s),
+                pct(e.share),
+            ]
+        })
+        .collect()
+}
+
+/// Columns of [`latency_rows`].
+pub const LATENCY_HEADER: [&str; 8] =
+    ["stage", "n", "mean ms", "p50", "p95", "p99", "max", "paper"];
+
+/// One row per stage with a latency: n, mean, p50, p95, p99, max (ms) and the paper's figure.
+pub fn latency_rows(m: &FlightMetrics) -> Vec<Vec<String>> {
+    analysis::STAGES
+        .iter()
+        .filter_map(|stage| {
+            let name = stage.trim_end_matches("_ms");
+            let q = m.latency.get(name)?;
+            let paper = match name {
+                "transmission" => "210",
+                "end_to_end" => "290",
+                _ => "",
+            };
+            Some(vec![
+                name.to_string(),
+                q.n.to_string(),
+                format!("{:.1}", q.mean_ms),
+                format!("{:.1}", q.p50_ms),
+                format!("{:.1}", q.p95_ms),
+                format!("{:.1}", q.p99_ms),
+                format!("{:.1}", q.max_ms),
+                paper.to_string(),
+            ])
+        })
+        .collect()
+}
+
 /// The human report of one flight.
 pub fn print_report(m: &FlightMetrics) {
     let o = &m.outcome;
@@ -153,48 +213,14 @@ pub fn print_report(m: &FlightMetrics) {
         "  corrections {} episodes, {:.1}/min; reversals: roll {:.1}/min, yaw {:.1}/min",
         c.count, c.per_min, c.roll_reversals_per_min, c.yaw_reversals_per_min
     );
-    let mut actions = table(&[
-        "action",
-        "episodes",
-        "per min",
-        "mean s",
-        "longest s",
-        "time s",
-        "share",
-    ]);
-    for (name, e) in &c.by_action {
-        actions.add_row(vec![
-            name.clone(),
-            e.count.to_string(),
-            format!("{:.1}", e.per_min),
-            format!("{:.2}", e.mean_s),
-            format!("{:.2}", e.longest_s),
-            format!("{:.1}", e.total_s),
-            pct(e.share),
-        ]);
+    let mut actions = table(&ACTION_HEADER);
+    for row in action_rows(m) {
+        actions.add_row(row);
     }
     println!("{actions}");
-    let mut lat = table(&["stage", "n", "mean ms", "p50", "p95", "p99", "max", "paper"]);
-    for stage in analysis::STAGES {
-        let name = stage.trim_end_matches("_ms");
-        let Some(q) = m.latency.get(name) else {
-            continue;
-        };
-        let paper = match name {
-            "transmission" => "210",
-            "end_to_end" => "290",
-            _ => "",
-        };
-        lat.add_row(vec![
-            name.to_string(),
-            q.n.to_string(),
-            format!("{:.1}", q.mean_ms),
-            format!("{:.1}", q.p50_ms),
-            format!("{:.1}", q.p95_ms),
-            format!("{:.1}", q.p99_ms),
-            format!("{:.1}", q.max_ms),
-            paper.to_string(),
-        ]);
+    let mut lat = table(&LATENCY_HEADER);
+    for row in latency_rows(m) {
+        lat.add_row(row);
     }
     println!("{lat}");
     println!("  (paper: 0.21 s transmission + 0.08 s inference for both networks)");

@@ -14,7 +14,9 @@ use anyhow::{Context, Result, bail};
 use base64::Engine as _;
 
 use crate::Outcome;
-use crate::analyze_cmd::{ThresholdArgs, analyse};
+use crate::analyze_cmd::{
+    ACTION_HEADER, LATENCY_HEADER, ThresholdArgs, action_rows, analyse, latency_rows,
+};
 
 /// Arguments of `cbl report`.
 #[derive(clap::Args)]
@@ -408,35 +410,7 @@ impl Html {
         }
 
         self.push("<h3>Corrections and time per action</h3>");
-        let rows: Vec<Vec<String>> = m
-            .corrections
-            .by_action
-            .iter()
-            .map(|(action, e)| {
-                vec![
-                    action.clone(),
-                    e.count.to_string(),
-                    number(e.per_min, 1),
-                    number(e.mean_s, 2),
-                    number(e.longest_s, 2),
-                    number(e.total_s, 1),
-                    percent(e.share),
-                ]
-            })
-            .collect();
-        self.table(
-            &[
-                "action",
-                "episodes",
-                "per min",
-                "mean s",
-                "longest s",
-                "time s",
-                "share",
-            ],
-            &rows,
-            1,
-        );
+        self.table(&ACTION_HEADER, &action_rows(m), 1);
         let _ = write!(
             self.0,
             "<p>Reversals: roll {} / min, yaw {} / min. Frames: {} received, {} processed, {} \
@@ -452,28 +426,7 @@ impl Html {
         );
 
         self.push("<h3>Latency per stage (ms)</h3>");
-        let rows: Vec<Vec<String>> = analysis::STAGES
-            .iter()
-            .chain(["end_to_end"].iter())
-            .filter_map(|stage| {
-                m.latency.get(*stage).map(|q| {
-                    vec![
-                        stage.to_string(),
-                        q.n.to_string(),
-                        number(q.mean_ms, 1),
-                        number(q.p50_ms, 1),
-                        number(q.p95_ms, 1),
-                        number(q.p99_ms, 1),
-                        number(q.max_ms, 1),
-                    ]
-                })
-            })
-            .collect();
-        self.table(
-            &["stage", "n", "mean", "p50", "p95", "p99", "max"],
-            &rows,
-            1,
-        );
+        self.table(&LATENCY_HEADER, &latency_rows(m), 1);
         self.push("<p>The paper: 0.21 s transmission + 0.08 s inference for both networks.</p>");
 
         self.push("<h3>Model accuracy against the truth</h3>");

@@ -45,6 +45,30 @@ const TRUTH: RGBColor = RGBColor(60, 60, 60);
 /// Run B's own truth, when B flew elsewhere (a re-fly).
 const TRUTH_B: RGBColor = RGBColor(150, 150, 150);
 
+/// The failure windows as shaded bands from `y_lo` to `y_hi` (red for errors, yellow for
+/// warnings), each at least 0.2 % of the time axis wide so short ones stay visible.
+fn failure_shading(
+    failures: &[(f64, f64, Severity)],
+    y_lo: f64,
+    y_hi: f64,
+    x_max: f64,
+) -> Vec<Rectangle<(f64, f64)>> {
+    failures
+        .iter()
+        .map(|&(a, b, sev)| {
+            let colour = if sev == Severity::Error {
+                RED.mix(0.15)
+            } else {
+                YELLOW.mix(0.25)
+            };
+            Rectangle::new(
+                [(a, y_lo), (b.max(a + x_max * 0.002), y_hi)],
+                colour.filled(),
+            )
+        })
+        .collect()
+}
+
 fn err(path: &Path) -> impl Fn(String) -> Error + '_ {
     move |e| Error::Input(format!("{}: cannot draw the plot: {e}", path.display()))
 }
@@ -175,19 +199,9 @@ fn draw_estimates(
             .x_desc("flight time, s")
             .draw()
             .map_err(|x| e(x.to_string()))?;
-        for &(a, b, sev) in failures {
-            let colour = if sev == Severity::Error {
-                RED.mix(0.15)
-            } else {
-                YELLOW.mix(0.25)
-            };
-            chart
-                .draw_series([Rectangle::new(
-                    [(a, theta_lo), (b.max(a + x_max * 0.002), theta_hi)],
-                    colour.filled(),
-                )])
-                .map_err(|x| e(x.to_string()))?;
-        }
+        chart
+            .draw_series(failure_shading(failures, theta_lo, theta_hi, x_max))
+            .map_err(|x| e(x.to_string()))?;
         let band = RGBColor(200, 230, 201).mix(0.6);
         chart
             .draw_series([Rectangle::new(
@@ -344,19 +358,9 @@ fn draw_lateral(
             .y_desc("y, m")
             .draw()
             .map_err(|x| e(x.to_string()))?;
-        for &(a, b, sev) in failures {
-            let colour = if sev == Severity::Error {
-                RED.mix(0.15)
-            } else {
-                YELLOW.mix(0.25)
-            };
-            chart
-                .draw_series([Rectangle::new(
-                    [(a, -half * 1.1), (b.max(a + x_max * 0.002), half * 1.1)],
-                    colour.filled(),
-                )])
-                .map_err(|x| e(x.to_string()))?;
-        }
+        chart
+            .draw_series(failure_shading(failures, -half * 1.1, half * 1.1, x_max))
+            .map_err(|x| e(x.to_string()))?;
         for wall in [-half, half] {
             chart
                 .draw_series(LineSeries::new(
