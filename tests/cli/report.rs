@@ -33,7 +33,11 @@ fn one_flight_and_an_ab_pair_make_self_contained_pages() {
         assert!(page.contains(needle), "the page lacks {needle:?}");
     }
     // Every stage of the latency table, not only end to end.
-    for stage in ["<td>transmission</td>", "<td>angle</td>", "<td>end_to_end</td>"] {
+    for stage in [
+        "<td>transmission</td>",
+        "<td>angle</td>",
+        "<td>end_to_end</td>",
+    ] {
         assert!(page.contains(stage), "the latency table lacks {stage}");
     }
     // Self-contained: nothing is fetched.
