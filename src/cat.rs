@@ -3,10 +3,9 @@
 use std::io::Write;
 use std::path::PathBuf;
 
-use anyhow::{Context, Result};
-use flightlog::messages::{self, *};
-use flightlog::{FlightLog, RawMessage};
-use serde::Serialize;
+use anyhow::Result;
+use flightlog::FlightLog;
+use flightlog::messages::Message;
 use serde_json::{Value, json};
 use sha2::Digest;
 
@@ -26,30 +25,17 @@ pub struct Args {
     json: bool,
 }
 
-fn to_value<M: serde::de::DeserializeOwned + Serialize>(raw: &RawMessage) -> Result<Value> {
-    let message: M = messages::decode(&raw.data)?;
-    Ok(serde_json::to_value(message)?)
-}
-
-/// The decoded message as JSON, or `None` for a topic this toolkit does not know.
-fn decode(topic: &str, raw: &RawMessage) -> Result<Option<Value>> {
-    Ok(Some(match topic {
-        TOPIC_IMAGE => {
-            let image: CompressedImage = messages::decode(&raw.data)?;
-            json!({
-                "header": image.header,
-                "format": image.format,
-                "data_len": image.data.len(),
-                "data_sha256": flightlog::hex(&sha2::Sha256::digest(&image.data)),
-            })
-        }
-        TOPIC_ESTIMATE => to_value::<CblEstimate>(raw)?,
-        TOPIC_COMMAND => to_value::<ControlCommand>(raw)?,
-        TOPIC_TIMING => to_value::<StageTiming>(raw)?,
-        TOPIC_EVENT => to_value::<FlightEvent>(raw)?,
-        TOPIC_TRUTH => to_value::<TruthState>(raw)?,
-        _ => return Ok(None),
-    }))
+/// A decoded message as JSON: images as their size and sha256 instead of their bytes.
+fn to_json(message: Message) -> Result<Value> {
+    Ok(match message {
+        Message::Image(image) => json!({
+            "header": image.header,
+            "format": image.format,
+            "data_len": image.data.len(),
+            "data_sha256": flightlog::hex(&sha2::Sha256::digest(&image.data)),
+        }),
+        other => serde_json::to_value(other)?,
+    })
 }
 
 /// Runs `cbl cat`.
@@ -67,6 +53,11 @@ pub fn run(args: Args) -> Result<Outcome> {
     } else {
         Outcome::DataLost
     };
+    // Damage found on opening (a topic of ours holding another type, unreadable metadata).
+    for problem in log.problems() {
+        eprintln!("cbl: {}: {problem}", args.file.display());
+        outcome = Outcome::DataLost;
+    }
     let stdout = std::io::stdout();
     let mut out = std::io::BufWriter::new(stdout.lock());
     for item in log.messages(filter)? {
@@ -83,15 +74,16 @@ pub fn run(args: Args) -> Result<Outcome> {
             .get(&raw.channel_id)
             .map(|c| c.topic.as_str())
             .unwrap_or("?");
-        let message = decode(topic, &raw).with_context(|| {
-            format!(
-                "{}: {topic} message {} at log time {} ns",
-                args.file.display(),
-                raw.sequence,
-                raw.log_time_ns
-            )
-        })?;
-        let message = message.unwrap_or_else(|| json!({ "cdr_bytes": raw.data.len() }));
+        // A message that does not decode is damage like a lost chunk: said, counted, skipped.
+        let message = match log.decode(&raw).transpose() {
+            Ok(Some(message)) => to_json(message)?,
+            Ok(None) => json!({ "cdr_bytes": raw.data.len() }),
+            Err(e) => {
+                eprintln!("cbl: {e}");
+                outcome = Outcome::DataLost;
+                continue;
+            }
+        };
         let written = if args.json {
             let line = json!({
                 "topic": topic,
@@ -117,7 +109,7 @@ pub fn run(args: Args) -> Result<Outcome> {
         }
     }
     out.flush().ok();
-    if let Integrity::Truncated { offset, reason } = log.integrity() {
+    if let Integrity::Truncated { offset, reason, .. } = log.integrity() {
         eprintln!(
             "cbl: {}: truncated at byte {offset}: {reason}; printed what could be read",
             args.file.display()

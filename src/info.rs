@@ -59,6 +59,7 @@ struct ModelReport {
 #[derive(Serialize)]
 struct ProblemReport {
     offset: u64,
+    kind: &'static str,
     what: String,
 }
 
@@ -70,6 +71,8 @@ struct FileReport {
     integrity: &'static str,
     integrity_detail: Option<String>,
     truncated_at: Option<u64>,
+    /// The kind of damage the file stops at (`truncated`, `unfinished`, `bad_record`, …).
+    truncated_kind: Option<&'static str>,
     indexed: bool,
     chunk_count: u64,
     compression: Vec<String>,
@@ -86,6 +89,8 @@ struct FileReport {
     attachments: Vec<AttachmentReport>,
     models: Vec<ModelReport>,
     problems: Vec<ProblemReport>,
+    /// Problems per kind.
+    problem_counts: BTreeMap<&'static str, usize>,
 }
 
 #[derive(Serialize)]
@@ -239,13 +244,26 @@ fn report(path: &Path) -> Result<FileReport> {
             }
         })
         .collect::<Vec<_>>();
-    let (integrity, detail, truncated_at) = match log.integrity() {
-        Integrity::Complete => ("complete", None, None),
-        Integrity::SummaryMissing { reason } => ("summary_missing", Some(reason.clone()), None),
-        Integrity::Truncated { offset, reason } => {
-            ("truncated", Some(reason.clone()), Some(*offset))
+    let (integrity, detail, truncated_at, truncated_kind) = match log.integrity() {
+        Integrity::Complete => ("complete", None, None, None),
+        Integrity::SummaryMissing { reason } => {
+            ("summary_missing", Some(reason.clone()), None, None)
         }
+        Integrity::Truncated {
+            offset,
+            kind,
+            reason,
+        } => (
+            "truncated",
+            Some(reason.clone()),
+            Some(*offset),
+            Some(kind.as_str()),
+        ),
     };
+    let mut problem_counts = BTreeMap::new();
+    for p in &problems {
+        *problem_counts.entry(p.kind.as_str()).or_insert(0) += 1;
+    }
     let models = log
         .metadata()
         .pilot
@@ -270,6 +288,7 @@ fn report(path: &Path) -> Result<FileReport> {
         integrity,
         integrity_detail: detail,
         truncated_at,
+        truncated_kind,
         indexed: log.is_indexed(),
         chunk_count: log.chunk_count(),
         compression: log.compression().to_vec(),
@@ -298,9 +317,11 @@ fn report(path: &Path) -> Result<FileReport> {
             .into_iter()
             .map(|p| ProblemReport {
                 offset: p.offset,
+                kind: p.kind.as_str(),
                 what: p.what,
             })
             .collect(),
+        problem_counts,
     })
 }
 

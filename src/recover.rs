@@ -26,10 +26,18 @@ pub struct Args {
 /// Runs `cbl recover`. Exits 3 when something of the input was lost.
 pub fn run(args: Args) -> Result<Outcome> {
     let report = flightlog::recover(&args.input, &args.output)?;
-    let (ending, truncated_at) = match &report.input_integrity {
-        Integrity::Complete => ("complete".to_string(), None),
-        Integrity::SummaryMissing { reason } => (format!("summary missing: {reason}"), None),
-        Integrity::Truncated { offset, reason } => (format!("truncated: {reason}"), Some(*offset)),
+    let (ending, truncated_at, truncated_kind) = match &report.input_integrity {
+        Integrity::Complete => ("complete".to_string(), None, None),
+        Integrity::SummaryMissing { reason } => (format!("summary missing: {reason}"), None, None),
+        Integrity::Truncated {
+            offset,
+            kind,
+            reason,
+        } => (
+            format!("truncated: {reason}"),
+            Some(*offset),
+            Some(kind.as_str()),
+        ),
     };
     if args.json {
         print_json(&json!({
@@ -39,12 +47,13 @@ pub fn run(args: Args) -> Result<Outcome> {
             "output_bytes": report.output_bytes,
             "input_ending": ending,
             "truncated_at": truncated_at,
+            "truncated_kind": truncated_kind,
             "bytes_lost_at_end": report.bytes_lost_at_end,
             "messages_recovered": report.messages_recovered(),
             "messages_per_topic": report.messages_per_topic,
             "metadata_records": report.metadata_records,
             "attachments": report.attachments,
-            "problems": report.problems.iter().map(|p| json!({"offset": p.offset, "what": p.what})).collect::<Vec<_>>(),
+            "problems": report.problems.iter().map(|p| json!({"offset": p.offset, "kind": p.kind.as_str(), "what": p.what})).collect::<Vec<_>>(),
         }))?;
     } else {
         println!(

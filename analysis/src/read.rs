@@ -5,9 +5,9 @@
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-use flightlog::FlightLog;
 use flightlog::messages::*;
 use flightlog::metadata::FlightMetadata;
+use flightlog::{Decoded, FlightLog};
 
 use crate::Result;
 
@@ -209,19 +209,10 @@ pub fn read_flight_with_images(path: &Path) -> Result<Flight> {
 fn read(path: &Path, with_images: bool) -> Result<Flight> {
     let log = FlightLog::open(path)?;
     let metadata = log.metadata();
-    let mut damage: Vec<String> = log
-        .problems()
-        .iter()
-        .map(|p| format!("byte {}: {}", p.offset, p.what))
-        .collect();
+    let mut damage: Vec<String> = log.problems().iter().map(|p| p.to_string()).collect();
     if !log.integrity().is_complete() && damage.is_empty() {
         damage.push(format!("{:?}", log.integrity()));
     }
-    let topic_of: BTreeMap<u16, String> = log
-        .channels()
-        .values()
-        .map(|c| (c.id, c.topic.clone()))
-        .collect();
     let mut frames = Frames::default();
     let per_frame = log
         .message_counts()
@@ -250,137 +241,113 @@ fn read(path: &Path, with_images: bool) -> Result<Flight> {
         TOPIC_TRUTH,
     ];
     let topics: Option<&[&str]> = (!with_images && truth_count > 0).then_some(&telemetry);
-    for item in log.messages(topics)? {
-        let raw = match item {
-            Ok(raw) => raw,
-            Err(e @ flightlog::Error::At { .. }) => {
+    for item in log.decoded(topics)? {
+        let Decoded { raw, message } = match item {
+            Ok(decoded) => decoded,
+            Err(e) if e.problem().is_some() => {
                 damage.push(e.to_string());
                 continue;
             }
             Err(e) => return Err(e.into()),
         };
         last_log_ns = last_log_ns.max(raw.log_time_ns);
-        let undecodable = |e: flightlog::Error| {
-            format!(
-                "{}: byte {}: message {} (log time {} ns): {e}",
-                path.display(),
-                raw.record_offset,
-                raw.sequence,
-                raw.log_time_ns
-            )
-        };
-        match topic_of.get(&raw.channel_id).map(String::as_str) {
-            Some(TOPIC_IMAGE) => {
+        match message {
+            Message::Image(image) => {
                 let f = frame(&mut frames, u64::from(raw.sequence));
                 if f.image_bytes.is_some() {
                     duplicate(&mut duplicates, TOPIC_IMAGE, f.frame_seq);
                     continue;
                 }
-                f.image_bytes = Some(raw.data.len() as u64);
-                f.capture_ns = peek_stamp_ns(&raw.data).filter(|t| *t > 0).or(f.capture_ns);
+                f.image_bytes = Some(image.data.len() as u64);
+                let stamp = image.header.stamp.as_ns();
+                f.capture_ns = Some(stamp).filter(|t| *t > 0).or(f.capture_ns);
                 f.arrival_ns = Some(raw.log_time_ns);
             }
-            Some(TOPIC_ESTIMATE) => match decode::<CblEstimate>(&raw.data) {
-                Ok(m) => {
-                    let f = frame(&mut frames, m.frame_seq);
-                    if f.estimate.is_some() {
-                        duplicate(&mut duplicates, TOPIC_ESTIMATE, m.frame_seq);
-                        continue;
-                    }
-                    f.capture_ns = f.capture_ns.or(Some(m.header.stamp.as_ns()));
-                    f.estimate = Some(Estimate {
-                        angle_rad: m.angle_rad,
-                        distance_evaluated: m.distance_evaluated,
-                        distance: m.distance,
-                        log_ns: raw.log_time_ns,
-                    });
+            Message::Estimate(m) => {
+                let f = frame(&mut frames, m.frame_seq);
+                if f.estimate.is_some() {
+                    duplicate(&mut duplicates, TOPIC_ESTIMATE, m.frame_seq);
+                    continue;
                 }
-                Err(e) => damage.push(undecodable(e)),
-            },
-            Some(TOPIC_COMMAND) => match decode::<ControlCommand>(&raw.data) {
-                Ok(m) => {
-                    let f = frame(&mut frames, m.frame_seq);
-                    if f.command.is_some() {
-                        duplicate(&mut duplicates, TOPIC_COMMAND, m.frame_seq);
-                        continue;
-                    }
-                    f.command = Some(Command {
-                        action: m.action,
-                        pitch: m.pitch,
-                        roll: m.roll,
-                        yaw: m.yaw,
-                        out_of_bounds_s: m.out_of_bounds_s,
-                        decided_ns: m.header.stamp.as_ns(),
-                    });
+                f.capture_ns = f.capture_ns.or(Some(m.header.stamp.as_ns()));
+                f.estimate = Some(Estimate {
+                    angle_rad: m.angle_rad,
+                    distance_evaluated: m.distance_evaluated,
+                    distance: m.distance,
+                    log_ns: raw.log_time_ns,
+                });
+            }
+            Message::Command(m) => {
+                let f = frame(&mut frames, m.frame_seq);
+                if f.command.is_some() {
+                    duplicate(&mut duplicates, TOPIC_COMMAND, m.frame_seq);
+                    continue;
                 }
-                Err(e) => damage.push(undecodable(e)),
-            },
-            Some(TOPIC_TIMING) => match decode::<StageTiming>(&raw.data) {
-                Ok(m) => {
-                    let f = frame(&mut frames, m.frame_seq);
-                    if f.timing.is_some() {
-                        duplicate(&mut duplicates, TOPIC_TIMING, m.frame_seq);
-                        continue;
-                    }
-                    f.arrival_ns = f.arrival_ns.or(u64::try_from(m.receive_ns).ok());
-                    f.timing = Some(Timing {
-                        capture_ns: m.capture_ns,
-                        receive_ns: m.receive_ns,
-                        decode_done_ns: m.decode_done_ns,
-                        preprocess_done_ns: m.preprocess_done_ns,
-                        angle_done_ns: m.angle_done_ns,
-                        distance_done_ns: m.distance_done_ns,
-                        decided_ns: m.decided_ns,
-                        sent_ns: m.sent_ns,
-                        measured_decode_ns: m.measured_decode_ns,
-                    });
+                f.command = Some(Command {
+                    action: m.action,
+                    pitch: m.pitch,
+                    roll: m.roll,
+                    yaw: m.yaw,
+                    out_of_bounds_s: m.out_of_bounds_s,
+                    decided_ns: m.header.stamp.as_ns(),
+                });
+            }
+            Message::Timing(m) => {
+                let f = frame(&mut frames, m.frame_seq);
+                if f.timing.is_some() {
+                    duplicate(&mut duplicates, TOPIC_TIMING, m.frame_seq);
+                    continue;
                 }
-                Err(e) => damage.push(undecodable(e)),
-            },
-            Some(TOPIC_TRUTH) => match decode::<TruthState>(&raw.data) {
-                Ok(m) => {
-                    let f = frame(&mut frames, m.frame_seq);
-                    if f.truth.is_some() {
-                        duplicate(&mut duplicates, TOPIC_TRUTH, m.frame_seq);
-                        continue;
-                    }
-                    if f.image_bytes.is_none() {
-                        f.capture_ns = Some(m.header.stamp.as_ns());
-                        f.arrival_ns = Some(raw.log_time_ns);
-                    }
-                    f.truth = Some(Truth {
-                        x_m: m.x_m,
-                        y_m: m.y_m,
-                        yaw_rad: m.yaw_rad,
-                        angle_rad: m.angle_rad,
-                        distance: m.distance,
-                        corridor_width_m: m.corridor_width_m,
-                    });
+                f.arrival_ns = f.arrival_ns.or(u64::try_from(m.receive_ns).ok());
+                f.timing = Some(Timing {
+                    capture_ns: m.capture_ns,
+                    receive_ns: m.receive_ns,
+                    decode_done_ns: m.decode_done_ns,
+                    preprocess_done_ns: m.preprocess_done_ns,
+                    angle_done_ns: m.angle_done_ns,
+                    distance_done_ns: m.distance_done_ns,
+                    decided_ns: m.decided_ns,
+                    sent_ns: m.sent_ns,
+                    measured_decode_ns: m.measured_decode_ns,
+                });
+            }
+            Message::Truth(m) => {
+                let f = frame(&mut frames, m.frame_seq);
+                if f.truth.is_some() {
+                    duplicate(&mut duplicates, TOPIC_TRUTH, m.frame_seq);
+                    continue;
                 }
-                Err(e) => damage.push(undecodable(e)),
-            },
-            Some(TOPIC_EVENT) => match decode::<FlightEvent>(&raw.data) {
-                Ok(m) => {
-                    let seq = m.has_frame_seq.then_some(m.frame_seq);
-                    if let Some(seq) = seq {
-                        match m.kind {
-                            EventKind::FrameDropped => frame(&mut frames, seq).dropped = true,
-                            EventKind::Warning if m.detail.starts_with("frame not processed") => {
-                                frame(&mut frames, seq).undecodable = true
-                            }
-                            _ => {}
+                if f.image_bytes.is_none() {
+                    f.capture_ns = Some(m.header.stamp.as_ns());
+                    f.arrival_ns = Some(raw.log_time_ns);
+                }
+                f.truth = Some(Truth {
+                    x_m: m.x_m,
+                    y_m: m.y_m,
+                    yaw_rad: m.yaw_rad,
+                    angle_rad: m.angle_rad,
+                    distance: m.distance,
+                    corridor_width_m: m.corridor_width_m,
+                });
+            }
+            Message::Event(m) => {
+                let seq = m.has_frame_seq.then_some(m.frame_seq);
+                if let Some(seq) = seq {
+                    match m.kind {
+                        EventKind::FrameDropped => frame(&mut frames, seq).dropped = true,
+                        EventKind::Warning if m.detail.starts_with("frame not processed") => {
+                            frame(&mut frames, seq).undecodable = true
                         }
+                        _ => {}
                     }
-                    events.push(Event {
-                        t_ns: raw.log_time_ns,
-                        kind: m.kind,
-                        frame_seq: seq,
-                        detail: m.detail,
-                    });
                 }
-                Err(e) => damage.push(undecodable(e)),
-            },
-            _ => {}
+                events.push(Event {
+                    t_ns: raw.log_time_ns,
+                    kind: m.kind,
+                    frame_seq: seq,
+                    detail: m.detail,
+                });
+            }
         }
     }
     let mut anomalies: Vec<String> = duplicates

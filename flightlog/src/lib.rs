@@ -39,19 +39,23 @@
 
 use std::path::PathBuf;
 
+mod framing;
 pub mod messages;
 pub mod metadata;
 mod part_file;
+mod problem;
 mod reader;
 mod recover;
 pub mod schema;
 pub mod synthetic;
+mod walk;
 mod writer;
 
 pub use part_file::PartFile;
+pub use problem::{Problem, ProblemKind};
 pub use reader::{
-    Attachment, AttachmentInfo, ChannelInfo, FlightLog, FrameRow, Integrity, Messages, Problem,
-    RawMessage, Stamped, TopicSummary,
+    Attachment, AttachmentInfo, ChannelInfo, Decoded, DecodedMessages, FlightLog, FrameRow,
+    Integrity, Messages, RawMessage, Stamped, TopicSummary,
 };
 pub use recover::{RecoveryReport, recover};
 pub use writer::{FlightWriter, FrameNumbered, WriteSummary, WriterOptions};
@@ -118,6 +122,8 @@ pub enum Error {
         path: PathBuf,
         /// Byte offset of the record concerned.
         offset: u64,
+        /// What kind of damage.
+        kind: ProblemKind,
         /// What is wrong.
         what: String,
     },
@@ -129,6 +135,29 @@ pub enum Error {
         /// The library's error.
         source: mcap::McapError,
     },
+}
+
+impl Error {
+    /// The damage at a place in `path`.
+    pub fn at(path: &std::path::Path, problem: Problem) -> Self {
+        Error::At {
+            path: path.to_path_buf(),
+            offset: problem.offset,
+            kind: problem.kind,
+            what: problem.what,
+        }
+    }
+
+    /// The damage this error reports, when it is damage at a place in a file (reading goes on
+    /// after it).
+    pub fn problem(&self) -> Option<Problem> {
+        match self {
+            Error::At {
+                offset, kind, what, ..
+            } => Some(Problem::new(*offset, *kind, what.clone())),
+            _ => None,
+        }
+    }
 }
 
 /// Result with this crate's [`Error`].

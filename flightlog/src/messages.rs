@@ -351,6 +351,82 @@ pub const TOPICS: &[(&str, &str)] = &[
     (TruthState::TOPIC, TruthState::TYPE_NAME),
 ];
 
+/// A message of any flight-log topic, decoded: the one dispatch over the topic types that
+/// `frames()`, `cat`, analysis and replay share.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+#[serde(untagged)]
+pub enum Message {
+    /// `/camera/image/compressed`.
+    Image(CompressedImage),
+    /// `/cbl/estimate`.
+    Estimate(CblEstimate),
+    /// `/cbl/command`.
+    Command(ControlCommand),
+    /// `/cbl/timing`.
+    Timing(StageTiming),
+    /// `/cbl/event`.
+    Event(FlightEvent),
+    /// `/sim/truth`.
+    Truth(TruthState),
+}
+
+impl Message {
+    /// The type name a flight-log `topic` holds, or `None` for a topic that is not ours.
+    pub fn type_of_topic(topic: &str) -> Option<&'static str> {
+        TOPICS.iter().find(|(t, _)| *t == topic).map(|(_, ty)| *ty)
+    }
+
+    /// Decodes the CDR bytes of a message on flight-log `topic`. `None`: not one of our topics.
+    pub fn decode(topic: &str, data: &[u8]) -> Option<Result<Message>> {
+        Some(match topic {
+            TOPIC_IMAGE => decode(data).map(Message::Image),
+            TOPIC_ESTIMATE => decode(data).map(Message::Estimate),
+            TOPIC_COMMAND => decode(data).map(Message::Command),
+            TOPIC_TIMING => decode(data).map(Message::Timing),
+            TOPIC_EVENT => decode(data).map(Message::Event),
+            TOPIC_TRUTH => decode(data).map(Message::Truth),
+            _ => return None,
+        })
+    }
+
+    /// Its topic.
+    pub fn topic(&self) -> &'static str {
+        match self {
+            Message::Image(_) => TOPIC_IMAGE,
+            Message::Estimate(_) => TOPIC_ESTIMATE,
+            Message::Command(_) => TOPIC_COMMAND,
+            Message::Timing(_) => TOPIC_TIMING,
+            Message::Event(_) => TOPIC_EVENT,
+            Message::Truth(_) => TOPIC_TRUTH,
+        }
+    }
+
+    /// Its header.
+    pub fn header(&self) -> &Header {
+        match self {
+            Message::Image(m) => &m.header,
+            Message::Estimate(m) => &m.header,
+            Message::Command(m) => &m.header,
+            Message::Timing(m) => &m.header,
+            Message::Event(m) => &m.header,
+            Message::Truth(m) => &m.header,
+        }
+    }
+
+    /// The frame it belongs to, for the per-frame topics (an event only when it names one;
+    /// an image's frame is its MCAP sequence number, not in the message).
+    pub fn frame_seq(&self) -> Option<u64> {
+        match self {
+            Message::Image(_) => None,
+            Message::Estimate(m) => Some(m.frame_seq),
+            Message::Command(m) => Some(m.frame_seq),
+            Message::Timing(m) => Some(m.frame_seq),
+            Message::Event(m) => m.has_frame_seq.then_some(m.frame_seq),
+            Message::Truth(m) => Some(m.frame_seq),
+        }
+    }
+}
+
 const CDR_LE: [u8; 4] = [0x00, 0x01, 0x00, 0x00];
 
 /// Appends `msg` to `out` as ROS 2 CDR (little-endian encapsulation header, then the body).

@@ -10,22 +10,23 @@
 //! a damaged chunk is reported and skipped, and reading stops where the file stops making
 //! sense. Only one chunk is in memory at a time.
 
-use std::collections::{BTreeMap, VecDeque};
+use std::collections::{BTreeMap, BTreeSet, VecDeque};
 use std::fs::File;
-use std::io::{BufReader, Read, Seek, SeekFrom};
+use std::io::{Read, Seek, SeekFrom};
 use std::path::{Path, PathBuf};
 
 use mcap::records::{Record, op};
 use serde::de::DeserializeOwned;
 
+use crate::framing::{self, FOOTER_RECORD_BYTES, Found, SummaryInfo, opcode_name};
 use crate::messages::{
-    self, CblEstimate, CompressedImage, ControlCommand, FlightMessage, StageTiming, TruthState,
+    self, CblEstimate, CompressedImage, ControlCommand, FlightMessage, Message, StageTiming,
+    TruthState,
 };
 use crate::metadata::FlightMetadata;
+use crate::problem::{Problem, ProblemKind};
+use crate::walk::{LinearWalk, Walked, read_record_at, read_up_to};
 use crate::{Error, Result};
-
-/// Records longer than this are taken as corruption, not data.
-const MAX_RECORD_BYTES: u64 = 1 << 32;
 
 /// How much of a file could be read.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -41,6 +42,8 @@ pub enum Integrity {
     Truncated {
         /// First byte that could not be read.
         offset: u64,
+        /// What kind of damage stopped the reading.
+        kind: ProblemKind,
         /// What was found there.
         reason: String,
     },
@@ -51,15 +54,6 @@ impl Integrity {
     pub fn is_complete(&self) -> bool {
         matches!(self, Integrity::Complete)
     }
-}
-
-/// Something wrong at a place in the file that reading went past.
-#[derive(Debug, Clone, PartialEq, Eq)]
-pub struct Problem {
-    /// Byte offset of the record concerned.
-    pub offset: u64,
-    /// What is wrong and what was lost.
-    pub what: String,
 }
 
 /// A channel (topic) of the file with its schema.
@@ -196,7 +190,7 @@ pub struct FlightLog {
     plan: Plan,
 }
 
-fn io_error(path: &Path) -> impl Fn(std::io::Error) -> Error + '_ {
+pub(crate) fn io_error(path: &Path) -> impl Fn(std::io::Error) -> Error + '_ {
     move |source| Error::Io {
         path: path.to_path_buf(),
         source,
@@ -262,9 +256,40 @@ impl FlightLog {
             && let SummaryState::Present(summary) = &summary
             && let Ok(()) = summary.covers_the_data()
         {
-            return Self::from_summary(path, file, file_len, summary);
+            return Self::from_summary(path, file, file_len, summary).map(Self::check_channels);
         }
-        Self::scan(path, file_len, &summary)
+        Self::scan(path, file_len, &summary).map(Self::check_channels)
+    }
+
+    /// Reports each of our topics that holds another type or encoding than ours: its messages
+    /// are not decoded by any command, and the file is not what the toolkit wrote.
+    fn check_channels(mut self) -> Self {
+        for channel in self.channels.values() {
+            let Some(ours) = Message::type_of_topic(&channel.topic) else {
+                continue;
+            };
+            if channel.schema_name != ours || channel.message_encoding != "cdr" {
+                let count = self.counts.get(&channel.id).copied().unwrap_or(0);
+                self.problems.push(Problem::new(
+                    0,
+                    ProblemKind::SchemaMismatch,
+                    format!(
+                        "topic {} holds {:?} ({:?}-encoded), not {ours} (cdr): its {count} \
+                         messages are not read",
+                        channel.topic, channel.schema_name, channel.message_encoding
+                    ),
+                ));
+            }
+        }
+        self.problems.sort_by_key(|p| p.offset);
+        self
+    }
+
+    /// Whether messages on this channel are ours to decode: one of our topics, holding our
+    /// type, CDR-encoded.
+    fn is_ours(channel: &ChannelInfo) -> bool {
+        Message::type_of_topic(&channel.topic)
+            .is_some_and(|ty| channel.schema_name == ty && channel.message_encoding == "cdr")
     }
 
     fn from_summary(
@@ -298,22 +323,22 @@ impl FlightLog {
             match read_record_at(&mut file, index.offset, file_len) {
                 Ok((op::METADATA, body)) => match mcap::parse_record(op::METADATA, &body) {
                     Ok(Record::Metadata(m)) => metadata.push((m.name, m.metadata)),
-                    _ => problems.push(Problem {
-                        offset: index.offset,
-                        what: format!("metadata record {:?} does not parse", index.name),
-                    }),
+                    _ => problems.push(Problem::new(
+                        index.offset,
+                        ProblemKind::BadRecord,
+                        format!("metadata record {:?} does not parse", index.name),
+                    )),
                 },
-                Ok((opcode, _)) => problems.push(Problem {
-                    offset: index.offset,
-                    what: format!(
-                        "metadata index {:?} points at a record of opcode {opcode:#04x}",
-                        index.name
+                Ok((opcode, _)) => problems.push(Problem::new(
+                    index.offset,
+                    ProblemKind::BadIndex,
+                    format!(
+                        "metadata index {:?} points at a {} record",
+                        index.name,
+                        opcode_name(opcode)
                     ),
-                }),
-                Err(what) => problems.push(Problem {
-                    offset: index.offset,
-                    what,
-                }),
+                )),
+                Err(problem) => problems.push(problem),
             }
         }
         let mut attachments: Vec<AttachmentInfo> = summary
@@ -377,8 +402,19 @@ impl FlightLog {
         let mut schemas: BTreeMap<u16, (String, String, Vec<u8>)> = BTreeMap::new();
         let mut integrity = None;
         for event in LinearWalk::new(path, file_len)? {
-            match event {
-                WalkEvent::Schema {
+            let found = match event {
+                Walked::Found(found) => found,
+                Walked::Problem(problem) => {
+                    log.problems.push(problem);
+                    continue;
+                }
+                Walked::End(end) => {
+                    integrity = Some(end);
+                    continue;
+                }
+            };
+            match found {
+                Found::Schema {
                     id,
                     name,
                     encoding,
@@ -386,7 +422,7 @@ impl FlightLog {
                 } => {
                     schemas.insert(id, (name, encoding, data));
                 }
-                WalkEvent::Channel(channel) => {
+                Found::Channel(channel) => {
                     let (name, encoding, data) =
                         schemas.get(&channel.schema_id).cloned().unwrap_or_default();
                     log.channels.insert(
@@ -403,19 +439,17 @@ impl FlightLog {
                         },
                     );
                 }
-                WalkEvent::Message(message) => {
+                Found::Message(message) => {
                     *log.counts.entry(message.channel_id).or_default() += 1;
                 }
-                WalkEvent::Chunk { compression } => {
+                Found::Chunk { compression } => {
                     log.chunk_count += 1;
                     if !log.compression.contains(&compression) {
                         log.compression.push(compression);
                     }
                 }
-                WalkEvent::Metadata { name, map } => log.metadata.push((name, map)),
-                WalkEvent::Attachment(info) => log.attachments.push(info),
-                WalkEvent::Problem(problem) => log.problems.push(problem),
-                WalkEvent::End(end) => integrity = Some(end),
+                Found::Metadata { name, map } => log.metadata.push((name, map)),
+                Found::Attachment(info) => log.attachments.push(info),
             }
         }
         log.compression.sort();
@@ -436,7 +470,7 @@ impl FlightLog {
             && log.counts.is_empty()
             && log.metadata.is_empty()
             && log.attachments.is_empty();
-        if nothing && let Integrity::Truncated { offset, reason } = &log.integrity {
+        if nothing && let Integrity::Truncated { offset, reason, .. } = &log.integrity {
             return Err(Error::Unreadable {
                 path: path.to_path_buf(),
                 reason: format!("no complete record could be read (byte {offset}: {reason})"),
@@ -513,54 +547,21 @@ impl FlightLog {
 
     /// An attachment with its bytes, read from the file and checked against its CRC.
     pub fn read_attachment(&self, info: &AttachmentInfo) -> Result<Attachment> {
-        let at = |what: String| Error::At {
-            path: self.path.clone(),
-            offset: info.offset,
-            what,
-        };
         let mut file = File::open(&self.path).map_err(io_error(&self.path))?;
+        let at = |problem| Error::at(&self.path, problem);
         let (opcode, body) = read_record_at(&mut file, info.offset, self.file_len).map_err(at)?;
         if opcode != op::ATTACHMENT {
-            return Err(at(format!(
-                "attachment index points at a {} record",
-                opcode_name(opcode)
+            return Err(at(Problem::new(
+                info.offset,
+                ProblemKind::BadIndex,
+                format!(
+                    "attachment index points at a {} record",
+                    opcode_name(opcode)
+                ),
             )));
         }
-        match mcap::parse_record(op::ATTACHMENT, &body) {
-            Ok(Record::Attachment { header, data, crc }) => {
-                if crc != 0 {
-                    // The CRC covers the record's fields up to the CRC itself (records may
-                    // carry extra bytes after it).
-                    let crc_at = 8
-                        + 8
-                        + 4
-                        + header.name.len()
-                        + 4
-                        + header.media_type.len()
-                        + 8
-                        + data.len();
-                    let covered = body.get(..crc_at).unwrap_or_default();
-                    if crc32fast::hash(covered) != crc {
-                        return Err(at(format!(
-                            "attachment {:?} fails its CRC check",
-                            header.name
-                        )));
-                    }
-                }
-                Ok(Attachment {
-                    info: AttachmentInfo {
-                        offset: info.offset,
-                        name: header.name,
-                        media_type: header.media_type,
-                        log_time_ns: header.log_time,
-                        create_time_ns: header.create_time,
-                        data_len: data.len() as u64,
-                    },
-                    data: data.into_owned(),
-                })
-            }
-            Ok(_) | Err(_) => Err(at("attachment record does not parse".to_string())),
-        }
+        let (info, data) = framing::parse_attachment(&body, info.offset).map_err(at)?;
+        Ok(Attachment { info, data })
     }
 
     /// The typed view of the `cbl.*` metadata records.
@@ -604,6 +605,52 @@ impl FlightLog {
             pending: VecDeque::new(),
             path: self.path.clone(),
         })
+    }
+
+    /// Every message on our `topics` (all of ours when `None`), decoded: the one dispatch over
+    /// the topic types that every command shares. Damage comes as `Err` ([`Error::At`], with
+    /// its [`ProblemKind`]) and reading goes on after it: a damaged chunk, a message that does
+    /// not decode (`Undecodable`), messages on a channel the file never defines
+    /// (`UnknownChannel`, once per channel). Topics that are not ours, and ours holding another
+    /// type (reported once by [`FlightLog::problems`]), are left out.
+    pub fn decoded(&self, topics: Option<&[&str]>) -> Result<DecodedMessages<'_>> {
+        let topics: Vec<&str> = match topics {
+            Some(topics) => topics.to_vec(),
+            None => messages::TOPICS.iter().map(|(t, _)| *t).collect(),
+        };
+        let ours: BTreeMap<u16, &'static str> = self
+            .channels
+            .values()
+            .filter(|c| Self::is_ours(c) && topics.contains(&c.topic.as_str()))
+            .filter_map(|c| {
+                messages::TOPICS
+                    .iter()
+                    .find(|(t, _)| *t == c.topic)
+                    .map(|(t, _)| (c.id, *t))
+            })
+            .collect();
+        // Messages whose channel is unknown are only looked at when reading everything (a
+        // topic filter cannot name them).
+        let filter: Option<Vec<&str>> = if ours.len() == self.channels.len() {
+            None
+        } else {
+            Some(ours.values().copied().collect())
+        };
+        Ok(DecodedMessages {
+            log: self,
+            ours,
+            messages: self.messages(filter.as_deref())?,
+            unknown_reported: BTreeSet::new(),
+        })
+    }
+
+    /// Decodes one message read from this file: `None` when its channel is not one of ours.
+    pub fn decode(&self, raw: &RawMessage) -> Option<Result<Message>> {
+        let channel = self.channels.get(&raw.channel_id)?;
+        if !Self::is_ours(channel) {
+            return None;
+        }
+        Some(decode_message(&channel.topic, raw, &self.path))
     }
 
     /// Every message of type `M` on its topic, decoded. Errors if the topic holds another type.
@@ -656,22 +703,25 @@ impl FlightLog {
             })
             .collect();
         let mut problems = self.problems.clone();
+        let mut unknown: BTreeMap<u16, (u64, u64)> = BTreeMap::new();
         for item in self.messages(None)? {
             let message = match item {
                 Ok(message) => message,
-                Err(Error::At { offset, what, .. }) => {
-                    if !problems.iter().any(|p| p.offset == offset) {
-                        problems.push(Problem { offset, what });
+                Err(e) => match e.problem() {
+                    Some(problem) => {
+                        if !problems.iter().any(|p| p.offset == problem.offset) {
+                            problems.push(problem);
+                        }
+                        continue;
                     }
-                    continue;
-                }
-                Err(other) => return Err(other),
+                    None => return Err(e),
+                },
             };
             let Some(topic) = topics.get_mut(&message.channel_id) else {
-                problems.push(Problem {
-                    offset: message.record_offset,
-                    what: format!("message on unknown channel {}", message.channel_id),
-                });
+                let entry = unknown
+                    .entry(message.channel_id)
+                    .or_insert((message.record_offset, 0));
+                entry.1 += 1;
                 continue;
             };
             inspect(&topic.channel, &message);
@@ -690,21 +740,20 @@ impl FlightLog {
                 Some((a, b)) => (a.min(t), b.max(t)),
             });
         }
+        for (channel, (offset, count)) in unknown {
+            problems.push(unknown_channel(offset, channel, Some(count)));
+        }
         problems.sort_by_key(|p| p.offset);
         Ok((topics.into_values().collect(), problems))
     }
 
     /// Every frame with its messages, joined on `frame_seq` (images on their MCAP sequence
     /// number), in frame order. Images are decoded only when `with_images`. Problems met on the
-    /// way are returned beside the rows.
+    /// way are returned beside the rows; a second message of a topic for the same frame is a
+    /// `Duplicate` problem and the first is kept.
     pub fn frames(&self, with_images: bool) -> Result<(Vec<FrameRow>, Vec<Problem>)> {
         let mut rows: BTreeMap<u64, FrameRow> = BTreeMap::new();
         let mut problems = Vec::new();
-        let topic_of: BTreeMap<u16, &str> = self
-            .channels
-            .values()
-            .map(|c| (c.id, c.topic.as_str()))
-            .collect();
         let mut topics = vec![
             messages::TOPIC_ESTIMATE,
             messages::TOPIC_COMMAND,
@@ -714,77 +763,167 @@ impl FlightLog {
         if with_images {
             topics.push(messages::TOPIC_IMAGE);
         }
-        fn row(rows: &mut BTreeMap<u64, FrameRow>, frame_seq: u64) -> &mut FrameRow {
-            rows.entry(frame_seq).or_insert_with(|| FrameRow {
-                frame_seq,
-                ..FrameRow::default()
-            })
-        }
-        for item in self.messages(Some(&topics))? {
-            let raw = match item {
-                Ok(raw) => raw,
-                Err(Error::At { offset, what, .. }) => {
-                    problems.push(Problem { offset, what });
-                    continue;
-                }
-                Err(other) => return Err(other),
+        let mut duplicates: BTreeMap<&'static str, (u64, u64, u64)> = BTreeMap::new();
+        for item in self.decoded(Some(&topics))? {
+            let Decoded { raw, message } = match item {
+                Ok(decoded) => decoded,
+                Err(e) => match e.problem() {
+                    Some(problem) => {
+                        problems.push(problem);
+                        continue;
+                    }
+                    None => return Err(e),
+                },
             };
-            let result = (|| -> Result<()> {
-                match topic_of.get(&raw.channel_id).copied() {
-                    Some(messages::TOPIC_ESTIMATE) => {
-                        let m = decode_stamped::<CblEstimate>(&raw, &self.path)?;
-                        let seq = m.message.frame_seq;
-                        row(&mut rows, seq).estimate = Some(m);
-                    }
-                    Some(messages::TOPIC_COMMAND) => {
-                        let m = decode_stamped::<ControlCommand>(&raw, &self.path)?;
-                        let seq = m.message.frame_seq;
-                        row(&mut rows, seq).command = Some(m);
-                    }
-                    Some(messages::TOPIC_TIMING) => {
-                        let m = decode_stamped::<StageTiming>(&raw, &self.path)?;
-                        let seq = m.message.frame_seq;
-                        row(&mut rows, seq).timing = Some(m);
-                    }
-                    Some(messages::TOPIC_TRUTH) => {
-                        let m = decode_stamped::<TruthState>(&raw, &self.path)?;
-                        let seq = m.message.frame_seq;
-                        row(&mut rows, seq).truth = Some(m);
-                    }
-                    Some(messages::TOPIC_IMAGE) => {
-                        let m = decode_stamped::<CompressedImage>(&raw, &self.path)?;
-                        let seq = u64::from(m.sequence);
-                        row(&mut rows, seq).image = Some(m);
-                    }
-                    _ => {}
+            let topic = message.topic();
+            let seq = message
+                .frame_seq()
+                .unwrap_or_else(|| u64::from(raw.sequence));
+            let row = rows.entry(seq).or_insert_with(|| FrameRow {
+                frame_seq: seq,
+                ..FrameRow::default()
+            });
+            let (t, n) = (raw.log_time_ns, raw.sequence);
+            fn stamped<M>(log_time_ns: u64, sequence: u32, message: M) -> Stamped<M> {
+                Stamped {
+                    log_time_ns,
+                    sequence,
+                    message,
                 }
-                Ok(())
-            })();
-            if let Err(e) = result {
-                problems.push(Problem {
-                    offset: raw.record_offset,
-                    what: e.to_string(),
-                });
+            }
+            let taken = match message {
+                Message::Estimate(m) => set_once(&mut row.estimate, stamped(t, n, m)),
+                Message::Command(m) => set_once(&mut row.command, stamped(t, n, m)),
+                Message::Timing(m) => set_once(&mut row.timing, stamped(t, n, m)),
+                Message::Truth(m) => set_once(&mut row.truth, stamped(t, n, m)),
+                Message::Image(m) => set_once(&mut row.image, stamped(t, n, m)),
+                Message::Event(_) => true,
+            };
+            if !taken {
+                let entry = duplicates
+                    .entry(topic)
+                    .or_insert((raw.record_offset, seq, 0));
+                entry.2 += 1;
             }
         }
+        for (topic, (offset, seq, count)) in duplicates {
+            problems.push(Problem::new(
+                offset,
+                ProblemKind::Duplicate,
+                format!(
+                    "{count} duplicate {topic} messages (first for frame {seq}); the first of \
+                     each kept"
+                ),
+            ));
+        }
+        problems.sort_by_key(|p| p.offset);
         Ok((rows.into_values().collect(), problems))
     }
 }
 
-fn decode_stamped<M: DeserializeOwned>(raw: &RawMessage, path: &Path) -> Result<Stamped<M>> {
-    let message = messages::decode::<M>(&raw.data).map_err(|e| Error::At {
-        path: path.to_path_buf(),
-        offset: raw.record_offset,
-        what: format!(
-            "message {} (log time {} ns): {e}",
-            raw.sequence, raw.log_time_ns
+/// Puts `value` in an empty `slot`; false (and nothing changed) when it was taken.
+fn set_once<T>(slot: &mut Option<T>, value: T) -> bool {
+    if slot.is_some() {
+        return false;
+    }
+    *slot = Some(value);
+    true
+}
+
+/// The problem of messages on a channel the file never defines.
+fn unknown_channel(offset: u64, channel: u16, count: Option<u64>) -> Problem {
+    let count = count.map(|n| format!("{n} ")).unwrap_or_default();
+    Problem::new(
+        offset,
+        ProblemKind::UnknownChannel,
+        format!(
+            "{count}messages on channel {channel}, which the file does not define (its channel \
+             record is lost): not read"
         ),
-    })?;
+    )
+}
+
+/// A message that does not decode, as damage at its record.
+fn undecodable(raw: &RawMessage, path: &Path, error: &Error) -> Error {
+    Error::at(
+        path,
+        Problem::new(
+            raw.record_offset,
+            ProblemKind::Undecodable,
+            format!(
+                "message {} (log time {} ns): {error}",
+                raw.sequence, raw.log_time_ns
+            ),
+        ),
+    )
+}
+
+fn decode_message(topic: &str, raw: &RawMessage, path: &Path) -> Result<Message> {
+    match Message::decode(topic, &raw.data) {
+        Some(Ok(message)) => Ok(message),
+        Some(Err(e)) => Err(undecodable(raw, path, &e)),
+        None => Err(Error::at(
+            path,
+            Problem::new(
+                raw.record_offset,
+                ProblemKind::SchemaMismatch,
+                format!("topic {topic} is not a flight-log topic"),
+            ),
+        )),
+    }
+}
+
+fn decode_stamped<M: DeserializeOwned>(raw: &RawMessage, path: &Path) -> Result<Stamped<M>> {
+    let message = messages::decode::<M>(&raw.data).map_err(|e| undecodable(raw, path, &e))?;
     Ok(Stamped {
         log_time_ns: raw.log_time_ns,
         sequence: raw.sequence,
         message,
     })
+}
+
+/// A message of one of our topics with its record, as [`FlightLog::decoded`] gives it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Decoded {
+    /// The message as stored (channel, times, sequence, CDR bytes, record offset).
+    pub raw: RawMessage,
+    /// The message, decoded.
+    pub message: Message,
+}
+
+/// Iterator of [`FlightLog::decoded`].
+pub struct DecodedMessages<'a> {
+    log: &'a FlightLog,
+    ours: BTreeMap<u16, &'static str>,
+    messages: Messages,
+    unknown_reported: BTreeSet<u16>,
+}
+
+impl Iterator for DecodedMessages<'_> {
+    type Item = Result<Decoded>;
+
+    fn next(&mut self) -> Option<Self::Item> {
+        loop {
+            let raw = match self.messages.next()? {
+                Ok(raw) => raw,
+                Err(e) => return Some(Err(e)),
+            };
+            let Some(topic) = self.ours.get(&raw.channel_id) else {
+                if !self.log.channels.contains_key(&raw.channel_id)
+                    && self.unknown_reported.insert(raw.channel_id)
+                {
+                    return Some(Err(Error::at(
+                        &self.log.path,
+                        unknown_channel(raw.record_offset, raw.channel_id, None),
+                    )));
+                }
+                continue;
+            };
+            return Some(
+                decode_message(topic, &raw, &self.log.path).map(|message| Decoded { raw, message }),
+            );
+        }
+    }
 }
 
 /// Iterator over the messages of a [`FlightLog`].
@@ -820,16 +959,12 @@ impl Iterator for Messages {
             }
             match &mut self.source {
                 Source::Linear(walk) => match walk.next()? {
-                    WalkEvent::Message(message) if wanted(&self.wanted, message.channel_id) => {
+                    Walked::Found(Found::Message(message))
+                        if wanted(&self.wanted, message.channel_id) =>
+                    {
                         return Some(Ok(message));
                     }
-                    WalkEvent::Problem(problem) => {
-                        return Some(Err(Error::At {
-                            path: self.path.clone(),
-                            offset: problem.offset,
-                            what: problem.what,
-                        }));
-                    }
+                    Walked::Problem(problem) => return Some(Err(Error::at(&self.path, problem))),
                     _ => {}
                 },
                 Source::Indexed {
@@ -840,104 +975,35 @@ impl Iterator for Messages {
                 } => {
                     let offset = *chunks.get(*next)?;
                     *next += 1;
-                    let items =
+                    let found =
                         read_record_at(file, offset, *file_len).and_then(|(opcode, body)| {
                             if opcode != op::CHUNK {
-                                return Err(format!(
-                                    "chunk index points at a record of opcode {opcode:#04x}"
+                                return Err(Problem::new(
+                                    offset,
+                                    ProblemKind::BadIndex,
+                                    format!(
+                                        "the chunk index points at a {} record",
+                                        opcode_name(opcode)
+                                    ),
                                 ));
                             }
-                            decode_chunk(&body, offset)
+                            framing::decode_chunk(&body, offset)
                         });
-                    match items {
-                        Ok(items) => {
-                            for item in items {
-                                if let WalkEvent::Message(message) = item
+                    match found {
+                        Ok(found) => {
+                            for item in found {
+                                if let Found::Message(message) = item
                                     && wanted(&self.wanted, message.channel_id)
                                 {
                                     self.pending.push_back(message);
                                 }
                             }
                         }
-                        Err(what) => {
-                            return Some(Err(Error::At {
-                                path: self.path.clone(),
-                                offset,
-                                what,
-                            }));
-                        }
+                        Err(problem) => return Some(Err(Error::at(&self.path, problem))),
                     }
                 }
             }
         }
-    }
-}
-
-/// Reads `buf.len()` bytes or up to the end of the file.
-fn read_up_to(reader: &mut impl Read, buf: &mut [u8]) -> std::io::Result<usize> {
-    let mut filled = 0;
-    while let Some(rest) = buf.get_mut(filled..).filter(|rest| !rest.is_empty()) {
-        match reader.read(rest) {
-            Ok(0) => break,
-            Ok(n) => filled += n,
-            Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
-            Err(e) => return Err(e),
-        }
-    }
-    Ok(filled)
-}
-
-/// What the summary section holds, as far as reading uses it.
-#[derive(Debug, Default)]
-struct SummaryInfo {
-    schemas: BTreeMap<u16, (String, String, Vec<u8>)>,
-    channels: BTreeMap<u16, mcap::records::Channel>,
-    chunk_indexes: Vec<mcap::records::ChunkIndex>,
-    attachment_indexes: Vec<mcap::records::AttachmentIndex>,
-    metadata_indexes: Vec<mcap::records::MetadataIndex>,
-    stats: Option<mcap::records::Statistics>,
-}
-
-impl SummaryInfo {
-    /// Whether the summary alone says where every message, channel, metadata record and
-    /// attachment is, so the file can be read through it; otherwise why not (the file is then
-    /// read front to back, which is not damage: the MCAP summary is optional in all of this).
-    fn covers_the_data(&self) -> std::result::Result<(), String> {
-        let stats = self.stats.as_ref().ok_or("no statistics record")?;
-        if stats.chunk_count as usize != self.chunk_indexes.len() {
-            return Err("not every chunk is in the chunk index".into());
-        }
-        if stats.message_count > 0 && self.chunk_indexes.is_empty() {
-            return Err("messages outside chunks".into());
-        }
-        if stats.message_count != stats.channel_message_counts.values().sum::<u64>() {
-            return Err("no per-channel message counts".into());
-        }
-        if (stats.metadata_count as usize) > self.metadata_indexes.len() {
-            return Err("metadata records without an index".into());
-        }
-        if (stats.attachment_count as usize) > self.attachment_indexes.len() {
-            return Err("attachments without an index".into());
-        }
-        if (stats.channel_count as usize) > self.channels.len()
-            || (stats.schema_count as usize) > self.schemas.len()
-        {
-            return Err("channels or schemas not repeated in the summary".into());
-        }
-        for channel in self.channels.values() {
-            if channel.schema_id != 0 && !self.schemas.contains_key(&channel.schema_id) {
-                return Err(format!(
-                    "channel {} refers to schema {} which the summary does not repeat",
-                    channel.id, channel.schema_id
-                ));
-            }
-        }
-        for chunk in &self.chunk_indexes {
-            if chunk.chunk_start_offset < mcap::MAGIC.len() as u64 {
-                return Err("a chunk index points into the magic".into());
-            }
-        }
-        Ok(())
     }
 }
 
@@ -951,9 +1017,6 @@ enum SummaryState {
     /// No good footer, or a summary that does not read: why.
     Unreadable(String),
 }
-
-/// Bytes of a footer record: opcode, length, summary start, summary offset start, CRC.
-const FOOTER_RECORD_BYTES: u64 = 1 + 8 + 8 + 8 + 4;
 
 /// Reads the footer and the summary section it points at; any failure is a reason, not an
 /// error. The summary is checked against the footer's CRC (when it has one) before any of it
@@ -981,19 +1044,7 @@ fn try_read_summary(
     file.seek(SeekFrom::Start(footer_at))
         .and_then(|_| file.read_exact(&mut tail))
         .map_err(|e| format!("footer unreadable: {e}"))?;
-    let (footer_bytes, end_magic) = tail.split_at(FOOTER_RECORD_BYTES as usize);
-    if end_magic != mcap::MAGIC {
-        return Err("the file does not end with the MCAP magic".into());
-    }
-    let footer = match footer_bytes.split_first() {
-        Some((&op::FOOTER, rest)) if rest.get(..8) == Some(&20u64.to_le_bytes()[..]) => {
-            match mcap::parse_record(op::FOOTER, rest.get(8..).unwrap_or_default()) {
-                Ok(Record::Footer(footer)) => footer,
-                _ => return Err("the footer record does not parse".into()),
-            }
-        }
-        _ => return Err("no footer record before the closing magic".into()),
-    };
+    let footer = framing::parse_footer(&tail)?;
     if footer.summary_start == 0 {
         return Ok(None);
     }
@@ -1010,509 +1061,6 @@ fn try_read_summary(
     file.seek(SeekFrom::Start(footer.summary_start))
         .and_then(|_| file.read_exact(&mut section))
         .map_err(|e| format!("summary unreadable: {e}"))?;
-    if footer.summary_crc != 0 {
-        let mut crc = crc32fast::Hasher::new();
-        crc.update(&section);
-        // The CRC covers the footer up to (not including) its CRC field.
-        crc.update(
-            footer_bytes
-                .get(..FOOTER_RECORD_BYTES as usize - 4)
-                .unwrap_or_default(),
-        );
-        if crc.finalize() != footer.summary_crc {
-            return Err("the summary fails its CRC check".into());
-        }
-    }
-    let mut summary = SummaryInfo::default();
-    let mut rest: &[u8] = &section;
-    let mut offset = footer.summary_start;
-    while !rest.is_empty() {
-        let Some((head, tail)) = rest.split_first_chunk::<9>() else {
-            return Err(format!("summary record header cut at byte {offset}"));
-        };
-        let opcode = head[0];
-        let len = u64::from_le_bytes([
-            head[1], head[2], head[3], head[4], head[5], head[6], head[7], head[8],
-        ]);
-        if len > tail.len() as u64 {
-            return Err(format!(
-                "{} record of {len} bytes at byte {offset} overruns the summary",
-                opcode_name(opcode)
-            ));
-        }
-        let (body, next) = tail.split_at(len as usize);
-        let unparsable = |e: mcap::McapError| {
-            format!(
-                "{} record at byte {offset} in the summary does not parse: {e}",
-                opcode_name(opcode)
-            )
-        };
-        match opcode {
-            op::SCHEMA
-            | op::CHANNEL
-            | op::CHUNK_INDEX
-            | op::ATTACHMENT_INDEX
-            | op::METADATA_INDEX
-            | op::STATISTICS => match mcap::parse_record(opcode, body).map_err(unparsable)? {
-                Record::Schema { header, data } => {
-                    summary
-                        .schemas
-                        .insert(header.id, (header.name, header.encoding, data.into_owned()));
-                }
-                Record::Channel(channel) => {
-                    summary.channels.insert(channel.id, channel);
-                }
-                Record::ChunkIndex(index) => {
-                    if index.chunk_start_offset.saturating_add(index.chunk_length) > file_len {
-                        return Err(format!(
-                            "chunk index points past the end of the file (byte {})",
-                            index.chunk_start_offset
-                        ));
-                    }
-                    summary.chunk_indexes.push(index);
-                }
-                Record::AttachmentIndex(index) => summary.attachment_indexes.push(index),
-                Record::MetadataIndex(index) => summary.metadata_indexes.push(index),
-                Record::Statistics(stats) => summary.stats = Some(stats),
-                _ => {}
-            },
-            // Summary offsets and records this reader does not know are skipped.
-            _ => {}
-        }
-        offset += 9 + len;
-        rest = next;
-    }
-    Ok(Some(summary))
-}
-
-/// Reads the whole record at `offset`: (opcode, body).
-fn read_record_at(file: &mut File, offset: u64, file_len: u64) -> Result<(u8, Vec<u8>), String> {
-    file.seek(SeekFrom::Start(offset))
-        .map_err(|e| e.to_string())?;
-    match read_record(file, offset, file_len) {
-        Framed::Record { opcode, body } => Ok((opcode, body)),
-        Framed::End => Err("record expected, end of file found".to_string()),
-        Framed::Cut { reason, .. } | Framed::Failed { reason, .. } => Err(reason),
-    }
-}
-
-enum Framed {
-    Record {
-        opcode: u8,
-        body: Vec<u8>,
-    },
-    /// Clean end of file at a record boundary.
-    End,
-    /// The record at `offset` does not fit in the file, or its header is garbage.
-    Cut {
-        offset: u64,
-        reason: String,
-    },
-    /// Reading failed.
-    Failed {
-        offset: u64,
-        reason: String,
-    },
-}
-
-fn opcode_name(opcode: u8) -> String {
-    let name = match opcode {
-        op::HEADER => "header",
-        op::FOOTER => "footer",
-        op::SCHEMA => "schema",
-        op::CHANNEL => "channel",
-        op::MESSAGE => "message",
-        op::CHUNK => "chunk",
-        op::MESSAGE_INDEX => "message index",
-        op::CHUNK_INDEX => "chunk index",
-        op::ATTACHMENT => "attachment",
-        op::ATTACHMENT_INDEX => "attachment index",
-        op::STATISTICS => "statistics",
-        op::METADATA => "metadata",
-        op::METADATA_INDEX => "metadata index",
-        op::SUMMARY_OFFSET => "summary offset",
-        op::DATA_END => "data end",
-        0x80.. => "private",
-        _ => return format!("unknown opcode {opcode:#04x}"),
-    };
-    name.to_string()
-}
-
-/// Reads one record from the reader's position, which is `offset` in a file of `file_len`.
-fn read_record(reader: &mut impl Read, offset: u64, file_len: u64) -> Framed {
-    let remaining = file_len.saturating_sub(offset);
-    if remaining == 0 {
-        return Framed::End;
-    }
-    let mut head = [0u8; 9];
-    match read_up_to(reader, &mut head) {
-        Ok(9) => {}
-        Ok(n) => {
-            return Framed::Cut {
-                offset,
-                reason: format!("record header cut after {n} of 9 bytes"),
-            };
-        }
-        Err(e) => {
-            return Framed::Failed {
-                offset,
-                reason: e.to_string(),
-            };
-        }
-    }
-    let opcode = head[0];
-    let len = u64::from_le_bytes(head[1..9].try_into().unwrap_or([0; 8]));
-    if opcode == 0 || (0x10..0x80).contains(&opcode) {
-        return Framed::Cut {
-            offset,
-            reason: format!(
-                "{} where a record should start: corrupt data",
-                opcode_name(opcode)
-            ),
-        };
-    }
-    let available = remaining - 9;
-    if len == u64::MAX {
-        // The mcap writer puts this placeholder in a record's length until the record is
-        // complete: the writer stopped (crash, kill, full disk) while writing it.
-        return Framed::Cut {
-            offset,
-            reason: format!(
-                "unfinished {} record (the writer stopped while writing it; {available} bytes of it are in the file)",
-                opcode_name(opcode)
-            ),
-        };
-    }
-    if len > available {
-        return Framed::Cut {
-            offset,
-            reason: format!(
-                "{} record of {len} bytes cut after {available} bytes",
-                opcode_name(opcode)
-            ),
-        };
-    }
-    if len > MAX_RECORD_BYTES {
-        return Framed::Cut {
-            offset,
-            reason: format!(
-                "{} record claims {len} bytes: corrupt length",
-                opcode_name(opcode)
-            ),
-        };
-    }
-    let mut body = vec![0u8; len as usize];
-    match read_up_to(reader, &mut body) {
-        Ok(n) if n as u64 == len => Framed::Record { opcode, body },
-        Ok(n) => Framed::Cut {
-            offset,
-            reason: format!(
-                "{} record of {len} bytes cut after {n}",
-                opcode_name(opcode)
-            ),
-        },
-        Err(e) => Framed::Failed {
-            offset,
-            reason: e.to_string(),
-        },
-    }
-}
-
-/// What walking the data section finds, in file order.
-enum WalkEvent {
-    Schema {
-        id: u16,
-        name: String,
-        encoding: String,
-        data: Vec<u8>,
-    },
-    Channel(mcap::records::Channel),
-    Message(RawMessage),
-    Chunk {
-        compression: String,
-    },
-    Metadata {
-        name: String,
-        map: BTreeMap<String, String>,
-    },
-    Attachment(AttachmentInfo),
-    Problem(Problem),
-    End(Integrity),
-}
-
-/// Decodes a whole chunk record body; any failure discards the whole chunk.
-///
-/// Decompression, CRC check and record framing are done here rather than by the `mcap` crate's
-/// chunk reader, which panics on some corrupt chunks.
-fn decode_chunk(body: &[u8], offset: u64) -> Result<Vec<WalkEvent>, String> {
-    let record = mcap::parse_record(op::CHUNK, body)
-        .map_err(|e| format!("chunk of {} bytes does not parse: {e}", body.len()))?;
-    let Record::Chunk { header, data } = record else {
-        return Err("chunk record does not parse as a chunk".to_string());
-    };
-    let compression = header.compression.clone();
-    let lost = |what: String| format!("{what}; the chunk's messages are lost");
-    let ceiling = (data.len() as u64).saturating_mul(1024).max(1 << 20);
-    if header.uncompressed_size > ceiling.min(MAX_RECORD_BYTES) {
-        return Err(lost(format!(
-            "chunk claims {} uncompressed bytes from {}: corrupt header",
-            header.uncompressed_size,
-            data.len()
-        )));
-    }
-    let size = header.uncompressed_size as usize;
-    let records: std::borrow::Cow<'_, [u8]> = match compression.as_str() {
-        "" => data,
-        "zstd" => zstd::bulk::decompress(&data, size)
-            .map_err(|e| lost(format!("zstd chunk does not decompress: {e}")))?
-            .into(),
-        "lz4" => {
-            let mut out = Vec::with_capacity(size);
-            lz4::Decoder::new(&data[..])
-                .and_then(|d| d.take(size as u64 + 1).read_to_end(&mut out))
-                .map_err(|e| lost(format!("lz4 chunk does not decompress: {e}")))?;
-            out.into()
-        }
-        other => {
-            return Err(lost(format!(
-                "chunk compression {other:?} is not supported"
-            )));
-        }
-    };
-    if records.len() != size {
-        return Err(lost(format!(
-            "{compression} chunk holds {} bytes, its header says {size}",
-            records.len()
-        )));
-    }
-    if header.uncompressed_crc != 0 && crc32fast::hash(&records) != header.uncompressed_crc {
-        return Err(lost(format!("{compression} chunk fails its CRC check")));
-    }
-    let mut items = vec![WalkEvent::Chunk {
-        compression: compression.clone(),
-    }];
-    let mut rest: &[u8] = &records;
-    while !rest.is_empty() {
-        let Some((head, tail)) = rest.split_first_chunk::<9>() else {
-            return Err(lost("record header cut inside the chunk".to_string()));
-        };
-        let opcode = head[0];
-        let len = u64::from_le_bytes([
-            head[1], head[2], head[3], head[4], head[5], head[6], head[7], head[8],
-        ]);
-        if len > tail.len() as u64 {
-            return Err(lost(format!(
-                "{} record of {len} bytes overruns the chunk",
-                opcode_name(opcode)
-            )));
-        }
-        let (record_body, next) = tail.split_at(len as usize);
-        rest = next;
-        let record = mcap::parse_record(opcode, record_body).map_err(|e| {
-            lost(format!(
-                "{} record in the chunk does not parse: {e}",
-                opcode_name(opcode)
-            ))
-        })?;
-        if let Some(item) = top_level_event(record, offset) {
-            items.push(item);
-        }
-    }
-    Ok(items)
-}
-
-/// The walk event for a record found outside or inside a chunk (chunks excluded).
-fn top_level_event(record: Record<'_>, offset: u64) -> Option<WalkEvent> {
-    match record {
-        Record::Schema { header, data } => Some(WalkEvent::Schema {
-            id: header.id,
-            name: header.name,
-            encoding: header.encoding,
-            data: data.into_owned(),
-        }),
-        Record::Channel(channel) => Some(WalkEvent::Channel(channel)),
-        Record::Message { header, data } => Some(WalkEvent::Message(RawMessage {
-            channel_id: header.channel_id,
-            sequence: header.sequence,
-            log_time_ns: header.log_time,
-            publish_time_ns: header.publish_time,
-            data: data.into_owned(),
-            record_offset: offset,
-        })),
-        Record::Metadata(m) => Some(WalkEvent::Metadata {
-            name: m.name,
-            map: m.metadata,
-        }),
-        Record::Attachment { header, data, .. } => Some(WalkEvent::Attachment(AttachmentInfo {
-            offset,
-            name: header.name,
-            media_type: header.media_type,
-            log_time_ns: header.log_time,
-            create_time_ns: header.create_time,
-            data_len: data.len() as u64,
-        })),
-        _ => None,
-    }
-}
-
-/// Walks the data section record by record from the start of the file.
-struct LinearWalk {
-    reader: BufReader<File>,
-    pos: u64,
-    file_len: u64,
-    pending: VecDeque<WalkEvent>,
-    finished: bool,
-}
-
-impl LinearWalk {
-    fn new(path: &Path, file_len: u64) -> Result<Self> {
-        let mut file = File::open(path).map_err(io_error(path))?;
-        file.seek(SeekFrom::Start(mcap::MAGIC.len() as u64))
-            .map_err(io_error(path))?;
-        Ok(Self {
-            reader: BufReader::with_capacity(1 << 20, file),
-            pos: mcap::MAGIC.len() as u64,
-            file_len,
-            pending: VecDeque::new(),
-            finished: false,
-        })
-    }
-
-    fn end(&mut self, integrity: Integrity) -> Option<WalkEvent> {
-        self.finished = true;
-        Some(WalkEvent::End(integrity))
-    }
-
-    /// The offset of the next chunk record at or after `from` that is whole and decodes, if
-    /// any. Candidates are bytes 0x06 followed by a length that fits in the file; most random
-    /// bytes fail that test, so only a few candidates are read and decoded.
-    fn resync(&self, from: u64) -> Option<u64> {
-        const BLOCK: usize = 1 << 20;
-        let mut file = self.reader.get_ref().try_clone().ok()?;
-        let mut probe = file.try_clone().ok()?;
-        let mut block = vec![0u8; BLOCK + 8];
-        let mut start = from;
-        while start + 9 <= self.file_len {
-            file.seek(SeekFrom::Start(start)).ok()?;
-            let got = read_up_to(&mut file, &mut block).ok()?;
-            if got < 9 {
-                return None;
-            }
-            for i in 0..got.saturating_sub(8).min(BLOCK) {
-                if block.get(i) != Some(&op::CHUNK) {
-                    continue;
-                }
-                let len = u64::from_le_bytes(block.get(i + 1..i + 9)?.try_into().ok()?);
-                let at = start + i as u64;
-                // A chunk header alone is 40 bytes; the record must end inside the file.
-                if len < 40 || len > self.file_len.saturating_sub(at + 9) || len > MAX_RECORD_BYTES
-                {
-                    continue;
-                }
-                probe.seek(SeekFrom::Start(at)).ok()?;
-                if let Framed::Record {
-                    opcode: op::CHUNK,
-                    body,
-                } = read_record(&mut probe, at, self.file_len)
-                    && decode_chunk(&body, at).is_ok()
-                {
-                    return Some(at);
-                }
-            }
-            start += BLOCK as u64;
-        }
-        None
-    }
-}
-
-impl Iterator for LinearWalk {
-    type Item = WalkEvent;
-
-    fn next(&mut self) -> Option<WalkEvent> {
-        loop {
-            if let Some(event) = self.pending.pop_front() {
-                return Some(event);
-            }
-            if self.finished {
-                return None;
-            }
-            let offset = self.pos;
-            let (opcode, body) = match read_record(&mut self.reader, offset, self.file_len) {
-                Framed::Record { opcode, body } => (opcode, body),
-                Framed::End => {
-                    return self.end(Integrity::Truncated {
-                        offset,
-                        reason: "the file ends after a complete record, without data end, \
-                                 summary or footer (the writer did not finish)"
-                            .to_string(),
-                    });
-                }
-                Framed::Cut { offset, reason } => match self.resync(offset + 1) {
-                    // Damage in the middle of the file: skip to the next intact chunk.
-                    Some(next) => {
-                        self.pending.push_back(WalkEvent::Problem(Problem {
-                            offset,
-                            what: format!(
-                                "{reason}; {} bytes up to the next intact chunk at byte {next} skipped",
-                                next - offset
-                            ),
-                        }));
-                        self.pos = next;
-                        if self.reader.seek(SeekFrom::Start(next)).is_err() {
-                            return self.end(Integrity::Truncated { offset, reason });
-                        }
-                        continue;
-                    }
-                    None => return self.end(Integrity::Truncated { offset, reason }),
-                },
-                Framed::Failed { offset, reason } => {
-                    return self.end(Integrity::Truncated { offset, reason });
-                }
-            };
-            self.pos = offset + 9 + body.len() as u64;
-            match opcode {
-                op::CHUNK => match decode_chunk(&body, offset) {
-                    Ok(items) => self.pending.extend(items),
-                    Err(what) => return Some(WalkEvent::Problem(Problem { offset, what })),
-                },
-                op::SCHEMA | op::CHANNEL | op::MESSAGE | op::METADATA | op::ATTACHMENT => {
-                    match mcap::parse_record(opcode, &body) {
-                        Ok(record) => {
-                            if let Some(event) = top_level_event(record, offset) {
-                                return Some(event);
-                            }
-                        }
-                        Err(e) => {
-                            return Some(WalkEvent::Problem(Problem {
-                                offset,
-                                what: format!("{} record does not parse: {e}", opcode_name(opcode)),
-                            }));
-                        }
-                    }
-                }
-                op::DATA_END | op::FOOTER => return self.end(Integrity::Complete),
-                _ => {}
-            }
-        }
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn an_unfinished_record_says_so_in_words() {
-        let mut bytes = vec![op::CHUNK];
-        bytes.extend_from_slice(&u64::MAX.to_le_bytes());
-        bytes.extend_from_slice(&[0u8; 100]);
-        let len = bytes.len() as u64;
-        match read_record(&mut std::io::Cursor::new(bytes), 0, len) {
-            Framed::Cut { reason, .. } => {
-                assert!(reason.contains("unfinished"), "{reason}");
-                assert!(!reason.contains("18446744073709551615"), "{reason}");
-            }
-            _ => panic!("an unfinished chunk is a cut"),
-        }
-    }
+    framing::check_summary_crc(&section, &tail, footer.summary_crc)?;
+    framing::parse_summary(&section, footer.summary_start, file_len).map(Some)
 }

@@ -4,7 +4,8 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use crate::part_file::PartFile;
-use crate::reader::{FlightLog, Integrity, Problem};
+use crate::problem::{Problem, ProblemKind};
+use crate::reader::{FlightLog, Integrity};
 use crate::writer::WriterOptions;
 use crate::{Error, Result};
 
@@ -102,7 +103,13 @@ pub fn recover(input: &Path, output: &Path) -> Result<RecoveryReport> {
     }
     writer.flush().map_err(mcap_err)?;
 
-    let mut problems = log.problems().to_vec();
+    // A topic holding another type is copied as it is: nothing of it is lost.
+    let mut problems: Vec<Problem> = log
+        .problems()
+        .iter()
+        .filter(|p| p.kind != ProblemKind::SchemaMismatch)
+        .cloned()
+        .collect();
     let mut attachments = 0;
     for info in log.attachments() {
         match log.read_attachment(info) {
@@ -118,15 +125,17 @@ pub fn recover(input: &Path, output: &Path) -> Result<RecoveryReport> {
                     .map_err(mcap_err)?;
                 attachments += 1;
             }
-            Err(Error::At { offset, what, .. }) => {
-                problems.push(Problem {
-                    offset,
-                    what: format!("{what}; not copied"),
-                });
-            }
-            Err(other) => return Err(other),
+            Err(e) => match e.problem() {
+                Some(p) => problems.push(Problem::new(
+                    p.offset,
+                    p.kind,
+                    format!("{}; not copied", p.what),
+                )),
+                None => return Err(e),
+            },
         }
     }
+    let mut lost_channels: BTreeMap<u16, (u64, u64)> = BTreeMap::new();
     let mut per_topic: BTreeMap<String, u64> = log
         .channels()
         .values()
@@ -135,22 +144,21 @@ pub fn recover(input: &Path, output: &Path) -> Result<RecoveryReport> {
     for item in log.messages(None)? {
         let message = match item {
             Ok(message) => message,
-            Err(Error::At { offset, what, .. }) => {
-                if !problems.iter().any(|p| p.offset == offset) {
-                    problems.push(Problem { offset, what });
+            Err(e) => match e.problem() {
+                Some(p) => {
+                    if !problems.iter().any(|q| q.offset == p.offset) {
+                        problems.push(p);
+                    }
+                    continue;
                 }
-                continue;
-            }
-            Err(other) => return Err(other),
+                None => return Err(e),
+            },
         };
         let Some(channel) = log.channels().get(&message.channel_id) else {
-            problems.push(Problem {
-                offset: message.record_offset,
-                what: format!(
-                    "message on channel {} whose definition was lost; not copied",
-                    message.channel_id
-                ),
-            });
+            lost_channels
+                .entry(message.channel_id)
+                .or_insert((message.record_offset, 0))
+                .1 += 1;
             continue;
         };
         let header = mcap::records::MessageHeader {
@@ -163,6 +171,13 @@ pub fn recover(input: &Path, output: &Path) -> Result<RecoveryReport> {
             .write_to_known_channel(&header, &message.data)
             .map_err(mcap_err)?;
         *per_topic.entry(channel.topic.clone()).or_default() += 1;
+    }
+    for (channel, (offset, count)) in lost_channels {
+        problems.push(Problem::new(
+            offset,
+            ProblemKind::UnknownChannel,
+            format!("{count} messages on channel {channel}, whose definition was lost; not copied"),
+        ));
     }
     writer.finish().map_err(mcap_err)?;
     let file = writer.into_inner();

@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 
 use flightlog::messages::*;
 use flightlog::metadata::{FlightMetadata, VirtualCompute};
-use flightlog::{FlightLog, Messages, Stamped};
+use flightlog::{Decoded, FlightLog, Messages, Stamped};
 use flightloop::{Source, SourceFrame, SourceStatus};
 
 use crate::{Error, Result};
@@ -76,47 +76,44 @@ impl RecordedFlight {
             TOPIC_EVENT,
             TOPIC_TRUTH,
         ];
-        let topic_of: BTreeMap<u16, &str> = log
-            .channels()
-            .values()
-            .filter_map(|c| topics.iter().find(|t| **t == c.topic).map(|t| (c.id, *t)))
-            .collect();
-        for item in log.messages(Some(&topics))? {
-            let raw = match item {
-                Ok(raw) => raw,
-                Err(e @ flightlog::Error::At { .. }) => {
+        for item in log.decoded(Some(&topics))? {
+            let Decoded { raw, message } = match item {
+                Ok(decoded) => decoded,
+                Err(e) if e.problem().is_some() => {
                     problems.push(e.to_string());
                     continue;
                 }
                 Err(e) => return Err(e.into()),
             };
-            fn stamped<M: FlightMessage>(
-                raw: &flightlog::RawMessage,
-            ) -> flightlog::Result<Stamped<M>> {
-                Ok(Stamped {
+            match message {
+                Message::Estimate(m) => estimates.push(Stamped {
                     log_time_ns: raw.log_time_ns,
                     sequence: raw.sequence,
-                    message: decode::<M>(&raw.data)?,
-                })
-            }
-            let result = match topic_of.get(&raw.channel_id).copied() {
-                Some(TOPIC_ESTIMATE) => stamped(&raw).map(|m| estimates.push(m)),
-                Some(TOPIC_COMMAND) => stamped(&raw).map(|m| commands.push(m)),
-                Some(TOPIC_TIMING) => stamped(&raw).map(|m| timings.push(m)),
-                Some(TOPIC_EVENT) => stamped(&raw).map(|m| events.push(m)),
-                Some(TOPIC_TRUTH) => stamped::<TruthState>(&raw).map(|m| {
-                    truth.entry(m.message.frame_seq).or_insert(m);
+                    message: m,
                 }),
-                _ => Ok(()),
-            };
-            if let Err(e) = result {
-                problems.push(format!(
-                    "{}: byte {}: message {} (log time {} ns): {e}",
-                    path.display(),
-                    raw.record_offset,
-                    raw.sequence,
-                    raw.log_time_ns
-                ));
+                Message::Command(m) => commands.push(Stamped {
+                    log_time_ns: raw.log_time_ns,
+                    sequence: raw.sequence,
+                    message: m,
+                }),
+                Message::Timing(m) => timings.push(Stamped {
+                    log_time_ns: raw.log_time_ns,
+                    sequence: raw.sequence,
+                    message: m,
+                }),
+                Message::Event(m) => events.push(Stamped {
+                    log_time_ns: raw.log_time_ns,
+                    sequence: raw.sequence,
+                    message: m,
+                }),
+                Message::Truth(m) => {
+                    truth.entry(m.frame_seq).or_insert(Stamped {
+                        log_time_ns: raw.log_time_ns,
+                        sequence: raw.sequence,
+                        message: m,
+                    });
+                }
+                Message::Image(_) => {}
             }
         }
         let image_count = log
@@ -280,15 +277,11 @@ impl RecordedSource<'_> {
                 }
                 Err(e) => return Err(e.into()),
             };
-            let image: CompressedImage = match decode(&raw.data) {
-                Ok(m) => m,
-                Err(e) => {
-                    self.problems.push(format!(
-                        "{}: image message {} (log time {} ns): {e}",
-                        self.flight.path.display(),
-                        raw.sequence,
-                        raw.log_time_ns
-                    ));
+            let image = match self.flight.log.decode(&raw) {
+                Some(Ok(Message::Image(m))) => m,
+                Some(Ok(_)) | None => continue,
+                Some(Err(e)) => {
+                    self.problems.push(e.to_string());
                     continue;
                 }
             };
