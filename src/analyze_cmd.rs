@@ -226,12 +226,12 @@ pub fn print_report(m: &FlightMetrics) {
     println!("  (paper: 0.21 s transmission + 0.08 s inference for both networks)");
     if let Some(a) = &m.accuracy_theta {
         println!(
-            "  accuracy θ  n {}  MSE {:.2} deg²  MAE {:.2}°  MRE {:.4}  p95 {:.2}°  within ±2° {}  ±5° {}  wrong side {}",
+            "  accuracy θ  n {}  MSE {} deg²  MAE {}°  MRE {}  p95 {}°  within ±2° {}  ±5° {}  wrong side {}",
             a.n,
-            a.mse,
-            a.mae,
-            a.mre,
-            a.p95_ae,
+            figure(a.mse, 2),
+            figure(a.mae, 2),
+            figure(a.mre, 4),
+            figure(a.p95_ae, 2),
             pct(a.within.first().map(|w| w.1).unwrap_or(0.0)),
             pct(a.within.get(1).map(|w| w.1).unwrap_or(0.0)),
             pct(a.wrong_side_share)
@@ -239,12 +239,12 @@ pub fn print_report(m: &FlightMetrics) {
     }
     if let Some(a) = &m.accuracy_d {
         println!(
-            "  accuracy d  n {}  MSE {:.5}  MAE {:.4}  MRE {:.4}  p95 {:.4}  within ±0.05 {}  ±0.1 {}  wrong side {}",
+            "  accuracy d  n {}  MSE {}  MAE {}  MRE {}  p95 {}  within ±0.05 {}  ±0.1 {}  wrong side {}",
             a.n,
-            a.mse,
-            a.mae,
-            a.mre,
-            a.p95_ae,
+            figure(a.mse, 5),
+            figure(a.mae, 4),
+            figure(a.mre, 4),
+            figure(a.p95_ae, 4),
             pct(a.within.first().map(|w| w.1).unwrap_or(0.0)),
             pct(a.within.get(1).map(|w| w.1).unwrap_or(0.0)),
             pct(a.wrong_side_share)
@@ -656,6 +656,12 @@ pub fn run_fleet(args: FleetArgs) -> Result<Outcome> {
             r
         });
     bar.finish_and_clear();
+    // One flight that cannot be analysed is that flight's error, said once.
+    let results = match <[_; 1]>::try_from(results) {
+        Ok([Err(e)]) => return Err(e),
+        Ok(one) => Vec::from(one),
+        Err(many) => many,
+    };
     let mut rows = Vec::new();
     let mut labels = Vec::new();
     let mut outcome = Outcome::Clean;
@@ -669,11 +675,13 @@ pub fn run_fleet(args: FleetArgs) -> Result<Outcome> {
                 labels.push(condition);
             }
             Err(e) => {
-                eprintln!(
-                    "cbl: skipped {}: {}",
-                    path.display(),
-                    crate::output::one_line(&e)
-                );
+                let line = crate::output::one_line(&e);
+                let name = path.display().to_string();
+                if line.contains(&name) {
+                    eprintln!("cbl: skipped: {line}");
+                } else {
+                    eprintln!("cbl: skipped {name}: {line}");
+                }
                 outcome = Outcome::DataLost;
             }
         }
@@ -830,4 +838,14 @@ fn print_groups(
         ]);
     }
     println!("{t}");
+}
+
+/// A figure for a table: `decimals` places, scientific notation when huge, `inf`/`NaN` as such
+/// (estimates from a broken model can be anything).
+pub(crate) fn figure(x: f64, decimals: usize) -> String {
+    if !x.is_finite() || x == 0.0 || x.abs() < 1e6 {
+        format!("{x:.decimals$}")
+    } else {
+        format!("{x:.3e}")
+    }
 }

@@ -4,7 +4,7 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use anyhow::Result;
-use flightlog::messages::{self, CompressedImage};
+use flightlog::messages::{self, Message};
 use flightlog::{FlightLog, Integrity};
 use serde::Serialize;
 
@@ -174,35 +174,51 @@ fn damage_line(report: &FileReport) -> String {
 fn report(path: &Path) -> Result<FileReport> {
     let log = FlightLog::open(path)?;
     let mut frames = FrameReport::default();
-    let image_channel = log.channel_by_topic(messages::TOPIC_IMAGE).map(|c| c.id);
-    let (topics, problems) = log.survey(|_, raw| {
-        if Some(raw.channel_id) != image_channel {
-            return;
-        }
-        match messages::decode::<CompressedImage>(&raw.data) {
-            Ok(image) => {
-                let size = image.data.len() as u64;
-                frames.bytes_min = if frames.count == 0 {
-                    size
-                } else {
-                    frames.bytes_min.min(size)
-                };
-                frames.bytes_max = frames.bytes_max.max(size);
-                frames.bytes_mean += size as f64;
-                frames.count += 1;
-                *frames.formats.entry(image.format.clone()).or_default() += 1;
-                let dims = image::ImageReader::new(std::io::Cursor::new(&image.data))
-                    .with_guessed_format()
-                    .ok()
-                    .and_then(|r| r.into_dimensions().ok());
-                match dims {
-                    Some((w, h)) => *frames.dimensions.entry(format!("{w}x{h}")).or_default() += 1,
-                    None => frames.undecodable += 1,
+    let mut undecodable = Vec::new();
+    let (topics, mut problems) = log.survey(|_, raw| {
+        // Every message of ours is decoded, as every command decodes it: one that does not is
+        // damage here too.
+        let decoded = match log.decode(raw) {
+            None => return,
+            Some(Ok(message)) => message,
+            Some(Err(e)) => {
+                if let Some(problem) = e.problem() {
+                    undecodable.push(problem);
                 }
+                if log
+                    .channels()
+                    .get(&raw.channel_id)
+                    .map(|c| c.topic.as_str())
+                    == Some(messages::TOPIC_IMAGE)
+                {
+                    frames.undecodable += 1;
+                }
+                return;
             }
-            Err(_) => frames.undecodable += 1,
+        };
+        if let Message::Image(image) = decoded {
+            let size = image.data.len() as u64;
+            frames.bytes_min = if frames.count == 0 {
+                size
+            } else {
+                frames.bytes_min.min(size)
+            };
+            frames.bytes_max = frames.bytes_max.max(size);
+            frames.bytes_mean += size as f64;
+            frames.count += 1;
+            *frames.formats.entry(image.format.clone()).or_default() += 1;
+            let dims = image::ImageReader::new(std::io::Cursor::new(&image.data))
+                .with_guessed_format()
+                .ok()
+                .and_then(|r| r.into_dimensions().ok());
+            match dims {
+                Some((w, h)) => *frames.dimensions.entry(format!("{w}x{h}")).or_default() += 1,
+                None => frames.undecodable += 1,
+            }
         }
     })?;
+    problems.extend(undecodable);
+    problems.sort_by_key(|p| p.offset);
     if frames.count > 0 {
         frames.bytes_mean /= frames.count as f64;
     }

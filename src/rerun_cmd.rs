@@ -109,6 +109,16 @@ pub fn run(args: Args) -> Result<Outcome> {
             path.display()
         );
     }
+    if let Some(first) = summary.image_damage.first() {
+        let more = summary.image_damage.len() - 1;
+        let more = if more > 0 {
+            format!(" and {more} more")
+        } else {
+            String::new()
+        };
+        eprintln!("cbl: warning: camera frames left out: {first}{more}");
+        damaged = true;
+    }
     Ok(if damaged {
         Outcome::DataLost
     } else {

@@ -1,6 +1,6 @@
 //! `cbl sweep`: every combination of a settings grid over every flight, scored by analysis.
 
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, BTreeSet};
 use std::path::PathBuf;
 
 use analysis::{FlightMetrics, Thresholds};
@@ -77,6 +77,24 @@ pub fn run(args: Args) -> Result<Outcome> {
         .iter()
         .map(|p| RecordedFlight::open(p).with_context(|| format!("{}: cannot sweep", p.display())))
         .collect::<Result<_>>()?;
+    // A damaged source is swept as far as it goes, and said so (exit 3), as replay does.
+    let damage_warnings: Vec<String> = flights
+        .iter()
+        .filter_map(|flight| {
+            let problem = flight.problems.first()?;
+            let more = flight.problems.len() - 1;
+            Some(format!(
+                "cbl: warning: {}: damaged ({problem}{}); swept as far as it goes",
+                flight.path.display(),
+                if more > 0 {
+                    format!(", and {more} more problems")
+                } else {
+                    String::new()
+                }
+            ))
+        })
+        .collect();
+    let source_damaged = !damage_warnings.is_empty();
     let scratch = tempfile::tempdir().context("cannot create a scratch directory")?;
     let runs: Vec<(usize, usize)> = (0..flights.len())
         .flat_map(|f| (0..combinations.len()).map(move |c| (f, c)))
@@ -130,7 +148,12 @@ pub fn run(args: Args) -> Result<Outcome> {
         });
     bar.finish_and_clear();
 
-    let mut outcome = Outcome::Clean;
+    let mut outcome = if source_damaged {
+        Outcome::DataLost
+    } else {
+        Outcome::Clean
+    };
+    let mut failed = Vec::new();
     let mut rows = Vec::new();
     let mut labels: Vec<(String, Vec<String>)> =
         axes.iter().map(|a| (a.key.clone(), Vec::new())).collect();
@@ -148,10 +171,23 @@ pub fn run(args: Args) -> Result<Outcome> {
                 rows.push((m, toml));
             }
             Err(e) => {
-                eprintln!("cbl: {}", crate::output::one_line(&e));
+                failed.push(e);
                 outcome = Outcome::DataLost;
             }
         }
+    }
+    // Every run failing for one reason (a flight with nothing to re-run) is said once.
+    let causes: BTreeSet<String> = failed.iter().map(|e| e.root_cause().to_string()).collect();
+    if rows.is_empty()
+        && let [cause] = Vec::from_iter(causes).as_slice()
+    {
+        bail!("{cause} (all {} runs)", failed.len());
+    }
+    for warning in &damage_warnings {
+        eprintln!("{warning}");
+    }
+    for e in &failed {
+        eprintln!("cbl: {}", crate::output::one_line(e));
     }
     if rows.is_empty() {
         bail!("no run succeeded");

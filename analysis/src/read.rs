@@ -230,7 +230,7 @@ fn read(path: &Path, with_images: bool) -> Result<Flight> {
         frames.get(seq)
     }
     let truth_count = log
-        .channel_by_topic(TOPIC_TRUTH)
+        .our_channel(TOPIC_TRUTH)
         .and_then(|c| log.message_counts().get(&c.id).copied())
         .unwrap_or(0);
     let telemetry = [

@@ -51,6 +51,141 @@ pub(crate) fn opcode_name(opcode: u8) -> String {
     name.to_string()
 }
 
+/// One field of a record's layout, as far as lengths go.
+#[derive(Clone, Copy)]
+enum Field {
+    /// A fixed-size integer of this many bytes.
+    Fixed(usize),
+    /// A string or byte array with a u32 length prefix.
+    Bytes32,
+    /// A byte array with a u64 length prefix.
+    Bytes64,
+    /// A map or array with a u32 byte-length prefix, of entries laid out as given.
+    Map(&'static [Field]),
+    /// The rest of the body.
+    Rest,
+}
+
+use Field::{Bytes32, Bytes64, Fixed, Map, Rest};
+
+/// The layout of each record type the reader parses (MCAP specification, "Records").
+fn layout(opcode: u8) -> Option<&'static [Field]> {
+    const STR_MAP: Field = Map(&[Bytes32, Bytes32]);
+    Some(match opcode {
+        op::HEADER => &[Bytes32, Bytes32],
+        op::FOOTER => &[Fixed(8), Fixed(8), Fixed(4)],
+        op::SCHEMA => &[Fixed(2), Bytes32, Bytes32, Bytes32],
+        op::CHANNEL => &[Fixed(2), Fixed(2), Bytes32, Bytes32, STR_MAP],
+        op::MESSAGE => &[Fixed(2), Fixed(4), Fixed(8), Fixed(8), Rest],
+        op::CHUNK => &[Fixed(8), Fixed(8), Fixed(8), Fixed(4), Bytes32, Bytes64],
+        op::MESSAGE_INDEX => &[Fixed(2), Map(&[Fixed(8), Fixed(8)])],
+        op::CHUNK_INDEX => &[
+            Fixed(8),
+            Fixed(8),
+            Fixed(8),
+            Fixed(8),
+            Map(&[Fixed(2), Fixed(8)]),
+            Fixed(8),
+            Bytes32,
+            Fixed(8),
+            Fixed(8),
+        ],
+        op::ATTACHMENT => &[Fixed(8), Fixed(8), Bytes32, Bytes32, Bytes64, Fixed(4)],
+        op::ATTACHMENT_INDEX => &[
+            Fixed(8),
+            Fixed(8),
+            Fixed(8),
+            Fixed(8),
+            Fixed(8),
+            Bytes32,
+            Bytes32,
+        ],
+        op::STATISTICS => &[
+            Fixed(8),
+            Fixed(2),
+            Fixed(4),
+            Fixed(4),
+            Fixed(4),
+            Fixed(4),
+            Fixed(8),
+            Fixed(8),
+            Map(&[Fixed(2), Fixed(8)]),
+        ],
+        op::METADATA => &[Bytes32, STR_MAP],
+        op::METADATA_INDEX => &[Fixed(8), Fixed(8), Bytes32],
+        op::SUMMARY_OFFSET => &[Fixed(1), Fixed(8), Fixed(8)],
+        op::DATA_END => &[Fixed(4)],
+        _ => return None,
+    })
+}
+
+/// Walks `fields` over `bytes` from `at`, checking every length against the bytes there;
+/// returns where the fields end.
+fn check_fields(fields: &[Field], bytes: &[u8], mut at: usize) -> Result<usize, String> {
+    let take = |at: usize, n: u64, what: &str| -> Result<usize, String> {
+        let left = bytes.len().saturating_sub(at) as u64;
+        if n > left {
+            Err(format!("{what} of {n} bytes where {left} are left"))
+        } else {
+            Ok(at + n as usize)
+        }
+    };
+    let length = |at: usize, n: usize| -> Result<u64, String> {
+        let field = bytes
+            .get(at..at + n)
+            .ok_or_else(|| format!("record ends inside a {n}-byte length"))?;
+        let mut buf = [0u8; 8];
+        buf.get_mut(..n)
+            .ok_or("bad length width")?
+            .copy_from_slice(field);
+        Ok(u64::from_le_bytes(buf))
+    };
+    for field in fields {
+        at = match *field {
+            Fixed(n) => {
+                let left = bytes.len().saturating_sub(at);
+                if n > left {
+                    return Err(format!(
+                        "the record ends before a {n}-byte field ({left} bytes left)"
+                    ));
+                }
+                at + n
+            }
+            Bytes32 => {
+                let n = length(at, 4)?;
+                take(at + 4, n, "a string or byte array")?
+            }
+            Bytes64 => {
+                let n = length(at, 8)?;
+                take(at + 8, n, "a byte array")?
+            }
+            Map(entry) => {
+                let n = length(at, 4)?;
+                let end = take(at + 4, n, "a map")?;
+                let inner = bytes.get(..end).ok_or("map overruns the record")?;
+                let mut pos = at + 4;
+                while pos < end {
+                    pos = check_fields(entry, inner, pos)?;
+                }
+                end
+            }
+            Rest => bytes.len(),
+        };
+    }
+    Ok(at)
+}
+
+/// Parses a record body as the `mcap` crate does, after checking every length in it against
+/// the bytes really there: the crate reserves a string's claimed length before reading it (a
+/// 4 GiB claim in a 100-byte record), and slices some records without checking (an attachment
+/// shorter than its CRC panics).
+pub(crate) fn parse_record(opcode: u8, body: &[u8]) -> Result<Record<'_>, String> {
+    if let Some(fields) = layout(opcode) {
+        check_fields(fields, body, 0)?;
+    }
+    mcap::parse_record(opcode, body).map_err(|e| e.to_string())
+}
+
 /// A record's opcode and the length of its body.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub(crate) struct RecordHead {
@@ -224,7 +359,7 @@ pub(crate) fn decode_chunk(body: &[u8], offset: u64) -> Result<Vec<Found>, Probl
             format!("{what}; the chunk's messages are lost"),
         )
     };
-    let record = mcap::parse_record(op::CHUNK, body).map_err(|e| {
+    let record = parse_record(op::CHUNK, body).map_err(|e| {
         problem(
             ProblemKind::BadRecord,
             format!("chunk of {} bytes does not parse: {e}", body.len()),
@@ -298,7 +433,7 @@ pub(crate) fn decode_chunk(body: &[u8], offset: u64) -> Result<Vec<Found>, Probl
     }];
     for record in Records::new(&records, 0, "the chunk") {
         let record = record.map_err(|p| problem(p.kind, p.what))?;
-        let parsed = mcap::parse_record(record.opcode, record.body).map_err(|e| {
+        let parsed = parse_record(record.opcode, record.body).map_err(|e| {
             problem(
                 ProblemKind::BadRecord,
                 format!(
@@ -353,7 +488,7 @@ pub(crate) fn parse_attachment(
     body: &[u8],
     offset: u64,
 ) -> Result<(AttachmentInfo, Vec<u8>), Problem> {
-    match mcap::parse_record(op::ATTACHMENT, body) {
+    match parse_record(op::ATTACHMENT, body) {
         Ok(Record::Attachment { header, data, crc }) => {
             if crc != 0 {
                 // The CRC covers the record's fields up to the CRC itself (records may carry
@@ -452,7 +587,7 @@ pub(crate) fn parse_footer(
     }
     match footer_bytes.split_first() {
         Some((&op::FOOTER, rest)) if rest.get(..8) == Some(&20u64.to_le_bytes()[..]) => {
-            match mcap::parse_record(op::FOOTER, rest.get(8..).unwrap_or_default()) {
+            match parse_record(op::FOOTER, rest.get(8..).unwrap_or_default()) {
                 Ok(Record::Footer(footer)) => Ok(footer),
                 _ => Err("the footer record does not parse".into()),
             }
@@ -498,7 +633,7 @@ pub(crate) fn parse_summary(
             opcode,
             body,
         } = record.map_err(|p| format!("byte {}: {}", p.offset, p.what))?;
-        let unparsable = |e: mcap::McapError| {
+        let unparsable = |e: String| {
             format!(
                 "{} record at byte {offset} in the summary does not parse: {e}",
                 opcode_name(opcode)
@@ -510,7 +645,7 @@ pub(crate) fn parse_summary(
             | op::CHUNK_INDEX
             | op::ATTACHMENT_INDEX
             | op::METADATA_INDEX
-            | op::STATISTICS => match mcap::parse_record(opcode, body).map_err(unparsable)? {
+            | op::STATISTICS => match parse_record(opcode, body).map_err(unparsable)? {
                 Record::Schema { header, data } => {
                     summary
                         .schemas
@@ -578,6 +713,52 @@ mod tests {
         body.extend_from_slice(&(records.len() as u64).to_le_bytes());
         body.extend_from_slice(records);
         body
+    }
+
+    #[test]
+    fn a_string_claiming_more_than_the_record_is_refused_before_parsing() {
+        // Schema id 1, a name claiming 4 GiB, in a 19-byte record.
+        let mut body = 1u16.to_le_bytes().to_vec();
+        body.extend_from_slice(&u32::MAX.to_le_bytes());
+        body.extend_from_slice(b"sensor_msgs/x");
+        let err = parse_record(op::SCHEMA, &body).unwrap_err();
+        assert!(err.contains("4294967295 bytes where 13 are left"), "{err}");
+    }
+
+    #[test]
+    fn an_attachment_shorter_than_its_crc_is_an_error_not_a_panic() {
+        // Found by the fuzzer: the mcap crate slices `body[header..len - 4]` unchecked.
+        let mut body = 0u64.to_le_bytes().to_vec();
+        body.extend_from_slice(&0u64.to_le_bytes());
+        body.extend(string("a"));
+        body.extend(string("b"));
+        body.extend_from_slice(&0u64.to_le_bytes()); // data length 0, then no CRC
+        assert!(parse_record(op::ATTACHMENT, &body).is_err());
+        body.extend_from_slice(&0u32.to_le_bytes());
+        assert!(matches!(
+            parse_record(op::ATTACHMENT, &body),
+            Ok(Record::Attachment { .. })
+        ));
+    }
+
+    #[test]
+    fn a_map_entry_overrunning_its_map_is_refused() {
+        // Metadata: name "m", then a map of 6 bytes holding a key that claims 9.
+        let mut body = string("m");
+        body.extend_from_slice(&6u32.to_le_bytes());
+        body.extend_from_slice(&9u32.to_le_bytes());
+        body.extend_from_slice(b"ke");
+        body.extend_from_slice(b"yvalue!!!");
+        assert!(parse_record(op::METADATA, &body).is_err());
+        let mut good = string("m");
+        let mut map = string("k");
+        map.extend(string("v"));
+        good.extend_from_slice(&(map.len() as u32).to_le_bytes());
+        good.extend(map);
+        assert!(matches!(
+            parse_record(op::METADATA, &good),
+            Ok(Record::Metadata(m)) if m.metadata["k"] == "v"
+        ));
     }
 
     #[test]

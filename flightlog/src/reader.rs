@@ -321,7 +321,7 @@ impl FlightLog {
         indexes.sort_by_key(|m| m.offset);
         for index in &indexes {
             match read_record_at(&mut file, index.offset, file_len) {
-                Ok((op::METADATA, body)) => match mcap::parse_record(op::METADATA, &body) {
+                Ok((op::METADATA, body)) => match framing::parse_record(op::METADATA, &body) {
                     Ok(Record::Metadata(m)) => metadata.push((m.name, m.metadata)),
                     _ => problems.push(Problem::new(
                         index.offset,
@@ -512,6 +512,12 @@ impl FlightLog {
     /// The channel of `topic`, if any.
     pub fn channel_by_topic(&self, topic: &str) -> Option<&ChannelInfo> {
         self.channels.values().find(|c| c.topic == topic)
+    }
+
+    /// The channel of our `topic` when it holds our type, CDR-encoded (the channel every
+    /// command reads that topic from); `None` when absent or holding something else.
+    pub fn our_channel(&self, topic: &str) -> Option<&ChannelInfo> {
+        self.channel_by_topic(topic).filter(|c| Self::is_ours(c))
     }
 
     /// Messages per channel id: from the statistics record of a complete file, counted while

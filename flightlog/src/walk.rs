@@ -250,7 +250,7 @@ impl Iterator for LinearWalk {
                     Err(problem) => return Some(Walked::Problem(problem)),
                 },
                 op::SCHEMA | op::CHANNEL | op::MESSAGE | op::METADATA | op::ATTACHMENT => {
-                    match mcap::parse_record(opcode, &body) {
+                    match framing::parse_record(opcode, &body) {
                         Ok(record) => {
                             if let Some(found) = framing::found_in_data(record, offset) {
                                 return Some(Walked::Found(found));

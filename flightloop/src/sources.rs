@@ -255,8 +255,15 @@ impl BagSource {
         let log = FlightLog::open(path)?;
         let Some(channel) = log.channel_by_topic(topic) else {
             let topics: Vec<&str> = log.channels().values().map(|c| c.topic.as_str()).collect();
+            let has = match (topics.is_empty(), log.integrity()) {
+                (true, flightlog::Integrity::Truncated { offset, reason, .. }) => {
+                    format!("it is truncated at byte {offset} before any channel: {reason}")
+                }
+                (true, _) => "it has no channels".to_string(),
+                (false, _) => format!("it has {topics:?}"),
+            };
             return Err(Error::Source(format!(
-                "{}: no topic {topic} (it has {topics:?})",
+                "{}: no topic {topic} ({has})",
                 path.display()
             )));
         };
@@ -275,6 +282,21 @@ impl BagSource {
             )));
         }
         let messages = log.messages(Some(&[topic]))?;
+        // Damage known from opening is the flight's first warning: a cut-off bag loses the
+        // frames after the cut, as a damaged chunk loses its own.
+        let mut damage: Vec<String> = log
+            .problems()
+            .iter()
+            .filter(|p| p.kind != flightlog::ProblemKind::SchemaMismatch)
+            .map(|p| format!("{}: {p}", path.display()))
+            .collect();
+        if let flightlog::Integrity::Truncated { offset, reason, .. } = log.integrity() {
+            damage.push(format!(
+                "{}: truncated at byte {offset} of {} ({reason}); frames after it are lost",
+                path.display(),
+                log.file_len()
+            ));
+        }
         Ok(Self {
             path: path.to_path_buf(),
             topic: topic.to_string(),
@@ -282,7 +304,7 @@ impl BagSource {
             messages,
             seq: 0,
             jpeg_quality,
-            damage: Vec::new(),
+            damage,
         })
     }
 }

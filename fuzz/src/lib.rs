@@ -13,6 +13,8 @@
 //! What counts as a failure: a panic; an input that takes longer than the hang limit; a
 //! recovery whose output is not a complete file holding the messages it says it copied.
 
+pub mod hostile;
+
 use std::panic::{AssertUnwindSafe, catch_unwind};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
@@ -435,6 +437,9 @@ pub struct Report {
     pub seconds: f64,
     /// Peak resident memory of the process (VmHWM), MiB.
     pub peak_rss_mib: f64,
+    /// Peak virtual memory of the process (VmPeak), MiB: a reservation sized by a hostile
+    /// length shows here even when its pages are never touched.
+    pub peak_virtual_mib: f64,
 }
 
 /// How to run.
@@ -543,11 +548,20 @@ fn exercise(path: &Path, scratch: &Path) -> Result<Exercised, String> {
 
 /// The process's peak resident memory, MiB (0 where /proc is not there).
 pub fn peak_rss_mib() -> f64 {
+    proc_status_mib("VmHWM:")
+}
+
+/// The process's peak virtual memory, MiB (0 where /proc is not there).
+pub fn peak_virtual_mib() -> f64 {
+    proc_status_mib("VmPeak:")
+}
+
+fn proc_status_mib(key: &str) -> f64 {
     std::fs::read_to_string("/proc/self/status")
         .ok()
         .and_then(|s| {
             s.lines()
-                .find(|l| l.starts_with("VmHWM:"))
+                .find(|l| l.starts_with(key))
                 .and_then(|l| l.split_whitespace().nth(1))
                 .and_then(|kb| kb.parse::<f64>().ok())
         })
@@ -741,6 +755,7 @@ pub fn run(
         slowest_input_ms: slowest_ns.load(Ordering::Relaxed) as f64 / 1e6,
         seconds: started.elapsed().as_secs_f64(),
         peak_rss_mib: peak_rss_mib(),
+        peak_virtual_mib: peak_virtual_mib(),
     })
 }
 

@@ -104,10 +104,12 @@ fn run(args: &Args) -> anyhow::Result<bool> {
             report.bag_frames
         );
         println!(
-            "failures: {}; slowest input {:.1} ms; peak memory {:.0} MiB",
+            "failures: {}; slowest input {:.1} ms; peak memory {:.0} MiB resident, {:.0} MiB \
+             virtual",
             report.failures.len(),
             report.slowest_input_ms,
-            report.peak_rss_mib
+            report.peak_rss_mib,
+            report.peak_virtual_mib
         );
         for f in &report.failures {
             println!(

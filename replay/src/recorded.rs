@@ -117,7 +117,7 @@ impl RecordedFlight {
             }
         }
         let image_count = log
-            .channel_by_topic(TOPIC_IMAGE)
+            .our_channel(TOPIC_IMAGE)
             .and_then(|c| log.message_counts().get(&c.id).copied())
             .unwrap_or(0);
         problems.sort();

@@ -4,6 +4,7 @@ mod analyze;
 mod bad_input;
 mod eval;
 mod fly;
+mod hostile;
 mod info;
 mod predict;
 mod recover;

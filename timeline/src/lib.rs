@@ -79,6 +79,9 @@ pub struct Summary {
     pub log_entries: u64,
     /// Failure windows marked.
     pub failures: u64,
+    /// Damage met reading the camera frames (a chunk that fails its CRC, a frame that does
+    /// not decode), one line each; those frames are left out.
+    pub image_damage: Vec<String>,
 }
 
 const COLOURS: [[u8; 3]; 4] = [[25, 118, 210], [211, 47, 47], [56, 142, 60], [245, 124, 0]];
@@ -274,10 +277,18 @@ fn log_runs(rec: &rerun::RecordingStream, runs: &[Run<'_>], options: &Options) -
     let (mut width, mut height) = (320.0f64, 180.0f64);
     let log = FlightLog::open(&first.flight.path)?;
     let mut sized = false;
-    for item in log.messages(Some(&[TOPIC_IMAGE]))? {
-        let Ok(raw) = item else { continue };
-        let Ok(image) = decode::<CompressedImage>(&raw.data) else {
-            continue;
+    for item in log.decoded(Some(&[TOPIC_IMAGE]))? {
+        let (raw, image) = match item {
+            Ok(flightlog::Decoded {
+                raw,
+                message: flightlog::messages::Message::Image(image),
+            }) => (raw, image),
+            Ok(_) => continue,
+            Err(e) if e.problem().is_some() => {
+                summary.image_damage.push(e.to_string());
+                continue;
+            }
+            Err(e) => return Err(e.into()),
         };
         let capture = image.header.stamp.as_ns();
         let t = secs(first.flight, capture);
