@@ -257,6 +257,7 @@ pub fn run(args: Args) -> Result<Outcome> {
         record_measured: args.record_measured,
         selection: flightloop::Selection::Newest,
         record_images: !args.no_images,
+        ..FlyOptions::default()
     };
     let mut flight = source.describe();
     flight.id = id;

@@ -39,6 +39,7 @@
 
 use std::path::PathBuf;
 
+pub mod clock;
 mod framing;
 pub mod messages;
 pub mod metadata;
@@ -145,6 +146,21 @@ impl Error {
             offset: problem.offset,
             kind: problem.kind,
             what: problem.what,
+        }
+    }
+
+    /// An error of the MCAP library while writing `path`; an I/O error is reported as the
+    /// operating system's (e.g. "File too large"), which the library's message hides.
+    pub fn mcap(path: &std::path::Path, source: mcap::McapError) -> Self {
+        match source {
+            mcap::McapError::Io(source) => Error::Io {
+                path: path.to_path_buf(),
+                source,
+            },
+            source => Error::Mcap {
+                path: path.to_path_buf(),
+                source,
+            },
         }
     }
 

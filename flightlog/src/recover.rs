@@ -62,10 +62,7 @@ pub fn recover(input: &Path, output: &Path) -> Result<RecoveryReport> {
     let log = FlightLog::open_linear(input)?;
     let (part, file) = PartFile::create(output)?;
     let part_path = part.part_path().to_path_buf();
-    let mcap_err = |source| Error::Mcap {
-        path: part_path.clone(),
-        source,
-    };
+    let mcap_err = |source| Error::mcap(&part_path, source);
     let mut writer = WriterOptions::default()
         .mcap()
         .create(file)

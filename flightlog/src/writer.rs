@@ -101,10 +101,7 @@ impl FlightWriter {
     ) -> Result<Self> {
         let (part, file) = PartFile::create(path)?;
         let part_path = part.part_path().to_path_buf();
-        let mcap_err = |source| Error::Mcap {
-            path: part_path.clone(),
-            source,
-        };
+        let mcap_err = |source| Error::mcap(&part_path, source);
         let mut mcap = options.mcap().create(file).map_err(mcap_err)?;
         for (name, map) in metadata.records() {
             mcap.write_metadata(&mcap::records::Metadata {
@@ -161,10 +158,7 @@ impl FlightWriter {
     }
 
     fn mcap_err(&self) -> impl Fn(mcap::McapError) -> Error + '_ {
-        move |source| Error::Mcap {
-            path: self.part.part_path().to_path_buf(),
-            source,
-        }
+        move |source| Error::mcap(self.part.part_path(), source)
     }
 
     fn write_slot(

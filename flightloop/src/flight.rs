@@ -8,9 +8,11 @@
 //! *measured* uses the real compute time of this machine (and records it).
 
 use std::collections::BTreeMap;
+use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
+use flightlog::clock::Clock;
 use flightlog::messages::*;
 pub use flightlog::metadata::VirtualCompute;
 use pilot::{FrameData, MeasuredStages, Pilot, Step};
@@ -83,6 +85,8 @@ pub struct FlyOptions {
     /// Record the camera frames (off: the pilot still sees every frame it processes, but
     /// frames are not logged, and a simulator renders only the frames the pilot takes).
     pub record_images: bool,
+    /// The clock real-time pacing waits on (the wall clock; tests pass a manual one).
+    pub clock: Arc<dyn Clock>,
 }
 
 impl Default for FlyOptions {
@@ -94,6 +98,7 @@ impl Default for FlyOptions {
             record_measured: false,
             selection: Selection::Newest,
             record_images: true,
+            clock: flightlog::clock::wall(),
         }
     }
 }
@@ -270,7 +275,8 @@ pub fn fly(
     };
     let start_ns = first.capture_ns;
     let deadline_ns = start_ns.saturating_add(options.max_duration_ns);
-    let wall_start = Instant::now();
+    let clock = options.clock.clone();
+    let wall_start = clock.now();
     sink.event(
         start_ns,
         event(start_ns, EventKind::Takeoff, None, source.describe().source),
@@ -295,8 +301,9 @@ pub fn fly(
     let pace = |t_ns: u64| {
         if options.realtime {
             let due = Duration::from_nanos(t_ns.saturating_sub(start_ns));
-            if let Some(wait) = due.checked_sub(wall_start.elapsed()) {
-                std::thread::sleep(wait);
+            let elapsed = clock.now().saturating_sub(wall_start);
+            if let Some(wait) = due.checked_sub(elapsed) {
+                clock.sleep(wait);
             }
         }
     };

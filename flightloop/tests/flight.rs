@@ -142,3 +142,46 @@ fn a_flight_log_joins_up() {
         ref other => panic!("unexpected ending {other:?}"),
     }
 }
+
+/// Real-time pacing waits on the clock the flight is given: on a manual clock a real-time
+/// flight runs at once, and the waits it asked for add up to the flight's duration.
+#[test]
+fn real_time_pacing_waits_on_the_clock_it_is_given() {
+    let dir = tempfile::tempdir().unwrap();
+    let clock = std::sync::Arc::new(flightlog::clock::ManualClock::new());
+    let mut recorder = Recorder::start(
+        &dir.path().join("paced.mcap"),
+        &FlightMetadata::default(),
+        RecorderOptions {
+            wall_clock_flush: false,
+            ..RecorderOptions::default()
+        },
+    )
+    .unwrap();
+    let options = FlyOptions {
+        realtime: true,
+        max_duration_ns: 3_000_000_000,
+        clock: clock.clone(),
+        ..FlyOptions::default()
+    };
+    let report = fly(
+        &mut simulated(3),
+        &mut pilot(),
+        &mut recorder,
+        &options,
+        &AtomicBool::new(false),
+        &mut |_| {},
+    )
+    .unwrap();
+    recorder.finish().unwrap();
+    let slept = clock.slept().as_secs_f64();
+    assert!(report.duration_s > 1.0, "{report:?}");
+    // The loop waits until each event is due; the last events are at most one frame early.
+    assert!(
+        (report.duration_s - slept).abs() < 0.1,
+        "slept {slept} s on a {} s flight",
+        report.duration_s
+    );
+    use flightlog::clock::Clock;
+    assert_eq!(clock.now(), clock.slept(), "only the loop moved the clock");
+}

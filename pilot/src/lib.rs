@@ -24,7 +24,9 @@
 #![deny(missing_docs)]
 
 use std::path::{Path, PathBuf};
-use std::time::Instant;
+use std::sync::Arc;
+
+use flightlog::clock::Clock;
 
 use image::RgbImage;
 
@@ -141,10 +143,8 @@ pub struct Pilot {
     distance: Option<Model>,
     controller: Controller,
     scratch: Vec<f32>,
-}
-
-fn elapsed_ns(since: Instant) -> u64 {
-    since.elapsed().as_nanos().min(u128::from(u64::MAX)) as u64
+    /// What the measured stage durations are read from.
+    clock: Arc<dyn Clock>,
 }
 
 impl Pilot {
@@ -169,6 +169,7 @@ impl Pilot {
             distance,
             controller: Controller::new(config),
             scratch: Vec::new(),
+            clock: flightlog::clock::wall(),
         })
     }
 
@@ -210,11 +211,17 @@ impl Pilot {
         }
     }
 
+    /// Measures stage durations on `clock` instead of the wall clock (tests pass a manual one).
+    pub fn with_clock(mut self, clock: Arc<dyn Clock>) -> Self {
+        self.clock = clock;
+        self
+    }
+
     /// One frame at flight time `t_ns`: decode, preprocess, angle model, distance model when
     /// the controller wants it (or always, for a combined model), decide.
     pub fn step(&mut self, frame: FrameData<'_>, t_ns: u64) -> Result<Step> {
         let mut measured = MeasuredStages::default();
-        let start = Instant::now();
+        let start = self.clock.now();
         let decoded;
         let rgb = match frame {
             FrameData::Encoded(bytes, name) => {
@@ -223,31 +230,31 @@ impl Pilot {
             }
             FrameData::Rgb(rgb) => rgb,
         };
-        measured.decode_ns = elapsed_ns(start);
+        measured.decode_ns = flightlog::clock::elapsed_ns(&*self.clock, start);
 
-        let start = Instant::now();
+        let start = self.clock.now();
         self.scratch.clear();
         self.angle
             .info()
             .preprocessing
             .append_tensor(rgb, &mut self.scratch);
-        measured.preprocess_ns = elapsed_ns(start);
+        measured.preprocess_ns = flightlog::clock::elapsed_ns(&*self.clock, start);
 
-        let start = Instant::now();
+        let start = self.clock.now();
         let prediction = self
             .angle
             .run(&self.scratch, 1)?
             .first()
             .copied()
             .unwrap_or_default();
-        measured.angle_ns = elapsed_ns(start);
+        measured.angle_ns = flightlog::clock::elapsed_ns(&*self.clock, start);
         let angle_rad = prediction.angle_rad.map(f64::from).unwrap_or(f64::NAN);
 
         let wants = self.controller.wants_distance(angle_rad);
         let distance = match &mut self.distance {
             None => prediction.distance.map(f64::from).filter(|_| wants),
             Some(model) if wants => {
-                let start = Instant::now();
+                let start = self.clock.now();
                 let same_input = model.info().preprocessing == self.angle.info().preprocessing;
                 if !same_input {
                     self.scratch.clear();
@@ -260,15 +267,15 @@ impl Pilot {
                     .run(&self.scratch, 1)?
                     .first()
                     .and_then(|p| p.distance);
-                measured.distance_ns = Some(elapsed_ns(start));
+                measured.distance_ns = Some(flightlog::clock::elapsed_ns(&*self.clock, start));
                 d.map(f64::from)
             }
             Some(_) => None,
         };
 
-        let start = Instant::now();
+        let start = self.clock.now();
         let decision = self.controller.decide(t_ns, angle_rad, distance);
-        measured.control_ns = elapsed_ns(start);
+        measured.control_ns = flightlog::clock::elapsed_ns(&*self.clock, start);
         Ok(Step {
             angle_rad,
             distance,

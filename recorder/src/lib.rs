@@ -32,8 +32,9 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
 use std::sync::mpsc::{self, Receiver, RecvTimeoutError, Sender};
 use std::thread::JoinHandle;
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
+use flightlog::clock::Clock;
 use flightlog::messages::*;
 use flightlog::metadata::FlightMetadata;
 use flightlog::{FlightWriter, WriteSummary, WriterOptions};
@@ -69,6 +70,8 @@ pub struct RecorderOptions {
     pub wall_clock_flush: bool,
     /// File layout.
     pub writer: WriterOptions,
+    /// The clock of the wall-clock flush (the wall clock; tests pass a manual one).
+    pub clock: Arc<dyn Clock>,
 }
 
 impl Default for RecorderOptions {
@@ -78,6 +81,7 @@ impl Default for RecorderOptions {
             flush_every_ns: 1_000_000_000,
             wall_clock_flush: true,
             writer: WriterOptions::default(),
+            clock: flightlog::clock::wall(),
         }
     }
 }
@@ -274,7 +278,9 @@ fn write_loop(
     options: RecorderOptions,
 ) -> Result<WriteSummary> {
     let mut clock_flush = ClockFlush::default();
-    let mut last_flush_wall = Instant::now();
+    let clock = options.clock.clone();
+    let second = Duration::from_secs(1);
+    let mut last_flush_wall = clock.now();
     let mut dirty = false;
     loop {
         let item = if options.wall_clock_flush {
@@ -287,9 +293,9 @@ fn write_loop(
             Some(rx.recv().unwrap_or(Item::Finish))
         };
         let Some(item) = item else {
-            if dirty && last_flush_wall.elapsed() >= Duration::from_secs(1) {
+            if dirty && clock.now().saturating_sub(last_flush_wall) >= second {
                 writer.flush()?;
-                last_flush_wall = Instant::now();
+                last_flush_wall = clock.now();
                 dirty = false;
             }
             continue;
@@ -306,7 +312,7 @@ fn write_loop(
         if let Some(t) = t_ns {
             if clock_flush.due(t, options.flush_every_ns) {
                 writer.flush()?;
-                last_flush_wall = Instant::now();
+                last_flush_wall = clock.now();
             }
             dirty = true;
         }
@@ -323,15 +329,17 @@ fn write_loop(
             Item::Truth(t, m) => writer.write(t, &m)?,
             Item::Flush => {
                 writer.flush()?;
-                last_flush_wall = Instant::now();
+                last_flush_wall = clock.now();
                 dirty = false;
             }
             Item::Finish => return Ok(writer.finish()?),
         }
-        if options.wall_clock_flush && dirty && last_flush_wall.elapsed() >= Duration::from_secs(1)
+        if options.wall_clock_flush
+            && dirty
+            && clock.now().saturating_sub(last_flush_wall) >= second
         {
             writer.flush()?;
-            last_flush_wall = Instant::now();
+            last_flush_wall = clock.now();
             dirty = false;
         }
     }

@@ -68,3 +68,58 @@ fn a_full_queue_drops_images_only_and_says_so() {
             .all(|e| e.kind == EventKind::FrameDropped && e.has_frame_seq)
     );
 }
+
+/// The wall-clock flush follows the clock it is given: on a manual clock nothing is flushed
+/// until the clock is moved past a second, whatever the real time.
+#[test]
+fn the_wall_clock_flush_follows_the_clock_it_is_given() {
+    use std::sync::Arc;
+    use std::time::{Duration, Instant};
+
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("clocked.mcap");
+    let clock = Arc::new(flightlog::clock::ManualClock::new());
+    let recorder = Recorder::start(
+        &path,
+        &FlightMetadata::default(),
+        RecorderOptions {
+            flush_every_ns: u64::MAX, // only the wall-clock rule can flush
+            wall_clock_flush: true,
+            clock: clock.clone(),
+            ..RecorderOptions::default()
+        },
+    )
+    .unwrap();
+    let part = dir.path().join("clocked.mcap.part");
+    let estimates_on_disk = || {
+        FlightLog::open(&part)
+            .ok()
+            .and_then(|log| {
+                let channel = log.channel_by_topic(TOPIC_ESTIMATE)?.id;
+                Some(log.message_counts().get(&channel).copied().unwrap_or(0))
+            })
+            .unwrap_or(0)
+    };
+    let estimate = |seq| CblEstimate {
+        frame_seq: seq,
+        ..Default::default()
+    };
+    recorder.estimate(1_000, estimate(0));
+    recorder.estimate(2_000, estimate(1));
+    assert_eq!(
+        estimates_on_disk(),
+        0,
+        "nothing flushed before the clock moves"
+    );
+    clock.advance(Duration::from_millis(1500));
+    recorder.estimate(3_000, estimate(2));
+    let waiting = Instant::now();
+    while estimates_on_disk() < 3 {
+        assert!(
+            waiting.elapsed() < Duration::from_secs(30),
+            "the writer never flushed after the clock moved"
+        );
+        std::thread::yield_now();
+    }
+    recorder.finish().unwrap();
+}

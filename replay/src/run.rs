@@ -315,6 +315,7 @@ pub fn replay_flight(
         record_measured: false,
         selection,
         record_images: true,
+        ..FlyOptions::default()
     };
     let mut sink = DirectRecorder::create(output, &metadata, &writer_options())?;
     if !include_frames {
@@ -499,6 +500,7 @@ pub fn refly(
         record_measured: false,
         selection: Selection::Newest,
         record_images: !options.no_images,
+        ..FlyOptions::default()
     };
     let mut source = SimSource::from_setup(&setup);
     let mut sink = DirectRecorder::create(output, &metadata, &writer_options())?;

@@ -162,7 +162,17 @@ fn sigint_gives_a_complete_indexed_file() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("interrupted.mcap");
     let child = spawn_long_flight(dir.path(), &out);
-    std::thread::sleep(Duration::from_millis(2500));
+    // Interrupt once the flight is under way: its first frames are flushed to the .part
+    // (rather than after a fixed wait, which a slow machine could outrun).
+    let part = dir.path().join("interrupted.mcap.part");
+    let waiting = Instant::now();
+    while FlightLog::open(&part).map_or(0, |log| log.message_count()) == 0 {
+        assert!(
+            waiting.elapsed() < Duration::from_secs(60),
+            "cbl fly never flushed a frame"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
     // SAFETY: sending a signal to our own child process.
     unsafe {
         libc::kill(child.id() as libc::pid_t, libc::SIGINT);
