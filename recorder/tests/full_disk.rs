@@ -65,7 +65,7 @@ fn a_full_disk_stops_the_recorder_cleanly_and_keeps_what_was_written() {
             },
         );
         seq += 1;
-        if seq % 64 == 0 {
+        if seq.is_multiple_of(64) {
             std::thread::yield_now();
         }
     }
