@@ -133,7 +133,7 @@ fn model_error(path: &Path, reason: impl Into<String>) -> Error {
 
 /// Output dimensions after the batch one multiply to 1 (or are dynamic).
 fn is_scalar_per_frame(shape: &[i64]) -> bool {
-    !shape.is_empty() && shape[1..].iter().all(|&d| d == 1 || d < 0)
+    matches!(shape.split_first(), Some((_, rest)) if rest.iter().all(|&d| d == 1 || d < 0))
 }
 
 impl Model {
@@ -211,12 +211,16 @@ impl Model {
             i64::from(preprocessing.height),
             i64::from(preprocessing.width),
         ];
-        let fits = input_shape.len() == 4
-            && (input_shape[0] < 0 || input_shape[0] >= 1)
-            && input_shape[1..]
-                .iter()
-                .zip(&expected[1..])
-                .all(|(got, want)| *got < 0 || got == want);
+        let fits = match input_shape.as_slice() {
+            [batch, rest @ ..] if rest.len() == 3 => {
+                (*batch < 0 || *batch >= 1)
+                    && rest
+                        .iter()
+                        .zip(expected.iter().skip(1))
+                        .all(|(got, want)| *got < 0 || got == want)
+            }
+            _ => false,
+        };
         if !fits {
             return Err(model_error(
                 path,
@@ -230,14 +234,11 @@ impl Model {
                 ),
             ));
         }
-        let fixed_batch = (input_shape[0] > 0).then_some(input_shape[0]);
-        if fixed_batch.is_some_and(|n| n != 1) {
+        let fixed_batch = input_shape.first().copied().filter(|n| *n > 0);
+        if let Some(n) = fixed_batch.filter(|n| *n != 1) {
             return Err(model_error(
                 path,
-                format!(
-                    "input batch size is fixed at {}; 1 or dynamic expected",
-                    input_shape[0]
-                ),
+                format!("input batch size is fixed at {n}; 1 or dynamic expected"),
             ));
         }
 
@@ -420,8 +421,8 @@ impl Model {
         let distances = column(&self.distance_output)?;
         Ok((0..frames)
             .map(|i| Prediction {
-                angle_rad: angles.as_ref().map(|a| a[i]),
-                distance: distances.as_ref().map(|d| d[i]),
+                angle_rad: angles.as_ref().and_then(|a| a.get(i).copied()),
+                distance: distances.as_ref().and_then(|d| d.get(i).copied()),
             })
             .collect())
     }

@@ -125,9 +125,9 @@ impl Preprocessing {
     /// computed in f64 and rounded once.
     fn tables(&self) -> [[f32; 256]; 3] {
         let mut tables = [[0f32; 256]; 3];
-        for (c, table) in tables.iter_mut().enumerate() {
+        for ((table, mean), std) in tables.iter_mut().zip(self.mean).zip(self.std) {
             for (level, out) in table.iter_mut().enumerate() {
-                *out = ((level as f64 / 255.0 - self.mean[c]) / self.std[c]) as f32;
+                *out = ((level as f64 / 255.0 - mean) / std) as f32;
             }
         }
         tables
@@ -155,9 +155,13 @@ impl Preprocessing {
         };
         let raw = image.as_raw();
         out.reserve(self.tensor_len());
-        for (c, &src) in source_channel.iter().enumerate() {
-            let table = &tables[c];
-            out.extend(raw.chunks_exact(3).map(|px| table[px[src] as usize]));
+        for (table, src) in tables.iter().zip(source_channel) {
+            out.extend(raw.chunks_exact(3).map(|px| {
+                px.get(src)
+                    .and_then(|&v| table.get(usize::from(v)))
+                    .copied()
+                    .unwrap_or(0.0)
+            }));
         }
     }
 

@@ -26,6 +26,11 @@
 //! # Ok::<(), recorder::Error>(())
 //! ```
 #![deny(missing_docs)]
+// Library code meets untrusted frames, models and files: no hidden panics (tests may unwrap).
+#![cfg_attr(
+    not(test),
+    deny(clippy::unwrap_used, clippy::expect_used, clippy::indexing_slicing)
+)]
 
 use std::path::Path;
 use std::sync::Arc;

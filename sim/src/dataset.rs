@@ -315,7 +315,13 @@ pub fn export(
     let results: Vec<Result<(String, u64)>> = jobs
         .par_iter()
         .map(|job| {
-            let renderer = &renderers[job.corridor as usize];
+            let Some(renderer) = renderers.get(job.corridor as usize) else {
+                return Err(Error::Config(format!(
+                    "no corridor {} among {}",
+                    job.corridor,
+                    renderers.len()
+                )));
+            };
             let noise_seed = (job.index as u64) | (job.subset as u64) << 32;
             let mut image = renderer.render(&camera, &job.pose, noise_seed);
             let name = format!("c{:02}_{:05}.{ext}", job.corridor, job.index);

@@ -23,6 +23,11 @@
 //! assert!((labels.distance - 0.5).abs() < 1e-12);
 //! ```
 #![deny(missing_docs)]
+// Library code meets untrusted frames, models and files: no hidden panics (tests may unwrap).
+#![cfg_attr(
+    not(test),
+    deny(clippy::unwrap_used, clippy::expect_used, clippy::indexing_slicing)
+)]
 
 mod camera;
 mod corridor;

@@ -85,8 +85,9 @@ impl Renderer {
 
     fn light_at(&self, x: f32) -> f32 {
         let i = ((x + 2.0) / LIGHT_STEP_M) as isize;
-        let i = i.clamp(0, self.light_profile.len() as isize - 1) as usize;
-        self.light_profile[i]
+        let last = self.light_profile.len().saturating_sub(1) as isize;
+        let i = i.clamp(0, last) as usize;
+        self.light_profile.get(i).copied().unwrap_or(1.0)
     }
 
     fn fog(&self, distance: f32) -> f32 {
@@ -237,7 +238,7 @@ impl Renderer {
     /// frame number): the same arguments give the same bytes.
     pub fn render(&self, camera: &Camera, pose: &Pose, noise_seed: u64) -> RgbImage {
         let (w, h) = (camera.width, camera.height);
-        let mut pixels = vec![0u8; w as usize * h as usize * 3];
+        let mut image = RgbImage::new(w, h);
         let (sin, cos) = libm::sincos(pose.yaw_rad);
         let columns: Vec<Column<'_>> = (0..w)
             .map(|u| self.column(camera, pose, u, sin, cos))
@@ -247,7 +248,8 @@ impl Renderer {
         let ceiling_above = self.corridor.height_m - cam_h;
         let noise_amp = self.corridor.noise * 3f32.sqrt() * 2.0;
         let seed = hash(noise_seed ^ self.corridor.seed.rotate_left(17));
-        for v in 0..h {
+        let row_bytes = (w as usize * 3).max(1);
+        for (v, row) in (0..h).zip(image.chunks_exact_mut(row_bytes)) {
             let b = -(f64::from(v) + 0.5 - camera.cv()) / f;
             let (t_plane, is_floor) = if b < 0.0 {
                 (-cam_h / b, true)
@@ -256,8 +258,7 @@ impl Renderer {
             } else {
                 (f64::INFINITY, true)
             };
-            let row = &mut pixels[(v * w * 3) as usize..((v + 1) * w * 3) as usize];
-            for (u, column) in columns.iter().enumerate() {
+            for (u, (column, px)) in columns.iter().zip(row.chunks_exact_mut(3)).enumerate() {
                 let color = if t_plane < column.t_wall {
                     let a = -(u as f64 + 0.5 - camera.cu()) / f;
                     let dx = cos - a * sin;
@@ -283,15 +284,14 @@ impl Renderer {
                     scale(self.wall_color(column, z), column.light)
                 };
                 let noise = hash(seed ^ (u64::from(v) << 20 | u as u64));
-                let px = &mut row[u * 3..u * 3 + 3];
-                for (k, out) in px.iter_mut().enumerate() {
+                for (k, (out, c)) in px.iter_mut().zip(color).enumerate() {
                     let n = ((noise >> (k * 16)) & 0xffff) as f32 / 65535.0 - 0.5;
-                    let value = (color[k] + n * noise_amp) * 255.0 + 0.5;
+                    let value = (c + n * noise_amp) * 255.0 + 0.5;
                     *out = value.clamp(0.0, 255.0) as u8;
                 }
             }
         }
-        RgbImage::from_raw(w, h, pixels).expect("buffer is width*height*3")
+        image
     }
 }
 
