@@ -389,6 +389,14 @@ struct Exercised {
     problems: u64,
     recovered: bool,
     bag_frames: u64,
+    /// What the readers did with the input, coarsely (which opens worked, how the file
+    /// ended, the kinds of damage met, how many messages and frames, in powers of two): a new
+    /// set of these makes the input a seed of later generations.
+    signature: u64,
+}
+
+fn bucket(n: u64) -> u32 {
+    64 - n.leading_zeros()
 }
 
 /// A failure the run found.
@@ -440,6 +448,10 @@ pub struct Report {
     /// Peak virtual memory of the process (VmPeak), MiB: a reservation sized by a hostile
     /// length shows here even when its pages are never touched.
     pub peak_virtual_mib: f64,
+    /// Mutants that behaved in a new way and became seeds.
+    pub grown_seeds: usize,
+    /// Distinct behaviours (outcome signatures) seen.
+    pub behaviours: usize,
 }
 
 /// How to run.
@@ -457,44 +469,98 @@ pub struct Config {
     pub hang_limit: Duration,
     /// Where to save failing inputs (none: not saved).
     pub save_failures: Option<PathBuf>,
+    /// Inputs per generation; after each, the inputs whose behaviour (the readers' outcome
+    /// signature) was new join the seeds of the next generations (at most 2 000 of them), so
+    /// mutants of mutants reach further. 0: one generation, the seeds alone.
+    pub generation: u64,
 }
+
+/// Mutants kept as seeds at most.
+const MAX_GROWN_SEEDS: usize = 2_000;
 
 /// Reads everything `path` holds through every reader: opened through the summary and front
 /// to back, every message, every frame, every decoded message, every attachment; recovered
 /// into `scratch`, the output checked; flown as a bag source on both image topics.
 fn exercise(path: &Path, scratch: &Path) -> Result<Exercised, String> {
     let mut done = Exercised::default();
+    let mut features = std::collections::BTreeSet::new();
+    let kind =
+        |features: &mut std::collections::BTreeSet<String>, what: &str, e: &flightlog::Error| {
+            match e.problem() {
+                Some(p) => features.insert(format!("{what}:{}", p.kind)),
+                None => features.insert(format!("{what}:error")),
+            };
+        };
     for linear in [false, true] {
         let opened = if linear {
             FlightLog::open_linear(path)
         } else {
             FlightLog::open(path)
         };
-        let Ok(log) = opened else {
-            continue;
+        let log = match opened {
+            Ok(log) => log,
+            Err(e) => {
+                let first = e
+                    .to_string()
+                    .split(':')
+                    .nth(1)
+                    .unwrap_or_default()
+                    .trim()
+                    .split(' ')
+                    .take(3)
+                    .collect::<Vec<_>>()
+                    .join(" ");
+                features.insert(format!("open:{linear}:{first}"));
+                continue;
+            }
         };
         done.opened = true;
+        features.insert(format!(
+            "integrity:{linear}:{:?}",
+            std::mem::discriminant(log.integrity())
+        ));
+        if let flightlog::Integrity::Truncated { kind, .. } = log.integrity() {
+            features.insert(format!("truncated:{linear}:{kind}"));
+        }
+        features.insert(format!("indexed:{}", log.is_indexed()));
+        features.insert(format!("channels:{}", bucket(log.channels().len() as u64)));
+        for p in log.problems() {
+            features.insert(format!("problem:{}", p.kind));
+        }
         let _ = log.metadata();
         for info in log.attachments() {
-            let _ = log.read_attachment(info);
+            if let Err(e) = log.read_attachment(info) {
+                kind(&mut features, "attachment", &e);
+            }
         }
         if let Ok(messages) = log.messages(None) {
+            let mut n = 0;
             for item in messages {
                 match item {
-                    Ok(_) => done.messages += 1,
-                    Err(_) => done.problems += 1,
+                    Ok(_) => n += 1,
+                    Err(e) => {
+                        done.problems += 1;
+                        kind(&mut features, "messages", &e);
+                    }
                 }
             }
+            done.messages += n;
+            features.insert(format!("messages:{linear}:{}", bucket(n)));
         }
         if let Ok(decoded) = log.decoded(None) {
             for item in decoded {
-                if item.is_err() {
+                if let Err(e) = item {
                     done.problems += 1;
+                    kind(&mut features, "decoded", &e);
                 }
             }
         }
-        if let Ok((_, problems)) = log.frames(true) {
+        if let Ok((rows, problems)) = log.frames(true) {
             done.problems += problems.len() as u64;
+            features.insert(format!("frames:{}", bucket(rows.len() as u64)));
+            for p in problems {
+                features.insert(format!("frames:{}", p.kind));
+            }
         }
         if let Ok((_, problems)) = log.survey(|_, _| {}) {
             done.problems += problems.len() as u64;
@@ -530,20 +596,47 @@ fn exercise(path: &Path, scratch: &Path) -> Result<Exercised, String> {
             ));
         }
         done.recovered = true;
+        features.insert(format!("recovered:{}", bucket(copied)));
+        for p in &report.problems {
+            features.insert(format!("recover:{}", p.kind));
+        }
     }
     for topic in [messages::TOPIC_IMAGE, "/camera/image"] {
         if let Ok(mut source) = flightloop::BagSource::open(path, topic, 75) {
             // A bag's frames are bounded by the file's size; the cap only guards the fuzzer.
+            let (mut frames, mut damage) = (0u64, 0u64);
             for _ in 0..100_000 {
                 match source.next_frame() {
-                    Ok(Some(_)) => done.bag_frames += 1,
+                    Ok(Some(_)) => frames += 1,
                     Ok(None) | Err(_) => break,
                 }
-                let _ = source.take_damage();
+                damage += source.take_damage().len() as u64;
             }
+            done.bag_frames += frames;
+            features.insert(format!("bag:{topic}:{}:{}", bucket(frames), bucket(damage)));
         }
     }
+    use std::hash::{Hash, Hasher};
+    let mut hasher = std::collections::hash_map::DefaultHasher::new();
+    features.hash(&mut hasher);
+    done.signature = hasher.finish();
     Ok(done)
+}
+
+/// Reads one file through every reader as the fuzzer reads each input: what it found, or the
+/// failure (a panic, a wrong recovery).
+pub fn exercise_file(path: &Path) -> Result<String, String> {
+    let scratch = tempfile::tempdir().map_err(|e| e.to_string())?;
+    let copy = scratch.path().join("input.mcap");
+    std::fs::copy(path, &copy).map_err(|e| e.to_string())?;
+    match catch_unwind(AssertUnwindSafe(|| exercise(&copy, scratch.path()))) {
+        Ok(Ok(x)) => Ok(format!(
+            "opened {}, {} messages, {} problems, recovered {}, {} bag frames",
+            x.opened, x.messages, x.problems, x.recovered, x.bag_frames
+        )),
+        Ok(Err(oracle)) => Err(oracle),
+        Err(_) => Err("panic (see the message above)".into()),
+    }
 }
 
 /// The process's peak resident memory, MiB (0 where /proc is not there).
@@ -581,8 +674,15 @@ pub fn run(
     anyhow::ensure!(!seeds.is_empty(), "no seed files");
     let scratch = tempfile::tempdir()?;
     let started = Instant::now();
-    let next = AtomicU64::new(config.first);
     let end = config.first + config.inputs;
+    let generation = if config.generation == 0 {
+        config.inputs.max(1)
+    } else {
+        config.generation
+    };
+    let mut pool: Vec<Seed> = seeds.to_vec();
+    let mut behaviours = std::collections::BTreeSet::new();
+    let mut grown = 0usize;
     let done = AtomicU64::new(0);
     let failures = Mutex::new(Vec::new());
     let totals = Mutex::new((0u64, 0u64, 0u64, 0u64, 0u64, 0u64));
@@ -620,119 +720,157 @@ pub fn run(
         Some(path)
     };
 
-    std::thread::scope(|scope| {
-        for worker in 0..jobs {
-            let (next, done, failures, totals, slowest_ns, busy, stop) =
-                (&next, &done, &failures, &totals, &slowest_ns, &busy, &stop);
-            let scratch = scratch.path().join(format!("worker-{worker}"));
-            let save = &save;
+    let mut gen_start = config.first;
+    while gen_start < end {
+        let gen_end = (gen_start + generation).min(end);
+        let target = done.load(Ordering::Relaxed) + (gen_end - gen_start);
+        let next = AtomicU64::new(gen_start);
+        let signatures = Mutex::new(Vec::new());
+        let seeds: &[Seed] = &pool;
+        std::thread::scope(|scope| {
+            for worker in 0..jobs {
+                let (next, done, failures, totals, slowest_ns, busy, stop, signatures) = (
+                    &next,
+                    &done,
+                    &failures,
+                    &totals,
+                    &slowest_ns,
+                    &busy,
+                    &stop,
+                    &signatures,
+                );
+                let scratch = scratch.path().join(format!("worker-{worker}"));
+                let save = &save;
+                scope.spawn(move || {
+                    if std::fs::create_dir_all(&scratch).is_err() {
+                        return;
+                    }
+                    let input_path = scratch.join("input.mcap");
+                    loop {
+                        if stop.load(Ordering::Relaxed) {
+                            return;
+                        }
+                        let index = next.fetch_add(1, Ordering::Relaxed);
+                        if index >= gen_end {
+                            return;
+                        }
+                        let (seed_index, mutations, bytes) = make_input(seeds, config.seed, index);
+                        if std::fs::write(&input_path, &bytes).is_err() {
+                            return;
+                        }
+                        let t0 = Instant::now();
+                        busy[worker].0.store(index, Ordering::Relaxed);
+                        busy[worker]
+                            .1
+                            .store(started.elapsed().as_nanos() as u64 + 1, Ordering::Relaxed);
+                        let result =
+                            catch_unwind(AssertUnwindSafe(|| exercise(&input_path, &scratch)));
+                        busy[worker].1.store(0, Ordering::Relaxed);
+                        let took = t0.elapsed().as_nanos() as u64;
+                        slowest_ns.fetch_max(took, Ordering::Relaxed);
+                        let failure = |kind: &str, detail: String| Failure {
+                            index,
+                            seed_file: seeds[seed_index].name.clone(),
+                            mutations: mutations.clone(),
+                            kind: kind.to_string(),
+                            detail,
+                            saved: save(index, &bytes),
+                        };
+                        match result {
+                            Ok(Ok(x)) => {
+                                if let Ok(mut s) = signatures.lock() {
+                                    s.push((index, x.signature));
+                                }
+                                if let Ok(mut t) = totals.lock() {
+                                    t.0 += u64::from(x.opened);
+                                    t.1 += u64::from(!x.opened);
+                                    t.2 += u64::from(x.recovered);
+                                    t.3 += x.messages;
+                                    t.4 += x.problems;
+                                    t.5 += x.bag_frames;
+                                }
+                            }
+                            Ok(Err(oracle)) => {
+                                if let Ok(mut f) = failures.lock() {
+                                    f.push(failure("oracle", oracle));
+                                }
+                            }
+                            Err(_) => {
+                                let detail = LAST_PANIC
+                                    .with(|p| p.borrow_mut().take())
+                                    .unwrap_or_else(|| "panic".into());
+                                if let Ok(mut f) = failures.lock() {
+                                    f.push(failure("panic", detail));
+                                }
+                            }
+                        }
+                        progress(done.fetch_add(1, Ordering::Relaxed) + 1);
+                    }
+                });
+            }
+            // The watchdog: an input running past the hang limit stops the run.
+            let (busy, stop, hung, done) = (&busy, &stop, &hung, &done);
             scope.spawn(move || {
-                if std::fs::create_dir_all(&scratch).is_err() {
-                    return;
-                }
-                let input_path = scratch.join("input.mcap");
-                loop {
-                    if stop.load(Ordering::Relaxed) {
-                        return;
-                    }
-                    let index = next.fetch_add(1, Ordering::Relaxed);
-                    if index >= end {
-                        return;
-                    }
-                    let (seed_index, mutations, bytes) = make_input(seeds, config.seed, index);
-                    if std::fs::write(&input_path, &bytes).is_err() {
-                        return;
-                    }
-                    let t0 = Instant::now();
-                    busy[worker].0.store(index, Ordering::Relaxed);
-                    busy[worker]
-                        .1
-                        .store(started.elapsed().as_nanos() as u64 + 1, Ordering::Relaxed);
-                    let result = catch_unwind(AssertUnwindSafe(|| exercise(&input_path, &scratch)));
-                    busy[worker].1.store(0, Ordering::Relaxed);
-                    let took = t0.elapsed().as_nanos() as u64;
-                    slowest_ns.fetch_max(took, Ordering::Relaxed);
-                    let failure = |kind: &str, detail: String| Failure {
-                        index,
-                        seed_file: seeds[seed_index].name.clone(),
-                        mutations: mutations.clone(),
-                        kind: kind.to_string(),
-                        detail,
-                        saved: save(index, &bytes),
-                    };
-                    match result {
-                        Ok(Ok(x)) => {
-                            if let Ok(mut t) = totals.lock() {
-                                t.0 += u64::from(x.opened);
-                                t.1 += u64::from(!x.opened);
-                                t.2 += u64::from(x.recovered);
-                                t.3 += x.messages;
-                                t.4 += x.problems;
-                                t.5 += x.bag_frames;
-                            }
-                        }
-                        Ok(Err(oracle)) => {
-                            if let Ok(mut f) = failures.lock() {
-                                f.push(failure("oracle", oracle));
-                            }
-                        }
-                        Err(_) => {
-                            let detail = LAST_PANIC
-                                .with(|p| p.borrow_mut().take())
-                                .unwrap_or_else(|| "panic".into());
-                            if let Ok(mut f) = failures.lock() {
-                                f.push(failure("panic", detail));
-                            }
+                while done.load(Ordering::Relaxed) < target && !stop.load(Ordering::Relaxed) {
+                    std::thread::sleep(Duration::from_millis(50));
+                    let now = started.elapsed().as_nanos() as u64;
+                    for (worker, (_, since)) in busy.iter().enumerate() {
+                        let since = since.load(Ordering::Relaxed);
+                        if since != 0
+                            && Duration::from_nanos(now.saturating_sub(since)) > config.hang_limit
+                        {
+                            hung.store(worker, Ordering::Relaxed);
+                            stop.store(true, Ordering::Relaxed);
+                            return;
                         }
                     }
-                    progress(done.fetch_add(1, Ordering::Relaxed) + 1);
                 }
             });
-        }
-        // The watchdog: an input running past the hang limit stops the run.
-        let (busy, stop, hung, done) = (&busy, &stop, &hung, &done);
-        scope.spawn(move || {
-            while done.load(Ordering::Relaxed) < config.inputs && !stop.load(Ordering::Relaxed) {
+            // A hung worker never returns: report it and leave the process to the caller.
+            loop {
                 std::thread::sleep(Duration::from_millis(50));
-                let now = started.elapsed().as_nanos() as u64;
-                for (worker, (_, since)) in busy.iter().enumerate() {
-                    let since = since.load(Ordering::Relaxed);
-                    if since != 0
-                        && Duration::from_nanos(now.saturating_sub(since)) > config.hang_limit
-                    {
-                        hung.store(worker, Ordering::Relaxed);
-                        stop.store(true, Ordering::Relaxed);
-                        return;
-                    }
+                let worker = hung.load(Ordering::Relaxed);
+                if worker != usize::MAX {
+                    let index = busy[worker].0.load(Ordering::Relaxed);
+                    let (seed_index, mutations, bytes) = make_input(seeds, config.seed, index);
+                    let report = Failure {
+                        index,
+                        seed_file: seeds[seed_index].name.clone(),
+                        mutations,
+                        kind: "hang".into(),
+                        detail: format!("still running after {:?}", config.hang_limit),
+                        saved: save(index, &bytes),
+                    };
+                    eprintln!(
+                        "cbl-fuzz: HANG: {}",
+                        serde_json::to_string(&report).unwrap_or_default()
+                    );
+                    std::process::exit(101);
+                }
+                if done.load(Ordering::Relaxed) >= target {
+                    break;
                 }
             }
         });
-        // A hung worker never returns: report it and leave the process to the caller.
-        loop {
-            std::thread::sleep(Duration::from_millis(50));
-            let worker = hung.load(Ordering::Relaxed);
-            if worker != usize::MAX {
-                let index = busy[worker].0.load(Ordering::Relaxed);
-                let (seed_index, mutations, bytes) = make_input(seeds, config.seed, index);
-                let report = Failure {
-                    index,
-                    seed_file: seeds[seed_index].name.clone(),
-                    mutations,
-                    kind: "hang".into(),
-                    detail: format!("still running after {:?}", config.hang_limit),
-                    saved: save(index, &bytes),
-                };
-                eprintln!(
-                    "cbl-fuzz: HANG: {}",
-                    serde_json::to_string(&report).unwrap_or_default()
-                );
-                std::process::exit(101);
-            }
-            if done.load(Ordering::Relaxed) >= config.inputs {
-                break;
+        // Inputs that behaved in a new way become seeds, in input order (so the run does not
+        // depend on the number of threads).
+        let mut signatures = signatures
+            .into_inner()
+            .map_err(|_| anyhow::anyhow!("poisoned"))?;
+        signatures.sort_unstable();
+        let mut new_seeds = Vec::new();
+        for (index, signature) in signatures {
+            if behaviours.insert(signature) && config.generation > 0 && grown < MAX_GROWN_SEEDS {
+                let (_, _, bytes) = make_input(seeds, config.seed, index);
+                let mut seed = Seed::new(format!("mutant-{index}"), bytes);
+                seed.favoured = true;
+                new_seeds.push(seed);
+                grown += 1;
             }
         }
-    });
+        pool.extend(new_seeds);
+        gen_start = gen_end;
+    }
     std::panic::set_hook(previous_hook);
 
     let (opened, refused, recovered, messages_read, problems_reported, bag_frames) =
@@ -756,6 +894,8 @@ pub fn run(
         seconds: started.elapsed().as_secs_f64(),
         peak_rss_mib: peak_rss_mib(),
         peak_virtual_mib: peak_virtual_mib(),
+        grown_seeds: grown,
+        behaviours: behaviours.len(),
     })
 }
 

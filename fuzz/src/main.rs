@@ -18,9 +18,18 @@ struct Args {
     /// Random seed of the run.
     #[arg(long, default_value_t = 0)]
     seed: u64,
-    /// Run only input N of the run (to reproduce a failure).
+    /// Run only input N of the run (reproduces a failure of the first generation, or of any
+    /// with --generation 0; otherwise use --input on the saved file).
     #[arg(long, value_name = "N")]
     only: Option<u64>,
+    /// Read one file through every reader, as the fuzzer does each input, and say what
+    /// happened (e.g. a saved failing input).
+    #[arg(long, value_name = "FILE")]
+    input: Option<PathBuf>,
+    /// Inputs per generation: after each, mutants that behaved in a new way become seeds.
+    /// 0: mutate the seed files only.
+    #[arg(long, default_value_t = 1000)]
+    generation: u64,
     /// Worker threads (default: one per core).
     #[arg(long)]
     jobs: Option<usize>,
@@ -51,6 +60,18 @@ fn main() {
 }
 
 fn run(args: &Args) -> anyhow::Result<bool> {
+    if let Some(input) = &args.input {
+        return match fuzz::exercise_file(input) {
+            Ok(summary) => {
+                println!("{}: {summary}", input.display());
+                Ok(true)
+            }
+            Err(failure) => {
+                println!("{}: FAILED: {failure}", input.display());
+                Ok(false)
+            }
+        };
+    }
     let dir = tempfile::tempdir()?;
     let mut seeds = fuzz::builtin_seeds(dir.path())?;
     let mut dirs = args.seed_dirs.clone();
@@ -74,6 +95,11 @@ fn run(args: &Args) -> anyhow::Result<bool> {
             .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get())),
         hang_limit: Duration::from_secs_f64(args.hang_limit_s),
         save_failures: Some(args.save.clone()),
+        generation: if args.only.is_some() {
+            0
+        } else {
+            args.generation
+        },
     };
     let bar = ProgressBar::new(inputs);
     bar.set_style(
@@ -102,6 +128,10 @@ fn run(args: &Args) -> anyhow::Result<bool> {
             report.messages_read,
             report.problems_reported,
             report.bag_frames
+        );
+        println!(
+            "{} behaviours seen, {} mutants grown into seeds",
+            report.behaviours, report.grown_seeds
         );
         println!(
             "failures: {}; slowest input {:.1} ms; peak memory {:.0} MiB resident, {:.0} MiB \

@@ -24,6 +24,7 @@ fn twenty_thousand_mutants_no_panic_no_hang() {
         jobs: std::thread::available_parallelism().map_or(2, |n| n.get()),
         hang_limit: Duration::from_secs(20),
         save_failures: std::env::var_os("CBL_FUZZ_SAVE").map(PathBuf::from),
+        generation: 1000,
     };
     let report = fuzz::run(&seeds, &config, &|_| {}).unwrap();
     eprintln!("{}", serde_json::to_string_pretty(&report).unwrap());
