@@ -111,15 +111,20 @@ fn the_wall_clock_flush_follows_the_clock_it_is_given() {
         0,
         "nothing flushed before the clock moves"
     );
-    clock.advance(Duration::from_millis(1500));
-    recorder.estimate(3_000, estimate(2));
+    // Each message after the clock has moved a second past the last flush is followed by a
+    // flush (the writer thread may start, or take the first messages, after a move: keep
+    // moving the clock until it has seen one).
     let waiting = Instant::now();
-    while estimates_on_disk() < 3 {
+    let mut seq = 2;
+    while estimates_on_disk() == 0 {
         assert!(
             waiting.elapsed() < Duration::from_secs(30),
             "the writer never flushed after the clock moved"
         );
-        std::thread::yield_now();
+        clock.advance(Duration::from_millis(1500));
+        recorder.estimate(1_000 * (seq + 1), estimate(seq));
+        seq += 1;
+        std::thread::sleep(Duration::from_millis(1));
     }
     recorder.finish().unwrap();
 }
