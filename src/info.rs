@@ -457,6 +457,6 @@ fn print_human(r: &FileReport) {
         }
     }
     for p in &r.problems {
-        println!("  DAMAGE     byte {}: {}", p.offset, p.what);
+        println!("  DAMAGE     byte {} ({}): {}", p.offset, p.kind, p.what);
     }
 }

@@ -77,7 +77,12 @@ pub fn run(args: Args) -> Result<Outcome> {
             );
         }
         for p in &report.problems {
-            println!("  lost: byte {}: {}", p.offset, p.what);
+            println!(
+                "  lost: byte {} ({}): {}",
+                p.offset,
+                p.kind.as_str(),
+                p.what
+            );
         }
     }
     Ok(if report.lost_anything() {
