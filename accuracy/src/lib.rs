@@ -8,7 +8,7 @@
 //! assert_eq!(m.within, vec![(0.25, 0.5), (1.0, 1.0)]);
 //! ```
 #![deny(missing_docs)]
-// Library code meets untrusted frames, models and files: no hidden panics (tests may unwrap).
+// Metrics over whatever estimates a flight holds: no hidden panics (tests may unwrap).
 #![cfg_attr(
     not(test),
     deny(clippy::unwrap_used, clippy::expect_used, clippy::indexing_slicing)

@@ -29,7 +29,7 @@ pub fn config_hash(controller_toml: &str) -> String {
 fn sha2_short(bytes: &[u8]) -> [u8; 4] {
     use sha2::Digest;
     let digest = sha2::Sha256::digest(bytes);
-    [digest[0], digest[1], digest[2], digest[3]]
+    std::array::from_fn(|i| digest.get(i).copied().unwrap_or(0))
 }
 
 /// One row per flight: file, flight id, models, controller hash, then every scalar metric.

@@ -16,6 +16,11 @@
 //! # Ok::<(), analysis::Error>(())
 //! ```
 #![deny(missing_docs)]
+// Library code reads untrusted flight logs: no hidden panics (tests may unwrap).
+#![cfg_attr(
+    not(test),
+    deny(clippy::unwrap_used, clippy::expect_used, clippy::indexing_slicing)
+)]
 
 pub mod compare;
 pub mod fleet;

@@ -547,7 +547,8 @@ pub fn reversals(episodes: &[Episode], gap_s: f64) -> (Vec<f64>, Vec<f64>) {
             }
         };
         // The next episode on the same axis, if no more than gap_s after this one ends.
-        if let Some(next) = episodes[i + 1..].iter().find(|n| same_axis(n.action))
+        let later = episodes.get(i + 1..).unwrap_or_default();
+        if let Some(next) = later.iter().find(|n| same_axis(n.action))
             && next.action == other
             && next.start_s - e.end_s <= gap_s + 1e-9
         {

@@ -407,7 +407,9 @@ fn draw_latency(path: &Path, flight: &Flight) -> Result<()> {
             let mut counts = vec![0u32; bins];
             for v in values {
                 let i = ((v / width) as usize).min(bins - 1);
-                counts[i] += 1;
+                if let Some(count) = counts.get_mut(i) {
+                    *count += 1;
+                }
             }
             let top = counts.iter().copied().max().unwrap_or(1).max(1);
             let mut chart = ChartBuilder::on(panel)

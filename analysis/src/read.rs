@@ -115,6 +115,8 @@ struct Frames {
 }
 
 impl Frames {
+    // `at` always names a row: an index entry is made together with its row.
+    #[allow(clippy::indexing_slicing)]
     fn get(&mut self, seq: u64) -> &mut Frame {
         let next = self.rows.len();
         let at = *self.index.entry(seq).or_insert(next);

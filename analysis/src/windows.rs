@@ -144,22 +144,23 @@ pub fn failure_windows(
     // Oscillation bursts.
     for (axis, times) in [("roll", roll_reversals), ("yaw", yaw_reversals)] {
         let mut i = 0;
-        while i < times.len() {
+        while let Some(&first) = times.get(i) {
             let mut j = i;
-            while j + 1 < times.len() && times[j + 1] - times[i] <= t.burst_window_s {
+            while times
+                .get(j + 1)
+                .is_some_and(|&next| next - first <= t.burst_window_s)
+            {
                 j += 1;
             }
+            let last = times.get(j).copied().unwrap_or(first);
             let n = j - i + 1;
             if n as u32 >= t.burst_reversals.max(1) {
                 out.push(window(
-                    times[i],
-                    times[j],
+                    first,
+                    last,
                     "oscillation",
                     Severity::Warn,
-                    format!(
-                        "oscillation: {n} {axis} reversals in {:.1} s",
-                        times[j] - times[i]
-                    ),
+                    format!("oscillation: {n} {axis} reversals in {:.1} s", last - first),
                 ));
                 i = j + 1;
             } else {

@@ -26,7 +26,7 @@
 //! # Ok::<(), recorder::Error>(())
 //! ```
 #![deny(missing_docs)]
-// Library code meets untrusted frames, models and files: no hidden panics (tests may unwrap).
+// Embedded in live flights: no hidden panics in library code (tests may unwrap).
 #![cfg_attr(
     not(test),
     deny(clippy::unwrap_used, clippy::expect_used, clippy::indexing_slicing)

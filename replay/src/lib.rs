@@ -20,6 +20,11 @@
 //! assert_eq!(missing, 0);
 //! ```
 #![deny(missing_docs)]
+// Library code reads untrusted flight logs: no hidden panics (tests may unwrap).
+#![cfg_attr(
+    not(test),
+    deny(clippy::unwrap_used, clippy::expect_used, clippy::indexing_slicing)
+)]
 
 mod recorded;
 mod run;

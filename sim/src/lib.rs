@@ -23,7 +23,7 @@
 //! assert!((labels.distance - 0.5).abs() < 1e-12);
 //! ```
 #![deny(missing_docs)]
-// Library code meets untrusted frames, models and files: no hidden panics (tests may unwrap).
+// The live source of every flight: no hidden panics in library code (tests may unwrap).
 #![cfg_attr(
     not(test),
     deny(clippy::unwrap_used, clippy::expect_used, clippy::indexing_slicing)

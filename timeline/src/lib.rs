@@ -10,6 +10,11 @@
 //! (command changes). Timelines: `frame` (sequence), `flight_time` (since takeoff)
 //! and `capture` (the capture timestamp). A blueprint lays the views out.
 #![deny(missing_docs)]
+// Library code reads untrusted flight logs: no hidden panics (tests may unwrap).
+#![cfg_attr(
+    not(test),
+    deny(clippy::unwrap_used, clippy::expect_used, clippy::indexing_slicing)
+)]
 
 use std::path::{Path, PathBuf};
 
@@ -89,7 +94,10 @@ const TRUTH: [u8; 3] = [255, 255, 255];
 const BAND: [u8; 3] = [255, 235, 59];
 
 fn colour(i: usize) -> [u8; 3] {
-    COLOURS[i % COLOURS.len()]
+    COLOURS
+        .get(i % COLOURS.len())
+        .copied()
+        .unwrap_or(COLOURS[0])
 }
 
 /// A safe entity name from a label.
@@ -261,7 +269,9 @@ pub fn export(runs: &[Run<'_>], target: &Target, options: &Options) -> Result<Su
 
 fn log_runs(rec: &rerun::RecordingStream, runs: &[Run<'_>], options: &Options) -> Result<Summary> {
     let mut summary = Summary::default();
-    let first = &runs[0];
+    let Some(first) = runs.first() else {
+        return Ok(summary);
+    };
     let window = Window {
         spans: if options.failures_only {
             runs.iter()
