@@ -94,6 +94,17 @@ pub struct RawMessage {
     pub record_offset: u64,
 }
 
+impl RawMessage {
+    /// `message` (this one, decoded) with this message's MCAP times.
+    pub fn stamped<M>(&self, message: M) -> Stamped<M> {
+        Stamped {
+            log_time_ns: self.log_time_ns,
+            sequence: self.sequence,
+            message,
+        }
+    }
+}
+
 /// A decoded message with its MCAP times.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Stamped<M> {
@@ -789,20 +800,12 @@ impl FlightLog {
                 frame_seq: seq,
                 ..FrameRow::default()
             });
-            let (t, n) = (raw.log_time_ns, raw.sequence);
-            fn stamped<M>(log_time_ns: u64, sequence: u32, message: M) -> Stamped<M> {
-                Stamped {
-                    log_time_ns,
-                    sequence,
-                    message,
-                }
-            }
             let taken = match message {
-                Message::Estimate(m) => set_once(&mut row.estimate, stamped(t, n, m)),
-                Message::Command(m) => set_once(&mut row.command, stamped(t, n, m)),
-                Message::Timing(m) => set_once(&mut row.timing, stamped(t, n, m)),
-                Message::Truth(m) => set_once(&mut row.truth, stamped(t, n, m)),
-                Message::Image(m) => set_once(&mut row.image, stamped(t, n, m)),
+                Message::Estimate(m) => set_once(&mut row.estimate, raw.stamped(m)),
+                Message::Command(m) => set_once(&mut row.command, raw.stamped(m)),
+                Message::Timing(m) => set_once(&mut row.timing, raw.stamped(m)),
+                Message::Truth(m) => set_once(&mut row.truth, raw.stamped(m)),
+                Message::Image(m) => set_once(&mut row.image, raw.stamped(m)),
                 Message::Event(_) => true,
             };
             if !taken {
@@ -881,11 +884,7 @@ fn decode_message(topic: &str, raw: &RawMessage, path: &Path) -> Result<Message>
 
 fn decode_stamped<M: DeserializeOwned>(raw: &RawMessage, path: &Path) -> Result<Stamped<M>> {
     let message = messages::decode::<M>(&raw.data).map_err(|e| undecodable(raw, path, &e))?;
-    Ok(Stamped {
-        log_time_ns: raw.log_time_ns,
-        sequence: raw.sequence,
-        message,
-    })
+    Ok(raw.stamped(message))
 }
 
 /// A message of one of our topics with its record, as [`FlightLog::decoded`] gives it.

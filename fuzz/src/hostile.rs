@@ -43,10 +43,9 @@ fn tiny_jpeg(seq: u64) -> Vec<u8> {
         .collect();
     let mut out = Vec::new();
     let mut encoder = image::codecs::jpeg::JpegEncoder::new_with_quality(&mut out, 60);
-    // A failure here is a bug of the generator, not of an input.
     encoder
         .encode(&pixels, 32, 24, image::ExtendedColorType::L8)
-        .unwrap_or_default();
+        .expect("a 32x24 grey image encodes as JPEG");
     out
 }
 

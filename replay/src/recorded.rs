@@ -86,32 +86,12 @@ impl RecordedFlight {
                 Err(e) => return Err(e.into()),
             };
             match message {
-                Message::Estimate(m) => estimates.push(Stamped {
-                    log_time_ns: raw.log_time_ns,
-                    sequence: raw.sequence,
-                    message: m,
-                }),
-                Message::Command(m) => commands.push(Stamped {
-                    log_time_ns: raw.log_time_ns,
-                    sequence: raw.sequence,
-                    message: m,
-                }),
-                Message::Timing(m) => timings.push(Stamped {
-                    log_time_ns: raw.log_time_ns,
-                    sequence: raw.sequence,
-                    message: m,
-                }),
-                Message::Event(m) => events.push(Stamped {
-                    log_time_ns: raw.log_time_ns,
-                    sequence: raw.sequence,
-                    message: m,
-                }),
+                Message::Estimate(m) => estimates.push(raw.stamped(m)),
+                Message::Command(m) => commands.push(raw.stamped(m)),
+                Message::Timing(m) => timings.push(raw.stamped(m)),
+                Message::Event(m) => events.push(raw.stamped(m)),
                 Message::Truth(m) => {
-                    truth.entry(m.frame_seq).or_insert(Stamped {
-                        log_time_ns: raw.log_time_ns,
-                        sequence: raw.sequence,
-                        message: m,
-                    });
+                    truth.entry(m.frame_seq).or_insert(raw.stamped(m));
                 }
                 Message::Image(_) => {}
             }
