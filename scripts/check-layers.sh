@@ -4,6 +4,10 @@
 #   ONNX Runtime or the simulator); replay never on analysis or timeline; analysis and timeline
 #   never on sim, pilot or flightloop; polars only in analysis, rerun only in timeline; ort only
 #   in pilot.
+# And the rules of the command line (src/): a command module (src/commands/*.rs) never imports
+# another (no `crate::commands`, no top-level `use super::`); what they share is src/shared/; and
+# people's output goes through the terminal escaping of src/shared/terminal.rs (no println!,
+# eprintln!, print!, eprint! or stdout() outside src/shared/terminal.rs and output.rs).
 set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/.."
 fail=0
@@ -25,5 +29,15 @@ done
 for crate in flightlog pilot sim recorder flightloop replay timeline cbl; do forbid "$crate" polars "polars only in analysis"; done
 for crate in flightlog pilot sim recorder flightloop replay analysis cbl; do forbid "$crate" rerun "rerun only in timeline"; done
 for crate in flightlog sim recorder flightloop replay analysis timeline; do forbid "$crate" ort "ort only in pilot"; done
+# The command line.
+if grep -nE 'crate::commands|^use super::|super::super::' src/commands/*.rs >&2; then
+  echo "layer rule broken: a command module imports another (share it through src/shared/)" >&2
+  fail=1
+fi
+if grep -nE '\b(e?println|e?print)!|std::io::stdout|std::io::stderr' src/commands/*.rs \
+  $(ls src/shared/*.rs | grep -vE '/(terminal|output)\.rs$') >&2; then
+  echo "layer rule broken: print for people with outln!/errln! (src/shared/terminal.rs), which escape untrusted text" >&2
+  fail=1
+fi
 if [[ $fail -eq 0 ]]; then echo "layer rules hold"; fi
 exit $fail

@@ -21,6 +21,19 @@ pub fn group_key(metrics: &FlightMetrics, controller_toml: &str) -> (String, Str
     (models, config_hash(controller_toml))
 }
 
+/// What a flight flew in, as a group label: `wind 0.1 m/s, tilt` (the wind gust strength and
+/// the vehicle model of its `cbl.sim` record), `-` for flights that are not simulated.
+pub fn conditions(metadata: &flightlog::metadata::FlightMetadata) -> String {
+    let Some(sim) = &metadata.sim else {
+        return "-".into();
+    };
+    let model = match sim.params() {
+        Ok(params) => params.vehicle.model,
+        Err(_) => "vehicle unknown".into(),
+    };
+    format!("wind {} m/s, {model}", sim.wind_mps)
+}
+
 /// The short hash naming a controller configuration (its TOML as `cbl.pilot` records it).
 pub fn config_hash(controller_toml: &str) -> String {
     flightlog::hex(&sha2_short(controller_toml.as_bytes()))
@@ -176,4 +189,31 @@ pub fn records(df: &DataFrame) -> Vec<BTreeMap<String, Cell>> {
         }
     }
     rows
+}
+
+#[cfg(test)]
+mod tests {
+    use flightlog::metadata::{FlightMetadata, SimInfo};
+
+    #[test]
+    fn conditions_name_the_wind_and_the_vehicle_model() {
+        let with = |toml: &str| FlightMetadata {
+            sim: Some(SimInfo {
+                wind_mps: "0.3".into(),
+                config_toml: toml.into(),
+                ..SimInfo::default()
+            }),
+            ..FlightMetadata::default()
+        };
+        assert_eq!(super::conditions(&FlightMetadata::default()), "-");
+        let tilt = "corridor_seed = 18446744073709551615\nseed = 1\nfps = 30.0\n\
+                    [vehicle]\nmodel = \"tilt\"\ngust_sigma_mps = 0.3\n";
+        assert_eq!(super::conditions(&with(tilt)), "wind 0.3 m/s, tilt");
+        let legacy = "corridor_seed = 9\nseed = 1\nfps = 30.0\n[vehicle]\ngust_sigma_mps = 0.3\n";
+        assert_eq!(super::conditions(&with(legacy)), "wind 0.3 m/s, velocity");
+        assert_eq!(
+            super::conditions(&with("not toml")),
+            "wind 0.3 m/s, vehicle unknown"
+        );
+    }
 }

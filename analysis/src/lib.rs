@@ -6,6 +6,8 @@
 //!   (images counted and timed without decoding them), duplicates and orphans reported;
 //! * [`frame_table`]: one row per frame as a polars `DataFrame` (`cbl table`);
 //! * [`analyze`]: the [`FlightMetrics`] of a flight, with every definition in [`DEFINITIONS`];
+//!   [`analyze_file`] reads and analyses one file with its own thresholds;
+//! * [`tables`]: the metrics as rows of text, as `cbl analyze` and `cbl report` show them;
 //! * [`compare()`]: two runs frame for frame; [`Condition`] for CI gates;
 //! * [`fleet`]: a table of many flights and their aggregates by models and configuration.
 //!
@@ -28,12 +30,13 @@ mod metrics;
 pub mod plot;
 mod read;
 mod table;
+pub mod tables;
 mod windows;
 
 pub use compare::{Comparison, Condition, compare};
 pub use metrics::{
     Accuracy, Corrections, Counts, DEFINITIONS, Episode, Episodes, FlightMetrics, Near, Outcome,
-    Quantiles, Thresholds, analyze, analyze_table, episodes, reversals,
+    Quantiles, Thresholds, analyze, analyze_file, analyze_table, episodes, reversals,
 };
 pub use read::{
     Command, Estimate, Event, Flight, Frame, Timing, Truth, read_flight, read_flight_with_images,
@@ -61,6 +64,15 @@ pub enum Error {
     /// An input that cannot be analysed this way.
     #[error("{0}")]
     Input(String),
+    /// The analysis of a flight failed.
+    #[error("{}: analysis failed", path.display())]
+    Analysis {
+        /// The flight log.
+        path: std::path::PathBuf,
+        /// Why.
+        #[source]
+        source: Box<Error>,
+    },
 }
 
 /// Result with this crate's [`Error`].

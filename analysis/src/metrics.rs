@@ -88,6 +88,14 @@ impl Thresholds {
         t
     }
 
+    /// These thresholds with every `(key, value)` of `sets` applied in order ([`Self::set`]).
+    pub fn with_sets(mut self, sets: &[(String, String)]) -> Result<Self> {
+        for (key, value) in sets {
+            self.set(key, value)?;
+        }
+        Ok(self)
+    }
+
     /// Sets one threshold by name (for `--set`).
     pub fn set(&mut self, key: &str, value: &str) -> Result<()> {
         let v: f64 = value
@@ -632,6 +640,36 @@ fn outcome(flight: &Flight) -> Outcome {
         end_of_corridor,
         distance_m: xs.first().zip(xs.last()).map(|(a, b)| b - a),
     }
+}
+
+/// Reads the flight log at `path` and analyses it with the flight's own thresholds
+/// ([`Thresholds::for_flight`]) changed by `sets` (pairs as [`Thresholds::set`] takes them). A
+/// flight with no messages, or with no estimates (nothing was decided), is an
+/// [`Error::Input`] naming the file; a damaged one is analysed as far as it goes
+/// ([`FlightMetrics::damage`] says what was lost).
+pub fn analyze_file(
+    path: &std::path::Path,
+    sets: &[(String, String)],
+) -> Result<(Flight, FlightMetrics)> {
+    let flight = crate::read_flight(path)?;
+    if flight.frames.is_empty() && flight.events.is_empty() {
+        return Err(Error::Input(format!(
+            "{}: the flight has no messages to analyse",
+            path.display()
+        )));
+    }
+    if flight.frames.iter().all(|f| f.estimate.is_none()) {
+        return Err(Error::Input(format!(
+            "{}: the flight has no estimates (/cbl/estimate): nothing was decided to analyse",
+            path.display()
+        )));
+    }
+    let thresholds = Thresholds::for_flight(&flight).with_sets(sets)?;
+    let metrics = analyze(&flight, &thresholds).map_err(|source| Error::Analysis {
+        path: path.to_path_buf(),
+        source: Box::new(source),
+    })?;
+    Ok((flight, metrics))
 }
 
 /// The metrics of `flight` with `thresholds`.

@@ -374,6 +374,47 @@ impl SimInfo {
     }
 }
 
+/// The parts of a `cbl.sim` record's `config_toml` that readers other than the simulator use,
+/// as typed values (unknown keys are ignored: the simulator reads the whole table, see
+/// docs/FORMAT.md). Integers are read as what they are, so a corridor seed past `i64::MAX` (half
+/// of them) reads, where a generic TOML table, whose integers are `i64`, refuses it.
+#[derive(Debug, Clone, PartialEq, serde::Deserialize)]
+pub struct SimParams {
+    /// The corridor's own seed, derived from its family and index.
+    pub corridor_seed: u64,
+    /// Seed of the disturbances and the link jitter.
+    pub seed: u64,
+    /// Camera frame rate, Hz.
+    pub fps: f64,
+    /// The vehicle.
+    pub vehicle: SimVehicle,
+}
+
+/// The vehicle of a [`SimParams`].
+#[derive(Debug, Clone, PartialEq, serde::Deserialize)]
+pub struct SimVehicle {
+    /// The response model, `tilt` or `velocity`; a record without the key was made with
+    /// `velocity`, the only model then.
+    #[serde(default = "SimVehicle::legacy_model")]
+    pub model: String,
+    /// Wind gust strength (standard deviation of the lateral gust velocity), m/s.
+    pub gust_sigma_mps: f64,
+}
+
+impl SimVehicle {
+    fn legacy_model() -> String {
+        "velocity".into()
+    }
+}
+
+impl SimInfo {
+    /// The typed view of `config_toml`; the error says what is wrong with it, on one line.
+    pub fn params(&self) -> Result<SimParams, String> {
+        toml::from_str(&self.config_toml)
+            .map_err(|e| format!("cbl.sim: config_toml: {}", e.to_string().replace('\n', " ")))
+    }
+}
+
 /// `cbl.replay`: where a replayed or re-flown flight came from and what differed.
 #[derive(Debug, Clone, PartialEq, Eq, Default)]
 pub struct ReplayInfo {
@@ -511,6 +552,32 @@ impl FlightMetadata {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn sim_params_read_a_corridor_seed_past_i64_and_the_legacy_vehicle_model() {
+        let sim = |toml: &str| SimInfo {
+            config_toml: toml.into(),
+            ..SimInfo::default()
+        };
+        let legacy = sim(
+            "corridor_seed = 18446744073709551615\nseed = 3\nfps = 30.0\n\
+                          [vehicle]\ngust_sigma_mps = 0.1\nmax_tilt_rad = 0.2\n",
+        )
+        .params()
+        .unwrap();
+        assert_eq!(legacy.corridor_seed, u64::MAX);
+        assert_eq!(legacy.vehicle.model, "velocity");
+        assert_eq!(legacy.vehicle.gust_sigma_mps, 0.1);
+        let tilt = sim("corridor_seed = 1\nseed = 0\nfps = 30.0\n[vehicle]\nmodel = \"tilt\"\ngust_sigma_mps = 0.0\n")
+            .params()
+            .unwrap();
+        assert_eq!(tilt.vehicle.model, "tilt");
+        let broken = sim("corridor_seed = -1\n").params().unwrap_err();
+        assert!(
+            broken.starts_with("cbl.sim: config_toml: ") && !broken.contains('\n'),
+            "{broken}"
+        );
+    }
 
     #[test]
     fn records_round_trip() {

@@ -106,6 +106,26 @@ fn opcode_slug(opcode: u8) -> &'static str {
 fn rewrite(
     dir: &Path,
     bytes: &[u8],
+    edit: impl FnMut(&str, u32, &[u8]) -> Vec<Vec<u8>>,
+) -> anyhow::Result<Vec<u8>> {
+    rewrite_with(dir, bytes, |_, _| {}, edit)
+}
+
+/// A copy of the flight log `bytes` (uncompressed) whose metadata records went through
+/// `edit_metadata` (record name, its map, changed in place), every message kept: for a flight
+/// whose metadata holds hostile strings (`tests/cli/untrusted.rs`).
+pub fn with_metadata(
+    dir: &Path,
+    bytes: &[u8],
+    edit_metadata: impl FnMut(&str, &mut BTreeMap<String, String>),
+) -> anyhow::Result<Vec<u8>> {
+    rewrite_with(dir, bytes, edit_metadata, |_, _, data| vec![data.to_vec()])
+}
+
+fn rewrite_with(
+    dir: &Path,
+    bytes: &[u8],
+    mut edit_metadata: impl FnMut(&str, &mut BTreeMap<String, String>),
     mut edit: impl FnMut(&str, u32, &[u8]) -> Vec<Vec<u8>>,
 ) -> anyhow::Result<Vec<u8>> {
     let path = dir.join("rewrite-input.mcap");
@@ -135,9 +155,11 @@ fn rewrite(
             ids.insert(channel.id, (id, channel.topic.clone()));
         }
         for (name, map) in log.metadata_records() {
+            let mut map = map.clone();
+            edit_metadata(name, &mut map);
             writer.write_metadata(&mcap::records::Metadata {
                 name: name.clone(),
-                metadata: map.clone(),
+                metadata: map,
             })?;
         }
         for raw in log.messages(None)? {

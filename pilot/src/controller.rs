@@ -136,6 +136,13 @@ impl ControllerConfig {
         Ok(config)
     }
 
+    /// Reads and checks a configuration file (TOML); the error names the file.
+    pub fn from_file(path: &std::path::Path) -> Result<Self, String> {
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| format!("{}: cannot read: {e}", path.display()))?;
+        Self::from_toml(&text).map_err(|e| format!("{}: {e}", path.display()))
+    }
+
     /// The keys `--set` accepts, with dots for the hysteresis table (`hysteresis.min_dwell_s`).
     pub fn keys() -> Vec<String> {
         let mut keys = Vec::new();

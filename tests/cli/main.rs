@@ -13,6 +13,7 @@ mod report;
 mod rerun;
 mod samples;
 mod sim;
+mod untrusted;
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};

@@ -34,6 +34,9 @@ pub enum Error {
     /// The Rerun SDK.
     #[error("rerun: {0}")]
     Rerun(String),
+    /// Reading or analysing a flight.
+    #[error(transparent)]
+    Analysis(#[from] analysis::Error),
 }
 
 /// Result with this crate's [`Error`].
@@ -629,4 +632,45 @@ fn log_runs(rec: &rerun::RecordingStream, runs: &[Run<'_>], options: &Options) -
 /// The default `.rrd` path beside a flight: `NAME.rrd`.
 pub fn rrd_beside(flight: &Path) -> PathBuf {
     flight.with_extension("rrd")
+}
+
+/// The label of the run read from `path`: its file stem (`run` when it has none).
+pub fn run_label(path: &Path) -> String {
+    path.file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "run".into())
+}
+
+/// Reads and analyses the flights at `paths` (each with its own thresholds) and saves their
+/// timeline, overlaid in that order (the first one's frames are the camera), to `rrd`.
+pub fn save_flights(paths: &[&Path], rrd: &Path) -> Result<Summary> {
+    let loaded = paths
+        .iter()
+        .map(|path| analysis::analyze_file(path, &[]))
+        .collect::<std::result::Result<Vec<_>, _>>()?;
+    let runs: Vec<Run<'_>> = paths
+        .iter()
+        .zip(&loaded)
+        .map(|(path, (flight, metrics))| Run {
+            label: run_label(path),
+            flight,
+            metrics,
+        })
+        .collect();
+    export(&runs, &Target::Save(rrd.to_path_buf()), &Options::default())
+}
+
+/// Writes `FLIGHT.rrd` beside a flight just written (`cbl fly --rerun`).
+pub fn write_beside(flight: &Path) -> Result<PathBuf> {
+    let rrd = rrd_beside(flight);
+    save_flights(&[flight], &rrd)?;
+    Ok(rrd)
+}
+
+/// Writes `OUTPUT.rrd` beside a replay's output with its source overlaid, the source first: its
+/// frames are the camera, as a replay may leave them out (`cbl replay --rerun`).
+pub fn write_overlay(output: &Path, source: &Path) -> Result<PathBuf> {
+    let rrd = rrd_beside(output);
+    save_flights(&[source, output], &rrd)?;
+    Ok(rrd)
 }

@@ -5,7 +5,7 @@ use std::path::{Path, PathBuf};
 use std::sync::atomic::Ordering;
 
 use anyhow::{Context, Result, bail};
-use flightlog::metadata::{FlightMetadata, RecorderInfo};
+use flightlog::metadata::FlightMetadata;
 use flightloop::sim_record::SimSetup;
 use flightloop::{
     BagSource, FlyOptions, FolderSource, SimSource, Source, TimeMode, VirtualCompute,
@@ -15,11 +15,13 @@ use recorder::{DirectRecorder, FlightSink, Recorder, RecorderOptions};
 use serde_json::json;
 use sim::Pose;
 
-use crate::Outcome;
-use crate::output::{bytes, print_json};
-use crate::predict::controller_config;
+use crate::shared::Outcome;
+use crate::shared::inputs::{safe_file_name, sample_model};
+use crate::shared::output::{bytes, print_json, spinner};
+use crate::shared::piloting::{controller_config, toolkit};
+use crate::shared::terminal::{errln, escape, outln};
 
-/// Arguments of `cbl fly`.
+/// Fly and record: the simulator closed loop (default) or a bag / image folder open loop.
 #[derive(clap::Args)]
 pub struct Args {
     /// Where frames come from: `sim` (closed loop), `bag:PATH.mcap` (a ROS 2 bag, with --topic)
@@ -113,48 +115,6 @@ enum Mode {
     Measured,
 }
 
-/// `samples/` of the cbl source tree: beside the current directory, the binary, or where it was
-/// built.
-pub fn samples_dir() -> Option<PathBuf> {
-    let mut starts: Vec<PathBuf> = Vec::new();
-    if let Ok(cwd) = std::env::current_dir() {
-        starts.push(cwd);
-    }
-    if let Ok(exe) = std::env::current_exe() {
-        starts.push(exe);
-    }
-    starts.push(PathBuf::from(env!("CARGO_MANIFEST_DIR")));
-    starts
-        .iter()
-        .flat_map(|s| s.ancestors().map(|d| d.join("samples")).collect::<Vec<_>>())
-        .find(|d| d.join("models").is_dir())
-}
-
-fn default_model(name: &str) -> Result<PathBuf> {
-    let Some(dir) = samples_dir() else {
-        bail!(
-            "no samples/models directory found for the default {name}; pass --angle-model and --distance-model"
-        );
-    };
-    let path = dir.join("models").join(name);
-    if !path.is_file() {
-        bail!(
-            "{}: the default sample model is missing; pass --angle-model and --distance-model",
-            path.display()
-        );
-    }
-    Ok(path)
-}
-
-/// The `cbl.recorder` record of this toolkit.
-pub fn toolkit() -> RecorderInfo {
-    RecorderInfo {
-        toolkit_version: env!("CARGO_PKG_VERSION").into(),
-        git_revision: env!("CBL_GIT_REVISION").into(),
-        ..RecorderInfo::default()
-    }
-}
-
 /// Runs `cbl fly`.
 pub fn run(args: Args) -> Result<Outcome> {
     if !(args.duration > 0.0 && args.duration.is_finite()) {
@@ -162,13 +122,13 @@ pub fn run(args: Args) -> Result<Outcome> {
     }
     let angle_model = match &args.angle_model {
         Some(p) => p.clone(),
-        None => default_model("angle_v1.onnx")?,
+        None => sample_model("angle_v1.onnx")?,
     };
     let distance_model = match &args.distance_model {
         Some(p) => p.clone(),
-        None => default_model("distance_v1.onnx")?,
+        None => sample_model("distance_v1.onnx")?,
     };
-    let controller = controller_config(args.config.as_ref())?;
+    let controller = controller_config(args.config.as_deref())?;
     let runtime = Runtime::get()?;
     let mut pilot = Pilot::load(runtime, &angle_model, Some(&distance_model), controller)?;
 
@@ -242,7 +202,8 @@ pub fn run(args: Args) -> Result<Outcome> {
     let output = args
         .output
         .clone()
-        .unwrap_or_else(|| PathBuf::from(format!("flight-{id}.mcap")));
+        // The id holds a bag's or a folder's name: made safe before it names a file.
+        .unwrap_or_else(|| PathBuf::from(format!("{}.mcap", safe_file_name(&format!("flight-{id}")))));
     let virtual_mode = args.time_mode == Mode::Virtual;
     let fly_options = FlyOptions {
         time_mode: if virtual_mode {
@@ -287,10 +248,7 @@ pub fn run(args: Args) -> Result<Outcome> {
     };
     let stop = flightloop::stop_on_signals()?;
 
-    let bar = indicatif::ProgressBar::new_spinner();
-    bar.set_style(
-        indicatif::ProgressStyle::with_template("{spinner} {msg}").expect("static template"),
-    );
+    let bar = spinner();
     let mut last_draw = std::time::Instant::now();
     let report = flightloop::fly(
         source.as_mut(),
@@ -339,13 +297,13 @@ pub fn run(args: Args) -> Result<Outcome> {
             "file_bytes": summary.file.file_bytes,
         }))?;
     } else {
-        println!("{}", summary.file.path.display());
-        println!("  ending     {}", report.ending.describe());
-        println!(
+        outln!("{}", summary.file.path.display());
+        outln!("  ending     {}", report.ending.describe());
+        outln!(
             "  frames     {} received, {} processed, {} dropped, {} undecodable",
             report.frames, report.processed, summary.frames_dropped, report.bad_frames
         );
-        println!(
+        outln!(
             "  flight     {:.1} s{}",
             report.duration_s,
             report
@@ -358,32 +316,28 @@ pub fn run(args: Args) -> Result<Outcome> {
             .iter()
             .map(|(a, n)| format!("{a} {n}"))
             .collect();
-        println!("  commands   {}", actions.join(", "));
-        println!(
+        outln!("  commands   {}", actions.join(", "));
+        outln!(
             "  file       {} messages, {}",
             summary.messages,
             bytes(summary.file.file_bytes as f64)
         );
     }
     if args.rerun {
-        let rrd = crate::rerun_cmd::write_beside(&summary.file.path)?;
-        eprintln!("cbl: wrote {}", rrd.display());
+        let rrd = timeline::write_beside(&summary.file.path)?;
+        errln!("cbl: wrote {}", rrd.display());
     }
     if interrupted {
-        eprintln!(
+        errln!(
             "cbl: interrupted; {} is complete up to the signal",
             summary.file.path.display()
         );
     }
     for damage in &report.source_damage {
-        eprintln!("cbl: source damaged, read past: {damage}");
+        errln!("cbl: source damaged, read past: {}", escape(damage));
     }
     // An interrupted flight's file is complete; lost frames are what exit 3 reports.
-    Ok(
-        if summary.frames_dropped > 0 || report.bad_frames > 0 || !report.source_damage.is_empty() {
-            Outcome::DataLost
-        } else {
-            Outcome::Clean
-        },
-    )
+    Ok(Outcome::lost_if(
+        summary.frames_dropped > 0 || report.bad_frames > 0 || !report.source_damage.is_empty(),
+    ))
 }

@@ -6,10 +6,11 @@ use anyhow::Result;
 use flightlog::Integrity;
 use serde_json::json;
 
-use crate::Outcome;
-use crate::output::{bytes, print_json};
+use crate::shared::Outcome;
+use crate::shared::output::{bytes, print_json};
+use crate::shared::terminal::{escape, outln};
 
-/// Arguments of `cbl recover`.
+/// Rewrite the readable part of a truncated or damaged flight log into a complete one.
 #[derive(clap::Args)]
 pub struct Args {
     /// The truncated or damaged flight log.
@@ -56,7 +57,7 @@ pub fn run(args: Args) -> Result<Outcome> {
             "problems": report.problems.iter().map(|p| json!({"offset": p.offset, "kind": p.kind.as_str(), "what": p.what})).collect::<Vec<_>>(),
         }))?;
     } else {
-        println!(
+        outln!(
             "{} → {}: {} messages, {} metadata records, {} attachments ({})",
             report.input.display(),
             report.output.display(),
@@ -66,28 +67,24 @@ pub fn run(args: Args) -> Result<Outcome> {
             bytes(report.output_bytes as f64)
         );
         for (topic, n) in &report.messages_per_topic {
-            println!("  {topic:<28} {n}");
+            outln!("  {:<28} {n}", escape(topic));
         }
-        println!("  input ended: {ending}");
+        outln!("  input ended: {ending}");
         if report.bytes_lost_at_end > 0 {
-            println!(
+            outln!(
                 "  lost: the last {} of the input (from byte {}), an unfinished chunk and the summary",
                 bytes(report.bytes_lost_at_end as f64),
                 truncated_at.unwrap_or(0)
             );
         }
         for p in &report.problems {
-            println!(
+            outln!(
                 "  lost: byte {} ({}): {}",
                 p.offset,
                 p.kind.as_str(),
-                p.what
+                escape(&p.what)
             );
         }
     }
-    Ok(if report.lost_anything() {
-        Outcome::DataLost
-    } else {
-        Outcome::Clean
-    })
+    Ok(Outcome::lost_if(report.lost_anything()))
 }

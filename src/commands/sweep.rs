@@ -9,12 +9,14 @@ use pilot::Runtime;
 use replay::{FrameSelection, RecordedFlight, ReplayOptions};
 use serde_json::json;
 
-use crate::Outcome;
-use crate::fly::toolkit;
-use crate::output::{print_json, table};
-use crate::replay_cmd::{OverrideArgs, expand_flights};
+use crate::shared::Outcome;
+use crate::shared::inputs::{Take, flight_files};
+use crate::shared::output::{one_line, print_json, progress, table};
+use crate::shared::parallel;
+use crate::shared::piloting::{OverrideArgs, toolkit};
+use crate::shared::terminal::{errln, outln};
 
-/// Arguments of `cbl sweep`.
+/// Every combination of a settings grid over every flight, scored by analysis.
 #[derive(clap::Args)]
 #[command(after_help = "\
 Runs every combination of the --grid axes over every flight and scores each run with the \
@@ -65,7 +67,7 @@ pub fn run(args: Args) -> Result<Outcome> {
         .map(|g| replay::sweep::parse_axis(g))
         .collect::<replay::Result<_>>()?;
     let combinations = replay::sweep::combinations(&axes);
-    let inputs = expand_flights(&args.flights)?;
+    let inputs = flight_files(&args.flights, Take::AllFlights)?;
     let overrides = args.overrides.overrides()?;
     let with_models = overrides.angle_model.is_some() || overrides.distance_model.is_some();
     let runtime = if with_models {
@@ -99,15 +101,9 @@ pub fn run(args: Args) -> Result<Outcome> {
     let runs: Vec<(usize, usize)> = (0..flights.len())
         .flat_map(|f| (0..combinations.len()).map(move |c| (f, c)))
         .collect();
-    let bar = indicatif::ProgressBar::new(runs.len() as u64);
-    bar.set_style(
-        indicatif::ProgressStyle::with_template(
-            "{spinner} sweep {bar:30} {pos}/{len} runs  {per_sec}  eta {eta}",
-        )
-        .expect("static template"),
-    );
+    let bar = progress(runs.len() as u64, "sweep", "runs");
     let results: Vec<Result<(FlightMetrics, String)>> =
-        crate::parallel::map(&runs, args.jobs as usize, |&(f, c)| {
+        parallel::map(&runs, args.jobs as usize, |&(f, c)| {
             let flight = &flights[f];
             let mut run_overrides = overrides.clone();
             run_overrides.sets.extend(combinations[c].iter().cloned());
@@ -148,11 +144,7 @@ pub fn run(args: Args) -> Result<Outcome> {
         });
     bar.finish_and_clear();
 
-    let mut outcome = if source_damaged {
-        Outcome::DataLost
-    } else {
-        Outcome::Clean
-    };
+    let mut outcome = Outcome::lost_if(source_damaged);
     let mut failed = Vec::new();
     let mut rows = Vec::new();
     let mut labels: Vec<(String, Vec<String>)> =
@@ -184,10 +176,10 @@ pub fn run(args: Args) -> Result<Outcome> {
         bail!("{cause} (all {} runs)", failed.len());
     }
     for warning in &damage_warnings {
-        eprintln!("{warning}");
+        errln!("{warning}");
     }
     for e in &failed {
-        eprintln!("cbl: {}", crate::output::one_line(e));
+        errln!("cbl: {}", one_line(e));
     }
     if rows.is_empty() {
         bail!("no run succeeded");
@@ -258,7 +250,7 @@ pub fn run(args: Args) -> Result<Outcome> {
             }));
             t.add_row(cells);
         }
-        println!(
+        outln!(
             "{} combinations × {} flights ({}), mean over flights, by {} ({})",
             combinations.len(),
             flights.len(),
@@ -274,7 +266,7 @@ pub fn run(args: Args) -> Result<Outcome> {
                 "descending"
             }
         );
-        println!("{t}");
+        outln!("{t}");
     }
     Ok(outcome)
 }

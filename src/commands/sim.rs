@@ -8,10 +8,11 @@ use serde_json::json;
 use sim::dataset::{DatasetConfig, ImageFormat};
 use sim::{Camera, CorridorFamily, Pose, Renderer, draw_cbl};
 
-use crate::Outcome;
-use crate::output::{bytes, print_json, write_atomic};
+use crate::shared::Outcome;
+use crate::shared::output::{bytes, print_json, progress, write_atomic};
+use crate::shared::terminal::outln;
 
-/// Arguments of `cbl sim`.
+/// The corridor simulator: render a frame for a pose, export a labelled dataset.
 #[derive(clap::Args)]
 pub struct Args {
     #[command(subcommand)]
@@ -234,7 +235,7 @@ fn frame(args: FrameArgs) -> Result<Outcome> {
             "distance": labels.map(|l| l.distance),
         }))?;
     } else {
-        println!(
+        outln!(
             "{}: corridor {} (seed {}, {:.2} m wide, {:.1} m long), x={:.2} m y={:+.2} m yaw={:+.2}°",
             args.output.display(),
             args.world.corridor,
@@ -246,13 +247,13 @@ fn frame(args: FrameArgs) -> Result<Outcome> {
             pose.yaw_rad.to_degrees()
         );
         match labels {
-            Some(l) => println!(
+            Some(l) => outln!(
                 "  θ = {:.3}° ({:.6} rad)   d = {:.4}",
                 l.angle_rad.to_degrees(),
                 l.angle_rad,
                 l.distance
             ),
-            None => println!("  facing backwards: the CBL has no vanishing point ahead, no labels"),
+            None => outln!("  facing backwards: the CBL has no vanishing point ahead, no labels"),
         }
     }
     Ok(Outcome::Clean)
@@ -284,13 +285,7 @@ fn dataset(args: DatasetArgs) -> Result<Outcome> {
         + config.translation_test
         + config.rotation_train
         + config.rotation_test) as u64;
-    let bar = indicatif::ProgressBar::new(total);
-    bar.set_style(
-        indicatif::ProgressStyle::with_template(
-            "{spinner} {pos}/{len} images {wide_bar} {per_sec} eta {eta}",
-        )
-        .expect("static progress template"),
-    );
+    let bar = progress(total, "dataset", "images");
     let start = Instant::now();
     let pool = rayon_pool(args.threads)?;
     let summary = pool.install(|| {
@@ -309,7 +304,7 @@ fn dataset(args: DatasetArgs) -> Result<Outcome> {
             "seconds": seconds,
         }))?;
     } else {
-        println!(
+        outln!(
             "{}: {} images ({}) in {:.1} s, {:.0} images/s",
             summary.out.display(),
             summary.images(),
@@ -318,9 +313,9 @@ fn dataset(args: DatasetArgs) -> Result<Outcome> {
             summary.images() as f64 / seconds
         );
         for (subset, split, n) in &summary.counts {
-            println!("  {subset:<12} {split:<5} {n}");
+            outln!("  {subset:<12} {split:<5} {n}");
         }
-        println!("  test corridors: {:?}", summary.test_corridors);
+        outln!("  test corridors: {:?}", summary.test_corridors);
     }
     Ok(Outcome::Clean)
 }

@@ -3,13 +3,15 @@
 use std::path::PathBuf;
 
 use anyhow::{Context, Result};
-use pilot::{ControllerConfig, FrameData, Pilot, Runtime};
+use pilot::{FrameData, Pilot, Runtime};
 use serde_json::json;
 
-use crate::Outcome;
-use crate::output::{one_line, print_json, table};
+use crate::shared::Outcome;
+use crate::shared::output::{one_line, print_json, table};
+use crate::shared::piloting::controller_config;
+use crate::shared::terminal::{errln, escape, outln};
 
-/// Arguments of `cbl predict`.
+/// Run the pilot (models + Algorithm 1) on images: θ, d and the command for each.
 #[derive(clap::Args)]
 pub struct Args {
     /// The angle model (ONNX). Alone, it must have two outputs named `angle` and `distance`.
@@ -32,22 +34,9 @@ pub struct Args {
     json: bool,
 }
 
-/// Reads a controller configuration file, or the paper's defaults.
-pub fn controller_config(path: Option<&PathBuf>) -> Result<ControllerConfig> {
-    match path {
-        None => Ok(ControllerConfig::default()),
-        Some(path) => {
-            let text = std::fs::read_to_string(path)
-                .with_context(|| format!("{}: cannot read", path.display()))?;
-            ControllerConfig::from_toml(&text)
-                .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))
-        }
-    }
-}
-
 /// Runs `cbl predict`.
 pub fn run(args: Args) -> Result<Outcome> {
-    let mut config = controller_config(args.config.as_ref())?;
+    let mut config = controller_config(args.config.as_deref())?;
     config.always_run_distance |= args.always_distance;
     let runtime = Runtime::get()?;
     let mut pilot = Pilot::load(
@@ -73,7 +62,7 @@ pub fn run(args: Args) -> Result<Outcome> {
             Ok(step) => {
                 let d = step.decision;
                 human.add_row(vec![
-                    name.clone(),
+                    escape(&name).into_owned(),
                     format!("{:.2}", step.angle_rad.to_degrees()),
                     format!("{:.4}", step.angle_rad),
                     step.distance
@@ -102,7 +91,7 @@ pub fn run(args: Args) -> Result<Outcome> {
             }
             Err(e) => {
                 failed += 1;
-                eprintln!("cbl: {}", one_line(&e));
+                errln!("cbl: {}", one_line(&e));
                 rows.push(json!({ "image": name, "error": one_line(&e) }));
             }
         }
@@ -110,12 +99,12 @@ pub fn run(args: Args) -> Result<Outcome> {
     if args.json {
         print_json(&rows)?;
     } else if rows.len() > failed {
-        println!("{human}");
+        outln!("{human}");
         for m in pilot.models() {
-            println!(
+            outln!(
                 "{} model {} sha256 {}",
                 m.role.name(),
-                m.file_name(),
+                escape(&m.file_name()),
                 m.sha256
             );
         }

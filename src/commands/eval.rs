@@ -9,10 +9,11 @@ use pilot::evaluation::{Metrics, metrics, predict, read_split};
 use pilot::{Model, Role, Runtime};
 use serde_json::json;
 
-use crate::Outcome;
-use crate::output::{print_json, table};
+use crate::shared::Outcome;
+use crate::shared::output::{print_json, progress, table};
+use crate::shared::terminal::{escape, outln};
 
-/// Arguments of `cbl eval`.
+/// Model accuracy on a dataset's test split: the paper's MSE/MAE/MRE and more.
 #[derive(clap::Args)]
 pub struct Args {
     /// Angle models to evaluate (repeatable).
@@ -79,14 +80,11 @@ pub fn run(args: Args) -> Result<Outcome> {
         ));
         for path in models {
             let mut model = Model::load(runtime, path, role)?;
-            let bar = indicatif::ProgressBar::new(samples.len() as u64);
-            bar.set_style(
-                indicatif::ProgressStyle::with_template(
-                    "{spinner} {msg} {pos}/{len} {wide_bar} eta {eta}",
-                )
-                .expect("static template"),
+            let bar = progress(
+                samples.len() as u64,
+                &escape(&model.info().file_name()),
+                "images",
             );
-            bar.set_message(model.info().file_name());
             let predicted = predict(&mut model, &samples, args.batch, &mut |done| {
                 bar.set_position(done as u64)
             })?;
@@ -115,7 +113,7 @@ pub fn run(args: Args) -> Result<Outcome> {
         let deg = |r: f64| r.to_degrees();
         match role {
             Role::Angle => {
-                println!(
+                outln!(
                     "Angle θ ({} split, {} images of {} corridors). MSE in rad², MAE/RMSE in rad; errors also in degrees. Baseline: always 90°.",
                     args.split,
                     samples.len(),
@@ -135,7 +133,7 @@ pub fn run(args: Args) -> Result<Outcome> {
                 ]);
                 for (name, _, m) in &rows {
                     t.add_row(vec![
-                        name.clone(),
+                        escape(name).into_owned(),
                         format!("{:.5}", m.mse),
                         format!("{:.5}", m.mae),
                         format!("{:.5}", m.mre),
@@ -147,10 +145,10 @@ pub fn run(args: Args) -> Result<Outcome> {
                         format!("{:.1} %", m.within[1].1 * 100.0),
                     ]);
                 }
-                println!("{t}\n");
+                outln!("{t}\n");
             }
             _ => {
-                println!(
+                outln!(
                     "Distance d ({} split, {} images of {} corridors), in image widths. Baseline: always 0.5.",
                     args.split,
                     samples.len(),
@@ -161,7 +159,7 @@ pub fn run(args: Args) -> Result<Outcome> {
                 ]);
                 for (name, _, m) in &rows {
                     t.add_row(vec![
-                        name.clone(),
+                        escape(name).into_owned(),
                         format!("{:.6}", m.mse),
                         format!("{:.5}", m.mae),
                         format!("{:.5}", m.mre),
@@ -172,7 +170,7 @@ pub fn run(args: Args) -> Result<Outcome> {
                         format!("{:.1} %", m.within[1].1 * 100.0),
                     ]);
                 }
-                println!("{t}\n");
+                outln!("{t}\n");
             }
         }
     }

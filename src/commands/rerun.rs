@@ -4,10 +4,11 @@ use std::path::PathBuf;
 
 use anyhow::{Result, bail};
 
-use crate::Outcome;
-use crate::analyze_cmd::{ThresholdArgs, analyse};
+use crate::shared::Outcome;
+use crate::shared::analysed::ThresholdArgs;
+use crate::shared::terminal::{errln, escape};
 
-/// Arguments of `cbl rerun`.
+/// The Rerun timeline of a flight (and other runs of it): frames with the CBL, plots, failures.
 #[derive(clap::Args)]
 #[command(after_help = "\
 Writes a Rerun recording of the flight: the camera frames as recorded (JPEG, not re-encoded) \
@@ -51,19 +52,15 @@ pub fn run(args: Args) -> Result<Outcome> {
     let mut loaded = Vec::new();
     let mut damaged = false;
     for path in &args.flights {
-        let (flight, metrics) = analyse(path, &args.thresholds)?;
+        let (flight, metrics) = args.thresholds.analyse(path)?;
         if let Some(first) = flight.damage.first() {
-            eprintln!(
+            errln!(
                 "cbl: warning: {}: damaged ({first}); exported as far as it goes",
                 path.display()
             );
             damaged = true;
         }
-        let label = path
-            .file_stem()
-            .map(|s| s.to_string_lossy().into_owned())
-            .unwrap_or_else(|| "run".into());
-        loaded.push((label, flight, metrics));
+        loaded.push((timeline::run_label(path), flight, metrics));
     }
     let runs: Vec<timeline::Run<'_>> = loaded
         .iter()
@@ -99,7 +96,7 @@ pub fn run(args: Args) -> Result<Outcome> {
     };
     let summary = timeline::export(&runs, &target, &options)?;
     if let timeline::Target::Save(path) = &target {
-        eprintln!(
+        errln!(
             "cbl: wrote {} ({} frames, {} CBL overlays, {} log entries, {} failure windows); open it with: rerun {}",
             path.display(),
             summary.images,
@@ -116,65 +113,11 @@ pub fn run(args: Args) -> Result<Outcome> {
         } else {
             String::new()
         };
-        eprintln!("cbl: warning: camera frames left out: {first}{more}");
+        errln!(
+            "cbl: warning: camera frames left out: {}{more}",
+            escape(first)
+        );
         damaged = true;
     }
-    Ok(if damaged {
-        Outcome::DataLost
-    } else {
-        Outcome::Clean
-    })
-}
-
-/// Writes `FLIGHT.rrd` beside a flight just written (`cbl fly --rerun`, `cbl replay --rerun`).
-pub fn write_beside(flight_path: &std::path::Path) -> Result<PathBuf> {
-    let (flight, metrics) = analyse(flight_path, &ThresholdArgs::default())?;
-    let rrd = timeline::rrd_beside(flight_path);
-    let label = flight_path
-        .file_stem()
-        .map(|s| s.to_string_lossy().into_owned())
-        .unwrap_or_else(|| "run".into());
-    let runs = [timeline::Run {
-        label,
-        flight: &flight,
-        metrics: &metrics,
-    }];
-    timeline::export(
-        &runs,
-        &timeline::Target::Save(rrd.clone()),
-        &timeline::Options::default(),
-    )?;
-    Ok(rrd)
-}
-
-/// Writes `OUTPUT.rrd` beside a replay's output, with its source overlaid (`cbl replay --rerun`).
-pub fn write_overlay(output: &std::path::Path, source: &std::path::Path) -> Result<PathBuf> {
-    let thresholds = ThresholdArgs::default();
-    let (replayed, mr) = analyse(output, &thresholds)?;
-    let (original, mo) = analyse(source, &thresholds)?;
-    let stem = |p: &std::path::Path| {
-        p.file_stem()
-            .map(|s| s.to_string_lossy().into_owned())
-            .unwrap_or_else(|| "run".into())
-    };
-    // The source first: its frames are the camera (a replay may leave them out).
-    let runs = [
-        timeline::Run {
-            label: stem(source),
-            flight: &original,
-            metrics: &mo,
-        },
-        timeline::Run {
-            label: stem(output),
-            flight: &replayed,
-            metrics: &mr,
-        },
-    ];
-    let rrd = timeline::rrd_beside(output);
-    timeline::export(
-        &runs,
-        &timeline::Target::Save(rrd.clone()),
-        &timeline::Options::default(),
-    )?;
-    Ok(rrd)
+    Ok(Outcome::lost_if(damaged))
 }

@@ -1,17 +1,18 @@
 //! `cbl cat`: every message of a flight log, decoded, one per line.
 
-use std::io::Write;
 use std::path::PathBuf;
 
 use anyhow::Result;
-use flightlog::FlightLog;
 use flightlog::messages::Message;
+use flightlog::{FlightLog, Integrity};
 use serde_json::{Value, json};
 use sha2::Digest;
 
-use crate::Outcome;
+use crate::shared::Outcome;
+use crate::shared::output::json_line;
+use crate::shared::terminal::{TextOut, errln, escape};
 
-/// Arguments of `cbl cat`.
+/// Print the messages of a flight log, one per line.
 #[derive(clap::Args)]
 pub struct Args {
     /// A flight log.
@@ -55,16 +56,15 @@ pub fn run(args: Args) -> Result<Outcome> {
     };
     // Damage found on opening (a topic of ours holding another type, unreadable metadata).
     for problem in log.problems() {
-        eprintln!("cbl: {}: {problem}", args.file.display());
+        errln!("cbl: {}: {problem}", args.file.display());
         outcome = Outcome::DataLost;
     }
-    let stdout = std::io::stdout();
-    let mut out = std::io::BufWriter::new(stdout.lock());
+    let mut out = TextOut::stdout();
     for item in log.messages(filter)? {
         let raw = match item {
             Ok(raw) => raw,
             Err(e) => {
-                eprintln!("cbl: {e}");
+                errln!("cbl: {e}");
                 outcome = Outcome::DataLost;
                 continue;
             }
@@ -79,27 +79,27 @@ pub fn run(args: Args) -> Result<Outcome> {
             Ok(Some(message)) => to_json(message)?,
             Ok(None) => json!({ "cdr_bytes": raw.data.len() }),
             Err(e) => {
-                eprintln!("cbl: {e}");
+                errln!("cbl: {e}");
                 outcome = Outcome::DataLost;
                 continue;
             }
         };
         let written = if args.json {
-            let line = json!({
+            out.line(&json_line(&json!({
                 "topic": topic,
                 "log_time_ns": raw.log_time_ns,
                 "sequence": raw.sequence,
                 "message": message,
-            });
-            writeln!(out, "{line}")
+            }))?)
         } else {
-            writeln!(
-                out,
-                "{}.{:09} {topic} #{} {message}",
+            out.line(&format!(
+                "{}.{:09} {} #{} {}",
                 raw.log_time_ns / 1_000_000_000,
                 raw.log_time_ns % 1_000_000_000,
-                raw.sequence
-            )
+                escape(topic),
+                raw.sequence,
+                json_line(&message)?
+            ))
         };
         if let Err(e) = written {
             if e.kind() == std::io::ErrorKind::BrokenPipe {
@@ -110,12 +110,10 @@ pub fn run(args: Args) -> Result<Outcome> {
     }
     out.flush().ok();
     if let Integrity::Truncated { offset, reason, .. } = log.integrity() {
-        eprintln!(
+        errln!(
             "cbl: {}: truncated at byte {offset}: {reason}; printed what could be read",
             args.file.display()
         );
     }
     Ok(outcome)
 }
-
-use flightlog::Integrity;

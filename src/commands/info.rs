@@ -8,10 +8,11 @@ use flightlog::messages::{self, Message};
 use flightlog::{FlightLog, Integrity};
 use serde::Serialize;
 
-use crate::Outcome;
-use crate::output::{bytes, one_line, print_json, table};
+use crate::shared::Outcome;
+use crate::shared::output::{bytes, one_line, print_json, table};
+use crate::shared::terminal::{errln, escape, outln};
 
-/// Arguments of `cbl info`.
+/// Summarise flight logs: duration, topics, rates, frames, metadata, models, integrity.
 #[derive(clap::Args)]
 pub struct Args {
     /// Flight logs (MCAP files).
@@ -120,7 +121,7 @@ pub fn run(args: Args) -> Result<Outcome> {
             Ok(report) => {
                 if report.integrity != "complete" || !report.problems.is_empty() {
                     outcome = Outcome::DataLost;
-                    eprintln!("cbl: {}", damage_line(&report));
+                    errln!("cbl: {}", damage_line(&report));
                 }
                 if !args.json {
                     print_human(&report);
@@ -130,7 +131,7 @@ pub fn run(args: Args) -> Result<Outcome> {
             Err(error) => {
                 failed += 1;
                 let line = one_line(&error);
-                eprintln!("cbl: {line}");
+                errln!("cbl: {line}");
                 entries.push(Entry::Failed {
                     path: path.clone(),
                     error: line,
@@ -143,7 +144,7 @@ pub fn run(args: Args) -> Result<Outcome> {
     }
     if failed > 0 {
         if args.files.len() > 1 {
-            eprintln!(
+            errln!(
                 "cbl: {failed} of {} files could not be read",
                 args.files.len()
             );
@@ -346,27 +347,28 @@ fn seconds(ns: u64) -> String {
 }
 
 fn print_human(r: &FileReport) {
-    println!("{}", r.path.display());
+    outln!("{}", r.path.display());
     let status = match (r.integrity, &r.integrity_detail) {
         ("complete", _) if r.indexed => "complete, indexed".to_string(),
         ("complete", _) => {
             "complete (read front to back: the summary does not index it all)".to_string()
         }
         ("truncated", Some(d)) => format!(
-            "TRUNCATED at byte {} of {} ({d})",
+            "TRUNCATED at byte {} of {} ({})",
             r.truncated_at.unwrap_or(0),
-            r.file_bytes
+            r.file_bytes,
+            escape(d)
         ),
-        (_, Some(d)) => format!("no summary ({d}); data section whole"),
+        (_, Some(d)) => format!("no summary ({}); data section whole", escape(d)),
         _ => r.integrity.to_string(),
     };
-    println!("  integrity  {status}");
+    outln!("  integrity  {status}");
     let compression: Vec<&str> = r
         .compression
         .iter()
         .map(|c| if c.is_empty() { "none" } else { c.as_str() })
         .collect();
-    println!(
+    outln!(
         "  size       {} in {} chunks ({})",
         bytes(r.file_bytes as f64),
         r.chunk_count,
@@ -377,15 +379,15 @@ fn print_human(r: &FileReport) {
         }
     );
     match (r.start_time_ns, r.end_time_ns) {
-        (Some(a), Some(b)) => println!(
+        (Some(a), Some(b)) => outln!(
             "  duration   {:.3} s   (log time {} → {})",
             r.duration_s,
             seconds(a),
             seconds(b)
         ),
-        _ => println!("  duration   no messages"),
+        _ => outln!("  duration   no messages"),
     }
-    println!("  messages   {}", r.message_count);
+    outln!("  messages   {}", r.message_count);
     let mut topics = table(&["topic", "type", "messages", "rate", "mean size"]);
     for t in &r.topics {
         topics.add_row(vec![
@@ -399,7 +401,7 @@ fn print_human(r: &FileReport) {
         ]);
     }
     for line in topics.to_string().lines() {
-        println!("  {line}");
+        outln!("  {line}");
     }
     if r.frames.count > 0 {
         let dims: Vec<String> = r
@@ -408,8 +410,13 @@ fn print_human(r: &FileReport) {
             .iter()
             .map(|(d, n)| format!("{d} ×{n}"))
             .collect();
-        let formats: Vec<&str> = r.frames.formats.keys().map(String::as_str).collect();
-        println!(
+        let formats: Vec<String> = r
+            .frames
+            .formats
+            .keys()
+            .map(|f| escape(f).into_owned())
+            .collect();
+        outln!(
             "  frames     {} {} [{}], {} min / {} mean / {} max{}",
             r.frames.count,
             formats.join("+"),
@@ -425,38 +432,50 @@ fn print_human(r: &FileReport) {
         );
     }
     if !r.models.is_empty() {
-        println!("  models");
+        outln!("  models");
         for m in &r.models {
-            println!(
+            outln!(
                 "    {:<9} {}  sha256 {}  in {} out {}",
-                m.role, m.file, m.sha256, m.input_shape, m.output_shape
+                escape(&m.role),
+                escape(&m.file),
+                escape(&m.sha256),
+                escape(&m.input_shape),
+                escape(&m.output_shape)
             );
         }
     }
     if !r.metadata.is_empty() {
-        println!("  metadata");
+        outln!("  metadata");
         for (name, map) in &r.metadata {
-            println!("    {name}");
+            outln!("    {}", escape(name));
             for (k, v) in map {
                 let v = if v.contains('\n') {
                     format!("({} lines)", v.lines().count())
                 } else {
-                    v.clone()
+                    escape(v).into_owned()
                 };
-                println!("      {k:<22} {v}");
+                outln!("      {:<22} {v}", escape(k));
             }
         }
     }
     if !r.attachments.is_empty() {
-        println!("  attachments");
+        outln!("  attachments");
         for a in &r.attachments {
-            println!(
+            outln!(
                 "    {:<24} {:<24} {} bytes  log time {}",
-                a.name, a.media_type, a.bytes, a.log_time_ns
+                escape(&a.name),
+                escape(&a.media_type),
+                a.bytes,
+                a.log_time_ns
             );
         }
     }
     for p in &r.problems {
-        println!("  DAMAGE     byte {} ({}): {}", p.offset, p.kind, p.what);
+        outln!(
+            "  DAMAGE     byte {} ({}): {}",
+            p.offset,
+            p.kind,
+            escape(&p.what)
+        );
     }
 }
