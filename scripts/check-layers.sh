@@ -3,7 +3,7 @@
 #   flightlog depends on no workspace crate; recorder on flightlog alone (embeddable without
 #   ONNX Runtime or the simulator); replay never on analysis or timeline; analysis and timeline
 #   never on sim, pilot or flightloop; polars only in analysis, rerun only in timeline; ort only
-#   in pilot.
+#   in pilot; ros2-client (DDS) only in ros2link, which nothing but the cbl binary depends on.
 # And the rules of the command line (src/): a command module (src/commands/*.rs) never imports
 # another (no `crate::commands`, no top-level `use super::`); what they share is src/shared/; and
 # people's output goes through the terminal escaping of src/shared/terminal.rs (no println!,
@@ -29,6 +29,12 @@ done
 for crate in flightlog pilot sim recorder flightloop replay timeline cbl; do forbid "$crate" polars "polars only in analysis"; done
 for crate in flightlog pilot sim recorder flightloop replay analysis cbl; do forbid "$crate" rerun "rerun only in timeline"; done
 for crate in flightlog sim recorder flightloop replay analysis timeline; do forbid "$crate" ort "ort only in pilot"; done
+for crate in flightlog pilot sim recorder flightloop replay analysis timeline cbl; do
+  forbid "$crate" ros2-client "ros2-client only in ros2link"
+done
+for crate in flightlog pilot sim recorder flightloop replay analysis timeline fuzz; do
+  forbid "$crate" ros2link "only the cbl binary goes on the ROS 2 wire" all
+done
 # The command line.
 if grep -nE 'crate::commands|^use super::|super::super::' src/commands/*.rs >&2; then
   echo "layer rule broken: a command module imports another (share it through src/shared/)" >&2

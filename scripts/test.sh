@@ -18,6 +18,13 @@ if ! command -v chromium > /dev/null; then
     echo "test: not root; install chromium yourself (apt-get install chromium)" >&2
   fi
 fi
+# iproute2 for the live ROS 2 tests: each makes its own network namespace so DDS discovery
+# cannot leave the machine (tests/cli/ros2.rs; they need root).
+if ! command -v ip > /dev/null && [[ $(id -u) -eq 0 ]]; then
+  echo "test: installing iproute2 (Debian) for the ROS 2 tests' network namespaces" >&2
+  apt-get install -y --no-install-recommends iproute2 > /dev/null \
+    || { apt-get update > /dev/null && apt-get install -y --no-install-recommends iproute2 > /dev/null; }
+fi
 target="${CARGO_TARGET_DIR:-$root/target}"
 
 cargo build --release --workspace --all-targets

@@ -268,6 +268,10 @@ pub fn fly(
         actions: Default::default(),
     };
     let on_demand = !options.record_images && source.images_on_demand();
+    // A live source is asked for its next frame only when the loop needs it: waiting while
+    // the pilot is idle, without waiting while a decision is due.
+    let live = source.live();
+    let mut source_ended = false;
     let mut next = source.next_frame()?;
     let Some(first) = &next else {
         report.source_damage = source.take_damage();
@@ -353,6 +357,26 @@ pub fn fly(
             report.ending = Ending::Interrupted;
             break;
         }
+        if live && next.is_none() && !source_ended {
+            next = if in_flight.is_empty() {
+                source.next_frame()?
+            } else {
+                source.arrived_frame()?
+            };
+            source_ended = next.is_none() && in_flight.is_empty();
+            for damage in source.take_damage() {
+                sink.event(
+                    now_ns,
+                    event(
+                        now_ns,
+                        EventKind::Warning,
+                        None,
+                        format!("source: {damage}"),
+                    ),
+                );
+                report.source_damage.push(damage);
+            }
+        }
         let done_at = in_flight.first().map(Busy::done_ns);
         let arrival = next.as_ref().map(|f| f.arrival_ns);
         let pilot_first = match (done_at, arrival) {
@@ -394,7 +418,8 @@ pub fn fly(
                 break;
             }
             if let Some(p) = pending.take() {
-                let busy = start_processing(p, t, source, processor);
+                let at = if live { t.max(source.now_ns()) } else { t };
+                let busy = start_processing(p, at, source, processor);
                 insert(&mut in_flight, busy);
             }
             continue;
@@ -407,6 +432,11 @@ pub fn fly(
                     event(now_ns, EventKind::Timeout, None, String::new()),
                 );
                 report.ending = Ending::Timeout;
+                break;
+            }
+            // A live vehicle can say it crashed or arrived after its last frame.
+            if let Some(ending) = vehicle_ending(source.status(), now_ns, None, sink) {
+                report.ending = ending;
                 break;
             }
             sink.event(
@@ -432,36 +462,19 @@ pub fn fly(
         if let Some(truth) = &frame.truth {
             sink.truth(frame.arrival_ns, truth.clone());
         }
-        match source.status() {
-            SourceStatus::Flying => {}
-            SourceStatus::Crashed(why) => {
-                let t = frame.capture_ns.max(now_ns);
-                sink.event(t, event(t, EventKind::Crash, Some(frame.seq), why.clone()));
-                report.ending = Ending::Crashed(why);
-                break;
-            }
-            SourceStatus::EndOfCorridor => {
-                let t = frame.capture_ns.max(now_ns);
-                sink.event(
-                    t,
-                    event(t, EventKind::EndOfCorridor, Some(frame.seq), String::new()),
-                );
-                sink.event(
-                    t,
-                    event(
-                        t,
-                        EventKind::Land,
-                        Some(frame.seq),
-                        "end of the corridor".into(),
-                    ),
-                );
-                report.ending = Ending::EndOfCorridor;
-                break;
-            }
+        let t = frame.capture_ns.max(now_ns);
+        if let Some(ending) = vehicle_ending(source.status(), t, Some(frame.seq), sink) {
+            report.ending = ending;
+            break;
         }
         match &options.selection {
             Selection::Newest if in_flight.is_empty() => {
-                let at = frame.arrival_ns;
+                // A live frame starts when the loop takes it (now), never before it arrived.
+                let at = if live {
+                    frame.arrival_ns.max(source.now_ns())
+                } else {
+                    frame.arrival_ns
+                };
                 let busy = start_processing(frame, at, source, processor);
                 insert(&mut in_flight, busy);
             }
@@ -480,6 +493,18 @@ pub fn fly(
                     insert(&mut in_flight, busy);
                 }
             }
+        }
+        if live {
+            // Asked for again at the top of the loop, when it is needed.
+            next = None;
+            progress(&Progress {
+                frames: report.frames,
+                processed: report.processed,
+                distance_flown_m: source.distance_flown_m(),
+                action: last_action,
+                flight_s: (now_ns - start_ns) as f64 * 1e-9,
+            });
+            continue;
         }
         next = source.next_frame()?;
         for damage in source.take_damage() {
@@ -506,6 +531,34 @@ pub fn fly(
     report.distance_flown_m = source.distance_flown_m();
     report.dropped = sink.frames_dropped();
     Ok(report)
+}
+
+/// The ending a closed-loop vehicle's status means (a crash, the end of the corridor), its
+/// events logged at `t`; `None` while it flies.
+fn vehicle_ending(
+    status: SourceStatus,
+    t: u64,
+    frame_seq: Option<u64>,
+    sink: &mut dyn FlightSink,
+) -> Option<Ending> {
+    match status {
+        SourceStatus::Flying => None,
+        SourceStatus::Crashed(why) => {
+            sink.event(t, event(t, EventKind::Crash, frame_seq, why.clone()));
+            Some(Ending::Crashed(why))
+        }
+        SourceStatus::EndOfCorridor => {
+            sink.event(
+                t,
+                event(t, EventKind::EndOfCorridor, frame_seq, String::new()),
+            );
+            sink.event(
+                t,
+                event(t, EventKind::Land, frame_seq, "end of the corridor".into()),
+            );
+            Some(Ending::EndOfCorridor)
+        }
+    }
 }
 
 /// Records the results of a processed frame and sends its command. Returns true on LAND.

@@ -83,6 +83,22 @@ pub trait Source {
     fn take_damage(&mut self) -> Vec<String> {
         Vec::new()
     }
+    /// Whether frames arrive on their own time (a camera on a wire) rather than being read
+    /// ahead: the loop then never waits for the next frame while the pilot has a decision to
+    /// send. A live source stamps frames on its flight clock ([`Source::now_ns`]).
+    fn live(&self) -> bool {
+        false
+    }
+    /// A live source's next frame if one has already arrived (`Ok(None)`: none yet), without
+    /// waiting; `next_frame` waits.
+    fn arrived_frame(&mut self) -> Result<Option<SourceFrame>> {
+        self.next_frame()
+    }
+    /// A live source's flight clock now, ns (the time a frame taken now starts being
+    /// processed).
+    fn now_ns(&self) -> u64 {
+        0
+    }
 }
 
 /// JPEG bytes of an RGB frame.

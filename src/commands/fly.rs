@@ -13,19 +13,21 @@ use flightloop::{
 use pilot::{Pilot, Runtime};
 use recorder::{DirectRecorder, FlightSink, Recorder, RecorderOptions};
 use serde_json::json;
-use sim::Pose;
 
 use crate::shared::Outcome;
 use crate::shared::inputs::{safe_file_name, sample_model};
 use crate::shared::output::{bytes, print_json, spinner};
 use crate::shared::piloting::{controller_config, toolkit};
+use crate::shared::ros2::WireArgs;
+use crate::shared::simulated::{SimArgs, VehicleModelArg};
 use crate::shared::terminal::{errln, escape, outln};
 
 /// Fly and record: the simulator closed loop (default) or a bag / image folder open loop.
 #[derive(clap::Args)]
 pub struct Args {
-    /// Where frames come from: `sim` (closed loop), `bag:PATH.mcap` (a ROS 2 bag, with --topic)
-    /// or `images:DIR` (a folder of JPEG/PNG files).
+    /// Where frames come from: `sim` (closed loop), `ros2:TOPIC` (a live camera on a ROS 2
+    /// topic, closed loop: commands go out on --cmd-topic and --land-topic), `bag:PATH.mcap`
+    /// (a ROS 2 bag, with --topic) or `images:DIR` (a folder of JPEG/PNG files).
     #[arg(long, default_value = "sim")]
     source: String,
     /// Image topic of a bag source (sensor_msgs/msg/CompressedImage or sensor_msgs/msg/Image).
@@ -34,27 +36,8 @@ pub struct Args {
     /// Frame rate of an image folder without timestamps.
     #[arg(long, default_value_t = 30.0)]
     fps: f64,
-    /// Corridor family seed (sim).
-    #[arg(long, default_value_t = 0)]
-    corridor_family: u64,
-    /// Corridor index in the family (sim; the default is one of the held-out test corridors).
-    #[arg(long, default_value_t = 15)]
-    corridor: u32,
-    /// Seed of the wind gusts, turbulence and link jitter (sim).
-    #[arg(long, default_value_t = 0)]
-    seed: u64,
-    /// Wind gust strength: standard deviation of the lateral gust velocity, m/s (sim).
-    #[arg(long, default_value_t = 0.1)]
-    wind: f64,
-    /// Start position along the corridor, m (sim).
-    #[arg(long, default_value_t = 1.0)]
-    start_x: f64,
-    /// Start lateral offset, m, > 0 left of the CBL (sim).
-    #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
-    start_y: f64,
-    /// Start yaw, degrees, > 0 turned left (sim).
-    #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
-    start_yaw_deg: f64,
+    #[command(flatten)]
+    simulated: SimArgs,
     /// Stop after this many seconds of flight time.
     #[arg(long, default_value_t = 120.0)]
     duration: f64,
@@ -101,12 +84,77 @@ pub struct Args {
     /// Print the summary as JSON.
     #[arg(long)]
     json: bool,
+    #[command(flatten)]
+    ros2: Ros2Args,
+}
+
+/// A live camera on a ROS 2 topic (`--source ros2:TOPIC`).
+#[derive(clap::Args)]
+#[command(next_help_heading = "ROS 2 source (--source ros2:TOPIC; always measured time)")]
+struct Ros2Args {
+    #[command(flatten)]
+    wire: WireArgs,
+    /// Velocity commands: geometry_msgs/msg/Twist (linear.x pitch forward, linear.y roll left,
+    /// angular.z yaw left, each in [-1, 1]; all zero hovers).
+    #[arg(long, default_value = "/cmd_vel", value_name = "TOPIC")]
+    cmd_topic: String,
+    /// Land: std_msgs/msg/Empty.
+    #[arg(long, default_value = "/land", value_name = "TOPIC")]
+    land_topic: String,
+    /// What the camera topic carries (auto: `…/compressed` is CompressedImage, else Image).
+    #[arg(long, value_enum, default_value_t = CameraTypeArg::Auto)]
+    camera_type: CameraTypeArg,
+    /// How camera frames are taken: best_effort takes any publisher; reliable only reliable
+    /// ones.
+    #[arg(long, value_enum, default_value_t = QosArg::BestEffort)]
+    qos: QosArg,
+    /// Seconds to wait for the first frame.
+    #[arg(long, default_value_t = 10.0, value_name = "S")]
+    wait: f64,
+    /// Seconds without a frame before the vehicle is told to hover; it is told to land 2 s
+    /// later and the flight ends.
+    #[arg(long, default_value_t = 1.0, value_name = "S")]
+    link_timeout: f64,
 }
 
 #[derive(Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-enum VehicleModelArg {
-    Tilt,
-    Velocity,
+enum CameraTypeArg {
+    Auto,
+    Compressed,
+    Raw,
+}
+
+#[derive(Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+enum QosArg {
+    BestEffort,
+    Reliable,
+}
+
+fn seconds(what: &str, s: f64) -> Result<std::time::Duration> {
+    if !(s.is_finite() && s > 0.0 && s < 1e6) {
+        bail!("{what} must be a positive number of seconds");
+    }
+    Ok(std::time::Duration::from_secs_f64(s))
+}
+
+impl Ros2Args {
+    fn link(&self, topic: &str) -> Result<ros2link::LinkOptions> {
+        let mut link = ros2link::LinkOptions::new(topic, self.wire.wire()?);
+        link.cmd_topic = self.cmd_topic.clone();
+        link.land_topic = self.land_topic.clone();
+        link.camera_type = match self.camera_type {
+            CameraTypeArg::Auto => ros2link::CameraType::for_topic(topic),
+            CameraTypeArg::Compressed => ros2link::CameraType::Compressed,
+            CameraTypeArg::Raw => ros2link::CameraType::Raw,
+        };
+        link.camera_qos = match self.qos {
+            QosArg::BestEffort => ros2link::CameraQos::BestEffort,
+            QosArg::Reliable => ros2link::CameraQos::Reliable,
+        };
+        link.wait = seconds("--wait", self.wait)?;
+        link.link_timeout = seconds("--link-timeout", self.link_timeout)?;
+        Ok(link)
+    }
 }
 
 #[derive(Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -133,45 +181,23 @@ pub fn run(args: Args) -> Result<Outcome> {
     let mut pilot = Pilot::load(runtime, &angle_model, Some(&distance_model), controller)?;
 
     let mut sim_setup = None;
+    let live = args.source.starts_with("ros2:");
+    let time_mode = if live { Mode::Measured } else { args.time_mode };
     let (mut source, id): (Box<dyn Source>, String) = if args.source == "sim" {
-        let mut setup = SimSetup::new(args.corridor_family, args.corridor, args.jpeg_quality);
-        let corridor = &setup.config.corridor;
-        if args.start_y.abs() >= corridor.width_m / 2.0
-            || args.start_x < 0.0
-            || args.start_x >= corridor.length_m
-        {
-            bail!(
-                "start x={} y={} is outside corridor {} ({:.2} m wide, {:.1} m long)",
-                args.start_x,
-                args.start_y,
-                args.corridor,
-                corridor.width_m,
-                corridor.length_m
-            );
-        }
-        setup.config.seed = args.seed;
-        setup.config.vehicle.gust_sigma_mps = args.wind.max(0.0);
-        setup.config.vehicle.model = match args.vehicle_model {
-            VehicleModelArg::Tilt => sim::VehicleModel::Tilt,
-            VehicleModelArg::Velocity => sim::VehicleModel::Velocity,
-        };
-        setup.config.start = Pose {
-            x_m: args.start_x,
-            y_m: args.start_y,
-            yaw_rad: args.start_yaw_deg.to_radians(),
-        };
-        let mode = if args.time_mode == Mode::Virtual {
-            "v"
-        } else {
-            "m"
-        };
-        let id = format!(
-            "sim-f{}-c{}-s{}-{mode}",
-            args.corridor_family, args.corridor, args.seed
-        );
+        let setup = args
+            .simulated
+            .setup(args.vehicle_model, args.jpeg_quality)?;
+        let mode = if time_mode == Mode::Virtual { "v" } else { "m" };
+        let s = &args.simulated;
+        let id = format!("sim-f{}-c{}-s{}-{mode}", s.corridor_family, s.corridor, s.seed);
         let source = SimSource::from_setup(&setup);
         sim_setup = Some(setup);
         (Box::new(source), id)
+    } else if let Some(topic) = args.source.strip_prefix("ros2:") {
+        let link = args.ros2.link(topic)?;
+        let source = ros2link::Ros2Source::connect(link)?;
+        let started = source.describe().start_time_ns / 1_000_000_000;
+        (Box::new(source), format!("ros2{}-{started}", topic.replace('/', "_")))
     } else if let Some(path) = args.source.strip_prefix("bag:") {
         let path = Path::new(path);
         let stem = path
@@ -194,7 +220,7 @@ pub fn run(args: Args) -> Result<Outcome> {
         )
     } else {
         bail!(
-            "--source {:?}: use sim, bag:PATH or images:DIR",
+            "--source {:?}: use sim, ros2:TOPIC, bag:PATH or images:DIR",
             args.source
         );
     };
@@ -204,7 +230,7 @@ pub fn run(args: Args) -> Result<Outcome> {
         .clone()
         // The id holds a bag's or a folder's name: made safe before it names a file.
         .unwrap_or_else(|| PathBuf::from(format!("{}.mcap", safe_file_name(&format!("flight-{id}")))));
-    let virtual_mode = args.time_mode == Mode::Virtual;
+    let virtual_mode = time_mode == Mode::Virtual;
     let fly_options = FlyOptions {
         time_mode: if virtual_mode {
             TimeMode::Virtual(VirtualCompute::scaled_to(

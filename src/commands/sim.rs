@@ -10,7 +10,9 @@ use sim::{Camera, CorridorFamily, Pose, Renderer, draw_cbl};
 
 use crate::shared::Outcome;
 use crate::shared::output::{bytes, print_json, progress, write_atomic};
-use crate::shared::terminal::outln;
+use crate::shared::ros2::WireArgs;
+use crate::shared::simulated::{SimArgs, VehicleModelArg};
+use crate::shared::terminal::{errln, outln};
 
 /// The corridor simulator: render a frame for a pose, export a labelled dataset.
 #[derive(clap::Args)]
@@ -26,6 +28,52 @@ enum Command {
     /// Write a NITRCorrV1-style labelled dataset (translation and rotation subsets, split by
     /// corridor into train and test).
     Dataset(DatasetArgs),
+    /// Serve the simulator as a ROS 2 drone: camera out, /cmd_vel and /land in, in real time.
+    Serve(ServeArgs),
+}
+
+/// `cbl sim serve`.
+#[derive(clap::Args)]
+#[command(after_help = "\
+Flies the simulated corridor in real time as a drone on a ROS 2 wire: publishes its camera at \
+its frame rate on --topic (sensor_msgs/msg/CompressedImage, JPEG; --raw: sensor_msgs/msg/Image, \
+rgb8), each frame when the simulated link (the AR.Drone's delay) delivers it, stamped with its \
+capture time; takes geometry_msgs/msg/Twist on --cmd-topic (linear.x pitch forward, linear.y roll \
+left, angular.z yaw left, in [-1, 1]; all zero hovers) and std_msgs/msg/Empty on --land-topic; \
+publishes its ground truth (cbl_msgs/msg/TruthState, stamped as its frame) on /cbl/sim/truth and \
+its crash or end of corridor (cbl_msgs/msg/FlightEvent) on /cbl/sim/event, and stops there, \
+after a land, or after --duration. Fly it with `cbl fly --source ros2:TOPIC`.
+
+Exit codes: 0 success, 1 error, 2 bad usage.")]
+struct ServeArgs {
+    #[command(flatten)]
+    simulated: SimArgs,
+    /// Vehicle response model.
+    #[arg(long, value_enum, default_value_t = VehicleModelArg::Tilt)]
+    vehicle_model: VehicleModelArg,
+    /// JPEG quality of the frames.
+    #[arg(long, default_value_t = 90, value_parser = clap::value_parser!(u8).range(1..=100))]
+    jpeg_quality: u8,
+    /// The camera topic.
+    #[arg(long, default_value = "/camera/image_raw/compressed", value_name = "TOPIC")]
+    topic: String,
+    /// Publish raw sensor_msgs/msg/Image (rgb8) instead of JPEG CompressedImage.
+    #[arg(long)]
+    raw: bool,
+    /// Velocity commands taken (geometry_msgs/msg/Twist).
+    #[arg(long, default_value = "/cmd_vel", value_name = "TOPIC")]
+    cmd_topic: String,
+    /// Land taken (std_msgs/msg/Empty).
+    #[arg(long, default_value = "/land", value_name = "TOPIC")]
+    land_topic: String,
+    #[command(flatten)]
+    wire: WireArgs,
+    /// Stop after this many seconds.
+    #[arg(long, default_value_t = 120.0)]
+    duration: f64,
+    /// Print the summary as JSON.
+    #[arg(long)]
+    json: bool,
 }
 
 /// Which corridor and camera.
@@ -179,6 +227,7 @@ pub fn run(args: Args) -> Result<Outcome> {
     match args.command {
         Command::Frame(args) => frame(args),
         Command::Dataset(args) => dataset(args),
+        Command::Serve(args) => serve(args),
     }
 }
 
@@ -326,4 +375,61 @@ fn rayon_pool(threads: Option<usize>) -> Result<rayon::ThreadPool> {
         builder = builder.num_threads(n.max(1));
     }
     builder.build().context("starting worker threads")
+}
+
+fn serve(args: ServeArgs) -> Result<Outcome> {
+    if !(args.duration > 0.0 && args.duration < 1e6) {
+        bail!("--duration must be a positive number of seconds");
+    }
+    let setup = args
+        .simulated
+        .setup(args.vehicle_model, args.jpeg_quality)?;
+    let mut options = ros2link::ServeOptions::new(args.wire.wire()?);
+    options.camera_topic = args.topic.clone();
+    options.camera_type = if args.raw {
+        ros2link::CameraType::Raw
+    } else {
+        ros2link::CameraType::Compressed
+    };
+    options.cmd_topic = args.cmd_topic.clone();
+    options.land_topic = args.land_topic.clone();
+    options.max_duration = std::time::Duration::from_secs_f64(args.duration);
+    let stop = flightloop::stop_on_signals()?;
+    errln!(
+        "cbl: serving {} on {} (domain {}); commands on {} and {}",
+        setup.corridor_name(),
+        options.camera_topic,
+        options.wire.domain,
+        options.cmd_topic,
+        options.land_topic
+    );
+    let bar = crate::shared::output::spinner();
+    let report = ros2link::serve(&setup, &options, &stop, &mut |r| {
+        bar.set_message(format!(
+            "t {:6.1} s  frames {:5}  commands {:5}  flown {:5.1} m",
+            r.seconds, r.frames, r.commands, r.distance_flown_m
+        ));
+        bar.tick();
+    });
+    bar.finish_and_clear();
+    let report = report?;
+    if args.json {
+        print_json(&json!({
+            "frames": report.frames,
+            "commands": report.commands,
+            "ending": report.ending,
+            "distance_flown_m": report.distance_flown_m,
+            "seconds": report.seconds,
+        }))?;
+    } else {
+        outln!(
+            "served {:.1} s: {} frames, {} commands taken, {:.1} m flown; {}",
+            report.seconds,
+            report.frames,
+            report.commands,
+            report.distance_flown_m,
+            report.ending
+        );
+    }
+    Ok(Outcome::Clean)
 }

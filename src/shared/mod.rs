@@ -8,6 +8,8 @@
 //! * [`piloting`]: models, controller configuration and `--set` overrides of the commands that
 //!   run the pilot; the `cbl.recorder` record of this build;
 //! * [`replays`]: inputs, output names, progress and results of `replay` and `refly`;
+//! * [`simulated`]: the simulated flight of `fly` and `sim serve` (corridor, wind, start);
+//! * [`ros2`]: the ROS 2 domain and network of `fly --source ros2:…` and `sim serve`;
 //! * [`output`]: one-line errors, tables, units, terminal-safe JSON, files written whole,
 //!   progress bars;
 //! * [`terminal`]: untrusted text escaped for a terminal (`outln!`, `errln!`);
@@ -20,6 +22,8 @@ pub mod output;
 pub mod parallel;
 pub mod piloting;
 pub mod replays;
+pub mod ros2;
+pub mod simulated;
 pub mod terminal;
 
 pub use outcome::Outcome;

@@ -11,6 +11,7 @@ mod recover;
 mod replay;
 mod report;
 mod rerun;
+mod ros2;
 mod samples;
 mod sim;
 mod untrusted;

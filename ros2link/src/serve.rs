@@ -1,0 +1,294 @@
+//! The simulator as a ROS 2 drone (`cbl sim serve`): it publishes its camera at its frame rate,
+//! each frame when the simulated link delivers it, takes velocity commands and land, flies its
+//! vehicle model in real time, publishes its ground truth and its crash or end of corridor, and
+//! stops there.
+
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+use flightlog::messages::{Action, CompressedImage, EventKind, FlightEvent, Header, Image};
+use flightloop::sim_record::SimSetup;
+use flightloop::{SimSource, Source, SourceFrame, SourceStatus};
+use pilot::Decision;
+use ros2_client::dds::rustdds::mio1::{Events, Interest, Poll, Token};
+
+use crate::source::{CameraType, wall_ns};
+use crate::wire::{self, CameraQos, Empty, Twist, WireOptions, types};
+use crate::{Error, Result};
+
+/// What `cbl sim serve` publishes where.
+#[derive(Debug, Clone)]
+pub struct ServeOptions {
+    /// Domain and network.
+    pub wire: WireOptions,
+    /// The camera topic.
+    pub camera_topic: String,
+    /// `CompressedImage` (JPEG) or raw `Image` (rgb8).
+    pub camera_type: CameraType,
+    /// Velocity commands taken.
+    pub cmd_topic: String,
+    /// Land taken.
+    pub land_topic: String,
+    /// Ground truth published (`cbl_msgs/msg/TruthState`, stamped as its frame).
+    pub truth_topic: String,
+    /// Crash and end of corridor published (`cbl_msgs/msg/FlightEvent`).
+    pub event_topic: String,
+    /// Stop after this long (wall clock).
+    pub max_duration: Duration,
+}
+
+impl ServeOptions {
+    /// The defaults: `/camera/image_raw/compressed`, `/cmd_vel`, `/land`, the truth and event
+    /// topics of [`crate::TRUTH_TOPIC`] and [`crate::EVENT_TOPIC`], two minutes.
+    pub fn new(wire: WireOptions) -> Self {
+        Self {
+            wire,
+            camera_topic: "/camera/image_raw/compressed".into(),
+            camera_type: CameraType::Compressed,
+            cmd_topic: "/cmd_vel".into(),
+            land_topic: "/land".into(),
+            truth_topic: crate::TRUTH_TOPIC.into(),
+            event_topic: crate::EVENT_TOPIC.into(),
+            max_duration: Duration::from_secs(120),
+        }
+    }
+}
+
+/// What a served flight did.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ServeReport {
+    /// Frames published.
+    pub frames: u64,
+    /// Velocity commands taken.
+    pub commands: u64,
+    /// How it ended: `crashed: …`, `reached the end of the corridor`, `landed`, `time limit`,
+    /// `interrupted`.
+    pub ending: String,
+    /// Distance flown along the corridor, m.
+    pub distance_flown_m: f64,
+    /// Wall-clock seconds served.
+    pub seconds: f64,
+}
+
+const COMMANDS: Token = Token(0);
+const LAND: Token = Token(1);
+
+fn decision(action: Action, pitch: f64, roll: f64, yaw: f64) -> Decision {
+    Decision {
+        action,
+        pitch,
+        roll,
+        yaw,
+        out_of_bounds_s: 0.0,
+    }
+}
+
+/// Serves the simulation of `setup` on the wire until it crashes, reaches the end of the
+/// corridor, is landed, `options.max_duration` passes or `stop` is set; `progress` sees each
+/// published frame.
+pub fn serve(
+    setup: &SimSetup,
+    options: &ServeOptions,
+    stop: &AtomicBool,
+    progress: &mut dyn FnMut(&ServeReport),
+) -> Result<ServeReport> {
+    let mut node = wire::node(&options.wire, "cbl_sim")?;
+    let sensor_qos = wire::camera_qos(CameraQos::BestEffort);
+    let reliable = wire::command_qos();
+    let (pkg, name) = match options.camera_type {
+        CameraType::Compressed => types::COMPRESSED_IMAGE,
+        CameraType::Raw => types::IMAGE,
+    };
+    let camera_topic = wire::topic(&node, &options.camera_topic, (pkg, name), &sensor_qos)?;
+    let perr =
+        |what: &str, e: &dyn std::fmt::Display| Error::Wire(format!("cannot publish {what}: {e}"));
+    let serr = |what: &str, e: &dyn std::fmt::Display| {
+        Error::Wire(format!("cannot subscribe {what}: {e}"))
+    };
+    let compressed = match options.camera_type {
+        CameraType::Compressed => Some(
+            node.create_publisher::<CompressedImage>(&camera_topic, Some(sensor_qos.clone()))
+                .map_err(|e| perr(&options.camera_topic, &e))?,
+        ),
+        CameraType::Raw => None,
+    };
+    let raw = match options.camera_type {
+        CameraType::Raw => Some(
+            node.create_publisher::<Image>(&camera_topic, Some(sensor_qos.clone()))
+                .map_err(|e| perr(&options.camera_topic, &e))?,
+        ),
+        CameraType::Compressed => None,
+    };
+    let truth_topic = wire::topic(&node, &options.truth_topic, types::TRUTH, &sensor_qos)?;
+    let truth = node
+        .create_publisher(&truth_topic, Some(sensor_qos.clone()))
+        .map_err(|e| perr(&options.truth_topic, &e))?;
+    let event_topic = wire::topic(&node, &options.event_topic, types::EVENT, &reliable)?;
+    let events = node
+        .create_publisher::<FlightEvent>(&event_topic, Some(reliable.clone()))
+        .map_err(|e| perr(&options.event_topic, &e))?;
+    let cmd_topic = wire::topic(&node, &options.cmd_topic, types::TWIST, &reliable)?;
+    let mut commands = node
+        .create_subscription::<Twist>(&cmd_topic, Some(reliable.clone()))
+        .map_err(|e| serr(&options.cmd_topic, &e))?;
+    let land_topic = wire::topic(&node, &options.land_topic, types::EMPTY, &reliable)?;
+    let mut land = node
+        .create_subscription::<Empty>(&land_topic, Some(reliable.clone()))
+        .map_err(|e| serr(&options.land_topic, &e))?;
+    let mut poll = Poll::new().map_err(|e| Error::Wire(format!("poll: {e}")))?;
+    poll.registry()
+        .register(&mut commands, COMMANDS, Interest::READABLE)
+        .and_then(|()| {
+            poll.registry()
+                .register(&mut land, LAND, Interest::READABLE)
+        })
+        .map_err(|e| Error::Wire(format!("poll: {e}")))?;
+
+    let mut sim = SimSource::from_setup(setup);
+    let period_ns = (1e9 / setup.config.fps.max(1.0)) as u64;
+    let sim0 = setup.config.start_ns;
+    let wall0 = Instant::now();
+    let epoch0 = wall_ns();
+    let sim_now = |wall0: Instant| sim0 + u64::try_from(wall0.elapsed().as_nanos()).unwrap_or(0);
+    let epoch = |sim_ns: u64| epoch0 + sim_ns.saturating_sub(sim0);
+    let mut report = ServeReport {
+        frames: 0,
+        commands: 0,
+        ending: "time limit".into(),
+        distance_flown_m: 0.0,
+        seconds: 0.0,
+    };
+    // Frames captured, waiting for the simulated link to deliver them.
+    let mut in_link: std::collections::VecDeque<SourceFrame> = Default::default();
+    let mut next_capture_ns = sim0;
+    let mut landed_at: Option<Instant> = None;
+    // A crash or the end of the corridor: published once the frames in the link are out.
+    let mut ending: Option<FlightEvent> = None;
+    let mut events_buf = Events::with_capacity(8);
+    loop {
+        if stop.load(Ordering::Relaxed) {
+            report.ending = "interrupted".into();
+            break;
+        }
+        if wall0.elapsed() >= options.max_duration {
+            break;
+        }
+        // After a land the vehicle is down: the camera goes on briefly, then the serve ends.
+        if landed_at.is_some_and(|t| t.elapsed() > Duration::from_millis(500)) {
+            report.ending = "landed".into();
+            break;
+        }
+        if ending.is_some() && in_link.is_empty() {
+            if let Some(event) = ending.take() {
+                let _ = events.publish(event);
+            }
+            // Reliable delivery of the event before the participant goes.
+            std::thread::sleep(Duration::from_millis(300));
+            break;
+        }
+        if ending.is_some() {
+            next_capture_ns = u64::MAX;
+        }
+        let due = in_link
+            .front()
+            .map_or(next_capture_ns, |f| f.arrival_ns.min(next_capture_ns));
+        let now = sim_now(wall0);
+        if now < due {
+            let _ = poll.poll(&mut events_buf, Some(Duration::from_nanos(due - now)));
+            while let Ok(Some((twist, _))) = commands.take() {
+                report.commands += 1;
+                let (pitch, roll, yaw) = (twist.linear.x, twist.linear.y, twist.angular.z);
+                let action = if pitch == 0.0 && roll == 0.0 && yaw == 0.0 {
+                    Action::Hover
+                } else {
+                    Action::Forward
+                };
+                sim.send(sim_now(wall0), &decision(action, pitch, roll, yaw));
+            }
+            while let Ok(Some(_)) = land.take() {
+                if landed_at.is_none() {
+                    sim.send(sim_now(wall0), &decision(Action::Land, 0.0, 0.0, 0.0));
+                    landed_at = Some(Instant::now());
+                }
+            }
+            continue;
+        }
+        if let Some(frame) = in_link.front()
+            && frame.arrival_ns <= now
+            && frame.arrival_ns <= next_capture_ns
+        {
+            let Some(frame) = in_link.pop_front() else {
+                continue;
+            };
+            let stamp = Header::new(epoch(frame.capture_ns), "camera");
+            if let Some(mut t) = frame.truth.clone() {
+                t.header = Header::new(epoch(frame.capture_ns), "corridor");
+                let _ = truth.publish(t);
+            }
+            let sent = match (&compressed, &raw) {
+                (Some(p), _) => p
+                    .publish(CompressedImage {
+                        header: stamp,
+                        format: "jpeg".into(),
+                        data: frame.data,
+                    })
+                    .is_ok(),
+                (_, Some(p)) => {
+                    let rgb = image::load_from_memory(&frame.data)
+                        .map_err(|e| Error::Wire(format!("frame {}: {e}", frame.seq)))?
+                        .to_rgb8();
+                    p.publish(Image {
+                        header: stamp,
+                        height: rgb.height(),
+                        width: rgb.width(),
+                        encoding: "rgb8".into(),
+                        is_bigendian: 0,
+                        step: rgb.width() * 3,
+                        data: rgb.into_raw(),
+                    })
+                    .is_ok()
+                }
+                _ => false,
+            };
+            if sent {
+                report.frames += 1;
+            }
+            report.distance_flown_m = sim.distance_flown_m().unwrap_or(0.0);
+            report.seconds = wall0.elapsed().as_secs_f64();
+            progress(&report);
+            continue;
+        }
+        // The camera's next capture.
+        let Some(frame) = sim
+            .next_frame()
+            .map_err(|e| Error::Wire(format!("simulator: {e}")))?
+        else {
+            break;
+        };
+        next_capture_ns = frame.capture_ns + period_ns;
+        let status = sim.status();
+        let capture_ns = frame.capture_ns;
+        in_link.push_back(frame);
+        let ended = match status {
+            SourceStatus::Flying => None,
+            SourceStatus::Crashed(why) => Some((EventKind::Crash, why)),
+            SourceStatus::EndOfCorridor => Some((EventKind::EndOfCorridor, String::new())),
+        };
+        if let Some((kind, detail)) = ended {
+            report.ending = match kind {
+                EventKind::Crash => format!("crashed: {detail}"),
+                _ => "reached the end of the corridor".into(),
+            };
+            ending = Some(FlightEvent {
+                header: Header::new(epoch(capture_ns), ""),
+                kind,
+                has_frame_seq: false,
+                frame_seq: 0,
+                detail,
+            });
+        }
+    }
+    report.distance_flown_m = sim.distance_flown_m().unwrap_or(0.0);
+    report.seconds = wall0.elapsed().as_secs_f64();
+    Ok(report)
+}

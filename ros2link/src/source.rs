@@ -1,0 +1,606 @@
+//! A live camera on a ROS 2 topic as a [`flightloop::Source`], and the vehicle's command topics
+//! as where its decisions go.
+
+use std::collections::BTreeMap;
+use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+
+use flightlog::messages::{
+    Action, CompressedImage, EventKind, FlightEvent, Image, Time, TruthState,
+};
+use flightlog::metadata::FlightInfo;
+use flightloop::{Source, SourceFrame, SourceStatus};
+use pilot::Decision;
+use ros2_client::dds::rustdds::mio1::{Events, Interest, Poll, Token};
+use ros2_client::dds::{Node, Publisher, Subscription};
+
+use crate::wire::{self, CameraQos, Empty, Twist, WireOptions, types};
+use crate::{Error, Result};
+
+/// The largest frame taken, bytes; bigger ones are dropped with a warning.
+pub const MAX_FRAME_BYTES: usize = 10 << 20;
+
+/// What the camera topic carries.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum CameraType {
+    /// `sensor_msgs/msg/CompressedImage` (JPEG or PNG).
+    Compressed,
+    /// `sensor_msgs/msg/Image` (rgb8, bgr8 or mono8), recorded as PNG.
+    Raw,
+}
+
+impl CameraType {
+    /// The type a topic name suggests: `…/compressed` is compressed, anything else raw.
+    pub fn for_topic(topic: &str) -> Self {
+        if topic.trim_end_matches('/').ends_with("/compressed") {
+            CameraType::Compressed
+        } else {
+            CameraType::Raw
+        }
+    }
+
+    /// The ROS 2 type name, `sensor_msgs/msg/CompressedImage`.
+    pub fn ros_name(self) -> &'static str {
+        match self {
+            CameraType::Compressed => "sensor_msgs/msg/CompressedImage",
+            CameraType::Raw => "sensor_msgs/msg/Image",
+        }
+    }
+}
+
+/// Where a live flight's frames come from and its commands go.
+#[derive(Debug, Clone)]
+pub struct LinkOptions {
+    /// Domain and network.
+    pub wire: WireOptions,
+    /// The camera topic.
+    pub camera_topic: String,
+    /// What it carries.
+    pub camera_type: CameraType,
+    /// How frames are taken.
+    pub camera_qos: CameraQos,
+    /// Velocity commands (`geometry_msgs/msg/Twist`).
+    pub cmd_topic: String,
+    /// Land (`std_msgs/msg/Empty`).
+    pub land_topic: String,
+    /// Ground truth of a simulator served on the wire (`cbl sim serve`), recorded when present.
+    pub truth_topic: String,
+    /// Crash and end of corridor of a simulator served on the wire.
+    pub event_topic: String,
+    /// How long to wait for the first frame.
+    pub wait: Duration,
+    /// After this long without a frame the vehicle is told to hover…
+    pub link_timeout: Duration,
+    /// …and after this much longer, to land; the flight ends.
+    pub land_after: Duration,
+}
+
+impl LinkOptions {
+    /// The defaults for a camera topic: commands on `/cmd_vel` and `/land`, the simulator's
+    /// truth and events on `/cbl/sim/truth` and `/cbl/sim/event`, best effort, 10 s for the
+    /// first frame, hover after 1 s of silence and land 2 s later.
+    pub fn new(camera_topic: &str, wire: WireOptions) -> Self {
+        Self {
+            wire,
+            camera_topic: camera_topic.to_string(),
+            camera_type: CameraType::for_topic(camera_topic),
+            camera_qos: CameraQos::BestEffort,
+            cmd_topic: "/cmd_vel".into(),
+            land_topic: "/land".into(),
+            truth_topic: crate::TRUTH_TOPIC.into(),
+            event_topic: crate::EVENT_TOPIC.into(),
+            wait: Duration::from_secs(10),
+            link_timeout: Duration::from_secs(1),
+            land_after: Duration::from_secs(2),
+        }
+    }
+}
+
+enum Camera {
+    Compressed(Subscription<CompressedImage>),
+    Raw(Subscription<Image>),
+}
+
+/// The wall clock as flight time: ns since the UNIX epoch, as ROS 2 stamps are.
+pub fn wall_ns() -> u64 {
+    SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .map_or(0, |d| u64::try_from(d.as_nanos()).unwrap_or(u64::MAX))
+}
+
+fn stamp_ns(t: &Time) -> u64 {
+    u64::try_from(t.sec).unwrap_or(0) * 1_000_000_000 + u64::from(t.nanosec)
+}
+
+const CAMERA: Token = Token(0);
+
+/// A camera on a ROS 2 topic, with the command topics of the vehicle it flies on.
+pub struct Ros2Source {
+    // Declared first: dropped before the node they belong to.
+    camera: Camera,
+    truth: Subscription<TruthState>,
+    events: Subscription<FlightEvent>,
+    cmd: Publisher<Twist>,
+    land: Publisher<Empty>,
+    node: Node,
+    poll: Poll,
+    options: LinkOptions,
+    seq: u64,
+    first: Option<SourceFrame>,
+    last_stamp_ns: Option<u64>,
+    last_frame_at: Instant,
+    truths: BTreeMap<u64, TruthState>,
+    status: SourceStatus,
+    damage: Vec<String>,
+    commands_sent: u64,
+    start_ns: u64,
+}
+
+impl Ros2Source {
+    /// Joins the wire and waits up to `options.wait` for the first frame; no frame is an
+    /// error that says what to check.
+    pub fn connect(options: LinkOptions) -> Result<Self> {
+        let mut node = wire::node(&options.wire, "cbl_pilot")?;
+        let camera_qos = wire::camera_qos(options.camera_qos);
+        let command_qos = wire::command_qos();
+        let event_qos = wire::command_qos();
+        let (pkg, name) = match options.camera_type {
+            CameraType::Compressed => types::COMPRESSED_IMAGE,
+            CameraType::Raw => types::IMAGE,
+        };
+        let camera_topic = wire::topic(&node, &options.camera_topic, (pkg, name), &camera_qos)?;
+        let sub_err = |what: &str, e: &dyn std::fmt::Display| {
+            Error::Wire(format!("cannot subscribe {what}: {e}"))
+        };
+        let mut camera = match options.camera_type {
+            CameraType::Compressed => Camera::Compressed(
+                node.create_subscription(&camera_topic, Some(camera_qos.clone()))
+                    .map_err(|e| sub_err(&options.camera_topic, &e))?,
+            ),
+            CameraType::Raw => Camera::Raw(
+                node.create_subscription(&camera_topic, Some(camera_qos.clone()))
+                    .map_err(|e| sub_err(&options.camera_topic, &e))?,
+            ),
+        };
+        let truth_topic = wire::topic(&node, &options.truth_topic, types::TRUTH, &camera_qos)?;
+        let truth = node
+            .create_subscription(&truth_topic, Some(camera_qos.clone()))
+            .map_err(|e| sub_err(&options.truth_topic, &e))?;
+        let event_topic = wire::topic(&node, &options.event_topic, types::EVENT, &event_qos)?;
+        let events = node
+            .create_subscription(&event_topic, Some(event_qos.clone()))
+            .map_err(|e| sub_err(&options.event_topic, &e))?;
+        let pub_err = |what: &str, e: &dyn std::fmt::Display| {
+            Error::Wire(format!("cannot publish {what}: {e}"))
+        };
+        let cmd_topic = wire::topic(&node, &options.cmd_topic, types::TWIST, &command_qos)?;
+        let cmd = node
+            .create_publisher(&cmd_topic, Some(command_qos.clone()))
+            .map_err(|e| pub_err(&options.cmd_topic, &e))?;
+        let land_topic = wire::topic(&node, &options.land_topic, types::EMPTY, &command_qos)?;
+        let land = node
+            .create_publisher(&land_topic, Some(command_qos.clone()))
+            .map_err(|e| pub_err(&options.land_topic, &e))?;
+        let poll = Poll::new().map_err(|e| Error::Wire(format!("poll: {e}")))?;
+        let registered = match &mut camera {
+            Camera::Compressed(s) => poll.registry().register(s, CAMERA, Interest::READABLE),
+            Camera::Raw(s) => poll.registry().register(s, CAMERA, Interest::READABLE),
+        };
+        registered.map_err(|e| Error::Wire(format!("poll: {e}")))?;
+        let mut source = Self {
+            camera,
+            truth,
+            events,
+            cmd,
+            land,
+            node,
+            poll,
+            seq: 0,
+            first: None,
+            last_stamp_ns: None,
+            last_frame_at: Instant::now(),
+            truths: BTreeMap::new(),
+            status: SourceStatus::Flying,
+            damage: Vec::new(),
+            commands_sent: 0,
+            start_ns: 0,
+            options,
+        };
+        let deadline = Instant::now() + source.options.wait;
+        let first = loop {
+            if let Some(frame) = source.take_frame()? {
+                break frame;
+            }
+            let now = Instant::now();
+            if now >= deadline {
+                return Err(Error::NoFrames(format!(
+                    "no frame on {} ({}) within {:.1} s, domain {}: is the camera publishing \
+                     (`ros2 topic info -v {}`), on this domain (ROS_DOMAIN_ID), with a QoS \
+                     this subscription takes (--qos best_effort takes any)?",
+                    source.options.camera_topic,
+                    source.options.camera_type.ros_name(),
+                    source.options.wait.as_secs_f64(),
+                    source.options.wire.domain,
+                    source.options.camera_topic
+                )));
+            }
+            source.wait(deadline - now);
+        };
+        source.start_ns = first.capture_ns;
+        source.first = Some(first);
+        Ok(source)
+    }
+
+    /// Commands published so far.
+    pub fn commands_sent(&self) -> u64 {
+        self.commands_sent
+    }
+
+    /// The node (for more topics on the same participant).
+    pub fn node(&self) -> &Node {
+        &self.node
+    }
+
+    fn wait(&mut self, at_most: Duration) {
+        let mut events = Events::with_capacity(4);
+        // A failed poll (EINTR) only ends this wait early.
+        let _ = self
+            .poll
+            .poll(&mut events, Some(at_most.min(Duration::from_millis(50))));
+    }
+
+    fn take_side_topics(&mut self) {
+        while let Ok(Some((truth, _))) = self.truth.take() {
+            self.truths.insert(stamp_ns(&truth.header.stamp), truth);
+        }
+        // Only the newest truths are kept: a frame meets its truth within a few frames.
+        while self.truths.len() > 64 {
+            self.truths.pop_first();
+        }
+        while let Ok(Some((event, _))) = self.events.take() {
+            match event.kind {
+                EventKind::Crash => self.status = SourceStatus::Crashed(event.detail),
+                EventKind::EndOfCorridor => self.status = SourceStatus::EndOfCorridor,
+                _ => {}
+            }
+        }
+    }
+
+    /// The next frame that has arrived, checked and numbered, or `None`.
+    fn take_frame(&mut self) -> Result<Option<SourceFrame>> {
+        loop {
+            self.take_side_topics();
+            let taken = match &self.camera {
+                Camera::Compressed(s) => s.take().map(|m| m.map(|(m, _)| Received::Compressed(m))),
+                Camera::Raw(s) => s.take().map(|m| m.map(|(m, _)| Received::Raw(m))),
+            };
+            let received = match taken {
+                Ok(Some(received)) => received,
+                Ok(None) => return Ok(None),
+                Err(e) => {
+                    self.damage.push(format!(
+                        "{}: a message that does not decode: {e}",
+                        self.options.camera_topic
+                    ));
+                    continue;
+                }
+            };
+            let arrival_ns = wall_ns();
+            let (header, converted) = match received {
+                Received::Compressed(m) => (m.header.clone(), compressed_frame(m)),
+                Received::Raw(m) => (m.header.clone(), raw_frame(&m)),
+            };
+            let (format, data) = match converted {
+                Ok(frame) => frame,
+                Err(why) => {
+                    self.damage.push(format!(
+                        "{}: frame at {} not taken: {why}",
+                        self.options.camera_topic,
+                        stamp_ns(&header.stamp)
+                    ));
+                    continue;
+                }
+            };
+            let mut capture_ns = stamp_ns(&header.stamp);
+            if let Some(last) = self.last_stamp_ns
+                && capture_ns <= last
+            {
+                self.damage.push(format!(
+                    "{}: frame stamped {capture_ns} not after the previous one ({last}): \
+                     {} , not taken",
+                    self.options.camera_topic,
+                    if capture_ns == last {
+                        "a duplicate"
+                    } else {
+                        "out of order"
+                    }
+                ));
+                continue;
+            }
+            if capture_ns > arrival_ns {
+                self.damage.push(format!(
+                    "{}: frame stamped {:.3} s in the future (clocks apart?); taken as captured \
+                     on arrival",
+                    self.options.camera_topic,
+                    (capture_ns - arrival_ns) as f64 * 1e-9
+                ));
+                capture_ns = arrival_ns;
+            }
+            self.last_stamp_ns = Some(stamp_ns(&header.stamp));
+            self.last_frame_at = Instant::now();
+            let seq = self.seq;
+            self.seq += 1;
+            let truth = self.truths.remove(&stamp_ns(&header.stamp)).map(|mut t| {
+                t.frame_seq = seq;
+                t
+            });
+            return Ok(Some(SourceFrame {
+                seq,
+                capture_ns,
+                arrival_ns,
+                data,
+                format,
+                truth,
+            }));
+        }
+    }
+
+    fn publish_hover(&mut self) {
+        if self.cmd.publish(Twist::default()).is_ok() {
+            self.commands_sent += 1;
+        }
+    }
+}
+
+enum Received {
+    Compressed(CompressedImage),
+    Raw(Image),
+}
+
+fn compressed_frame(m: CompressedImage) -> std::result::Result<(String, Vec<u8>), String> {
+    if m.data.len() > MAX_FRAME_BYTES {
+        return Err(format!("{} bytes, over the 10 MiB limit", m.data.len()));
+    }
+    // image_transport writes e.g. "rgb8; jpeg compressed bgr8": the codec is what counts.
+    let declared = m.format.to_ascii_lowercase();
+    let format = if declared.contains("jpeg") || declared.contains("jpg") {
+        "jpeg"
+    } else if declared.contains("png") {
+        "png"
+    } else if m.data.starts_with(&[0xff, 0xd8]) {
+        "jpeg"
+    } else if m.data.starts_with(b"\x89PNG") {
+        "png"
+    } else {
+        return Err(format!("format {:?} is neither JPEG nor PNG", m.format));
+    };
+    Ok((format.to_string(), m.data))
+}
+
+fn raw_frame(m: &Image) -> std::result::Result<(String, Vec<u8>), String> {
+    if m.data.len() > MAX_FRAME_BYTES {
+        return Err(format!("{} bytes, over the 10 MiB limit", m.data.len()));
+    }
+    let (w, h, step) = (m.width as usize, m.height as usize, m.step as usize);
+    let channels = match m.encoding.as_str() {
+        "rgb8" | "bgr8" => 3,
+        "mono8" => 1,
+        other => return Err(format!("encoding {other:?} is not rgb8, bgr8 or mono8")),
+    };
+    let row = w
+        .checked_mul(channels)
+        .filter(|row| *row <= step && h.checked_mul(step).is_some_and(|n| n <= m.data.len()))
+        .ok_or_else(|| format!("{w}x{h} {} does not fit {} bytes", m.encoding, m.data.len()))?;
+    let mut rgb = Vec::with_capacity(w * h * 3);
+    for y in 0..h {
+        let line = m.data.get(y * step..y * step + row).unwrap_or_default();
+        match m.encoding.as_str() {
+            "rgb8" => rgb.extend_from_slice(line),
+            "bgr8" => {
+                for p in line.chunks_exact(3) {
+                    if let [b, g, r] = p {
+                        rgb.extend_from_slice(&[*r, *g, *b]);
+                    }
+                }
+            }
+            _ => line.iter().for_each(|&v| rgb.extend_from_slice(&[v, v, v])),
+        }
+    }
+    let image = image::RgbImage::from_raw(m.width, m.height, rgb)
+        .ok_or_else(|| "image size mismatch".to_string())?;
+    let mut png = std::io::Cursor::new(Vec::new());
+    image
+        .write_to(&mut png, image::ImageFormat::Png)
+        .map_err(|e| format!("PNG encoding: {e}"))?;
+    Ok(("png".to_string(), png.into_inner()))
+}
+
+impl Source for Ros2Source {
+    fn describe(&self) -> FlightInfo {
+        let o = &self.options;
+        let mut extra = BTreeMap::new();
+        extra.insert("ros2_topic".into(), o.camera_topic.clone());
+        extra.insert("ros2_type".into(), o.camera_type.ros_name().into());
+        extra.insert("ros2_domain".into(), o.wire.domain.to_string());
+        extra.insert(
+            "ros2_qos".into(),
+            match o.camera_qos {
+                CameraQos::BestEffort => "best_effort, keep_last 5, volatile",
+                CameraQos::Reliable => "reliable, keep_last 5, volatile",
+            }
+            .into(),
+        );
+        extra.insert("ros2_cmd_topic".into(), o.cmd_topic.clone());
+        extra.insert("ros2_land_topic".into(), o.land_topic.clone());
+        FlightInfo {
+            source: "ros2".into(),
+            vehicle: "ros2".into(),
+            corridor: String::new(),
+            seed: String::new(),
+            start_time_ns: self.start_ns,
+            extra,
+            ..FlightInfo::default()
+        }
+    }
+
+    fn next_frame(&mut self) -> Result<Option<SourceFrame>, flightloop::Error> {
+        if let Some(first) = self.first.take() {
+            return Ok(Some(first));
+        }
+        let mut hovered = false;
+        let silence_since = self.last_frame_at;
+        loop {
+            if let Some(frame) = self.take_frame().map_err(source_error)? {
+                if hovered {
+                    self.damage.push(format!(
+                        "{}: frames again after {:.1} s of silence",
+                        self.options.camera_topic,
+                        silence_since.elapsed().as_secs_f64()
+                    ));
+                }
+                return Ok(Some(frame));
+            }
+            if self.status != SourceStatus::Flying {
+                return Ok(None);
+            }
+            let silent = self.last_frame_at.elapsed();
+            let (link_timeout, land_after) = (self.options.link_timeout, self.options.land_after);
+            let topic = self.options.camera_topic.clone();
+            if !hovered && silent >= link_timeout {
+                hovered = true;
+                self.damage.push(format!(
+                    "{topic}: no frame for {:.1} s: hover sent",
+                    silent.as_secs_f64()
+                ));
+                self.publish_hover();
+            }
+            if silent >= link_timeout + land_after {
+                self.damage.push(format!(
+                    "{topic}: no frame for {:.1} s: land sent, the flight ends",
+                    silent.as_secs_f64()
+                ));
+                self.send(wall_ns(), &land_decision());
+                return Ok(None);
+            }
+            let next_check = if hovered {
+                link_timeout + land_after
+            } else {
+                link_timeout
+            };
+            self.wait(next_check.saturating_sub(silent));
+        }
+    }
+
+    fn live(&self) -> bool {
+        true
+    }
+
+    fn arrived_frame(&mut self) -> Result<Option<SourceFrame>, flightloop::Error> {
+        if let Some(first) = self.first.take() {
+            return Ok(Some(first));
+        }
+        self.take_frame().map_err(source_error)
+    }
+
+    fn now_ns(&self) -> u64 {
+        wall_ns()
+    }
+
+    fn closed_loop(&self) -> bool {
+        true
+    }
+
+    fn send(&mut self, _sent_ns: u64, decision: &Decision) {
+        let published = if decision.action == Action::Land {
+            let _ = self.cmd.publish(Twist::default());
+            self.land.publish(Empty::default()).is_ok()
+        } else {
+            self.cmd
+                .publish(Twist::from_setpoints(
+                    decision.pitch,
+                    decision.roll,
+                    decision.yaw,
+                ))
+                .is_ok()
+        };
+        if published {
+            self.commands_sent += 1;
+        } else {
+            self.damage.push(format!(
+                "{}: a command could not be published",
+                self.options.cmd_topic
+            ));
+        }
+    }
+
+    fn status(&self) -> SourceStatus {
+        self.status.clone()
+    }
+
+    fn take_damage(&mut self) -> Vec<String> {
+        std::mem::take(&mut self.damage)
+    }
+}
+
+fn land_decision() -> Decision {
+    Decision {
+        action: Action::Land,
+        pitch: 0.0,
+        roll: 0.0,
+        yaw: 0.0,
+        out_of_bounds_s: 0.0,
+    }
+}
+
+fn source_error(e: Error) -> flightloop::Error {
+    flightloop::Error::Source(e.to_string())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use flightlog::messages::Header;
+
+    #[test]
+    fn camera_types_and_frame_checks() {
+        assert_eq!(
+            CameraType::for_topic("/camera/image_raw/compressed"),
+            CameraType::Compressed
+        );
+        assert_eq!(CameraType::for_topic("/camera/image_raw"), CameraType::Raw);
+        let jpeg = CompressedImage {
+            header: Header::new(1, "camera"),
+            format: "rgb8; jpeg compressed bgr8".into(),
+            data: vec![0xff, 0xd8, 0xff],
+        };
+        assert_eq!(compressed_frame(jpeg).unwrap().0, "jpeg");
+        let unknown = CompressedImage {
+            format: "theora".into(),
+            data: vec![1, 2, 3],
+            ..CompressedImage::default()
+        };
+        assert!(compressed_frame(unknown).is_err());
+        let bgr = Image {
+            header: Header::new(1, "camera"),
+            height: 1,
+            width: 2,
+            encoding: "bgr8".into(),
+            is_bigendian: 0,
+            step: 6,
+            data: vec![1, 2, 3, 4, 5, 6],
+        };
+        let (format, png) = raw_frame(&bgr).unwrap();
+        assert_eq!(format, "png");
+        let back = image::load_from_memory(&png).unwrap().to_rgb8();
+        assert_eq!(back.as_raw(), &vec![3, 2, 1, 6, 5, 4]);
+        let short = Image {
+            data: vec![0; 5],
+            ..bgr.clone()
+        };
+        assert!(raw_frame(&short).is_err());
+        let yuv = Image {
+            encoding: "yuv422".into(),
+            ..bgr
+        };
+        assert!(raw_frame(&yuv).unwrap_err().contains("yuv422"));
+    }
+}

@@ -1,0 +1,188 @@
+//! The wire: a ROS 2 participant (domain, network), the QoS profiles rmw uses, topics by their
+//! ROS names, and the message types `cbl` sends and takes that the flight log does not define
+//! (`geometry_msgs/msg/Twist`, `std_msgs/msg/Empty`).
+
+use std::net::{IpAddr, Ipv4Addr};
+
+use ros2_client::dds::rustdds::DomainParticipantBuilder;
+use ros2_client::dds::{Context, Node};
+use ros2_client::qos::{Durability, History, WhenFull};
+use ros2_client::{MessageTypeName, Name, NodeName, NodeOptions, QosProfile};
+use serde::{Deserialize, Serialize};
+
+use crate::{Error, Result};
+
+/// Where on the wire: the ROS 2 domain, and whether discovery stays on loopback.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct WireOptions {
+    /// The DDS domain (`ROS_DOMAIN_ID`).
+    pub domain: u16,
+    /// Announce and listen on 127.0.0.1 only (peers on this machine); otherwise every
+    /// multicast-capable interface, as ROS 2 does.
+    pub loopback_only: bool,
+}
+
+impl WireOptions {
+    /// `domain`, else `ROS_DOMAIN_ID`, else 0; an unusable `ROS_DOMAIN_ID` is an error.
+    pub fn domain_from(domain: Option<u16>) -> Result<u16> {
+        if let Some(d) = domain {
+            return Ok(d);
+        }
+        match std::env::var("ROS_DOMAIN_ID") {
+            Ok(text) if !text.trim().is_empty() => text
+                .trim()
+                .parse::<u16>()
+                .ok()
+                .filter(|d| *d <= 232)
+                .ok_or_else(|| {
+                    Error::Wire(format!(
+                        "ROS_DOMAIN_ID={text:?} is not a domain id (0..=232)"
+                    ))
+                }),
+            _ => Ok(0),
+        }
+    }
+}
+
+/// A node on the wire.
+pub fn node(options: &WireOptions, name: &str) -> Result<Node> {
+    let mut builder = DomainParticipantBuilder::new(options.domain);
+    if options.loopback_only {
+        builder = builder.with_only_networks([IpAddr::V4(Ipv4Addr::LOCALHOST)]);
+    }
+    let participant = builder
+        .build()
+        .map_err(|e| Error::Wire(format!("cannot join DDS domain {}: {e}", options.domain)))?;
+    let context = Context::from_domain_participant(participant)
+        .map_err(|e| Error::Wire(format!("ROS 2 context: {e}")))?;
+    let node_name =
+        NodeName::new("/", name).map_err(|e| Error::Wire(format!("node name {name:?}: {e}")))?;
+    context
+        .new_node(node_name, NodeOptions::new().enable_rosout(false))
+        .map_err(|e| Error::Wire(format!("ROS 2 node {name}: {e}")))
+}
+
+/// How camera frames are taken: best effort (rmw's "sensor data": takes any publisher) or
+/// reliable (matches reliable publishers only).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum CameraQos {
+    /// Best effort, keep last 5, volatile.
+    BestEffort,
+    /// Reliable, keep last 5, volatile.
+    Reliable,
+}
+
+/// The camera's QoS profile.
+pub fn camera_qos(qos: CameraQos) -> QosProfile {
+    let base = QosProfile::subscription_default()
+        .durability(Durability::Volatile)
+        .history(History::KeepLast { depth: 5 });
+    match qos {
+        CameraQos::BestEffort => base.reliability_best_effort(),
+        CameraQos::Reliable => base.reliability_reliable(WhenFull::DEFAULT),
+    }
+}
+
+/// Commands' QoS profile (rmw's default): reliable, keep last 10, volatile.
+pub fn command_qos() -> QosProfile {
+    QosProfile::publisher_default()
+        .reliability_reliable(WhenFull::DEFAULT)
+        .durability(Durability::Volatile)
+        .history(History::KeepLast { depth: 10 })
+}
+
+/// A topic by its ROS name (`/cmd_vel`) and type (`geometry_msgs`, `Twist`).
+pub fn topic(
+    node: &Node,
+    name: &str,
+    (package, type_name): (&str, &str),
+    qos: &QosProfile,
+) -> Result<ros2_client::dds::rustdds::Topic> {
+    let parsed = Name::parse(name).map_err(|e| Error::Wire(format!("topic {name:?}: {e}")))?;
+    node.create_topic(&parsed, MessageTypeName::new(package, type_name), qos)
+        .map_err(|e| Error::Wire(format!("topic {name}: {e}")))
+}
+
+/// ROS 2 type names of what goes on the wire.
+pub mod types {
+    /// `sensor_msgs/msg/CompressedImage`.
+    pub const COMPRESSED_IMAGE: (&str, &str) = ("sensor_msgs", "CompressedImage");
+    /// `sensor_msgs/msg/Image`.
+    pub const IMAGE: (&str, &str) = ("sensor_msgs", "Image");
+    /// `geometry_msgs/msg/Twist`.
+    pub const TWIST: (&str, &str) = ("geometry_msgs", "Twist");
+    /// `std_msgs/msg/Empty`.
+    pub const EMPTY: (&str, &str) = ("std_msgs", "Empty");
+    /// `cbl_msgs/msg/TruthState`: the simulator's ground truth, as in the flight log.
+    pub const TRUTH: (&str, &str) = ("cbl_msgs", "TruthState");
+    /// `cbl_msgs/msg/FlightEvent`: the simulator's crash or end of corridor.
+    pub const EVENT: (&str, &str) = ("cbl_msgs", "FlightEvent");
+}
+
+/// `geometry_msgs/msg/Vector3`.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct Vector3 {
+    /// x.
+    pub x: f64,
+    /// y.
+    pub y: f64,
+    /// z.
+    pub z: f64,
+}
+
+/// `geometry_msgs/msg/Twist`: velocity commands. `cbl` uses ardrone_autonomy's meaning
+/// (docs/CONVENTIONS.md): `linear.x` pitch forward, `linear.y` roll left, `angular.z` yaw
+/// left, each in [−1, 1]; all zero hovers.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct Twist {
+    /// Linear part.
+    pub linear: Vector3,
+    /// Angular part.
+    pub angular: Vector3,
+}
+
+impl Twist {
+    /// The Twist of setpoints (pitch forward, roll left, yaw left).
+    pub fn from_setpoints(pitch: f64, roll: f64, yaw: f64) -> Self {
+        Self {
+            linear: Vector3 {
+                x: pitch,
+                y: roll,
+                z: 0.0,
+            },
+            angular: Vector3 {
+                x: 0.0,
+                y: 0.0,
+                z: yaw,
+            },
+        }
+    }
+}
+
+/// `std_msgs/msg/Empty` (CDR needs a byte for an empty struct, as rosidl generates it).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Empty {
+    structure_needs_at_least_one_member: u8,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn twist_carries_the_setpoints_as_ardrone_autonomy_reads_them() {
+        let t = Twist::from_setpoints(0.3, -0.2, 0.1);
+        assert_eq!((t.linear.x, t.linear.y, t.angular.z), (0.3, -0.2, 0.1));
+        assert_eq!((t.linear.z, t.angular.x, t.angular.y), (0.0, 0.0, 0.0));
+        // CDR: 6 little-endian doubles after the encapsulation header.
+        let bytes = flightlog::messages::encode(&t).unwrap();
+        assert_eq!(bytes.len(), 4 + 48);
+        let empty = flightlog::messages::encode(&Empty::default()).unwrap();
+        assert_eq!(empty.len(), 4 + 1);
+    }
+
+    #[test]
+    fn the_domain_comes_from_the_option_then_ros_domain_id() {
+        assert_eq!(WireOptions::domain_from(Some(7)).unwrap(), 7);
+    }
+}

@@ -1,0 +1,174 @@
+//! Live flights over ROS 2, on one machine and never off it: every test here puts DDS on the
+//! wire only inside a network namespace it makes itself (its own loopback, multicast routed
+//! there), so discovery cannot leave the machine. They need root and `ip` (iproute2), as CI
+//! has; without them they say so on stderr and do nothing.
+
+use std::path::Path;
+use std::process::{Child, Command, Output, Stdio};
+use std::sync::atomic::{AtomicU32, Ordering};
+
+use crate::{stderr, stdout};
+
+/// A network namespace with only a loopback interface, multicast on it; deleted on drop.
+struct Netns {
+    name: String,
+}
+
+impl Netns {
+    fn new() -> Option<Self> {
+        static N: AtomicU32 = AtomicU32::new(0);
+        let is_root = Command::new("id")
+            .arg("-u")
+            .output()
+            .is_ok_and(|o| String::from_utf8_lossy(&o.stdout).trim() == "0");
+        if !is_root || Command::new("ip").arg("-V").output().is_err() {
+            eprintln!("ros2 tests skipped: a network namespace needs root and iproute2 (`ip`)");
+            return None;
+        }
+        let name = format!(
+            "cbl-t{}-{}",
+            std::process::id(),
+            N.fetch_add(1, Ordering::Relaxed)
+        );
+        let ip = |args: &[&str]| {
+            let status = Command::new("ip").args(args).status().unwrap();
+            assert!(status.success(), "ip {args:?}");
+        };
+        ip(&["netns", "add", &name]);
+        let ns = Netns { name };
+        ip(&["-n", &ns.name, "link", "set", "lo", "up"]);
+        ip(&["-n", &ns.name, "link", "set", "lo", "multicast", "on"]);
+        ip(&["-n", &ns.name, "route", "add", "224.0.0.0/4", "dev", "lo"]);
+        Some(ns)
+    }
+
+    /// `cbl ARGS` inside the namespace.
+    fn cbl(&self, args: &[&str]) -> Command {
+        let mut command = Command::new("ip");
+        command
+            .args(["netns", "exec", &self.name, env!("CARGO_BIN_EXE_cbl")])
+            .args(args)
+            .env_remove("RUST_BACKTRACE")
+            .env_remove("ROS_DOMAIN_ID");
+        command
+    }
+}
+
+impl Drop for Netns {
+    fn drop(&mut self) {
+        let _ = Command::new("ip")
+            .args(["netns", "del", &self.name])
+            .status();
+    }
+}
+
+fn serve(ns: &Netns, args: &[&str]) -> Child {
+    ns.cbl(&[&["sim", "serve"], args].concat())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap()
+}
+
+fn finish(child: Child) -> Output {
+    child.wait_with_output().unwrap()
+}
+
+#[test]
+fn a_live_flight_over_ros2_against_the_served_simulator_is_recorded_and_analysed() {
+    let Some(ns) = Netns::new() else { return };
+    let dir = tempfile::tempdir().unwrap();
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let tuned = root.join("samples/configs/tuned.toml");
+    let out = dir.path().join("live.mcap");
+    let server = serve(&ns, &["--corridor", "3", "--duration", "60"]);
+    let fly = ns
+        .cbl(&[
+            "fly",
+            "--source",
+            "ros2:/camera/image_raw/compressed",
+            "--config",
+            tuned.to_str().unwrap(),
+            "--duration",
+            "60",
+            "-o",
+            out.to_str().unwrap(),
+            "--json",
+        ])
+        .output()
+        .unwrap();
+    let served = finish(server);
+    assert!(
+        fly.status.code().is_some_and(|c| c == 0 || c == 3),
+        "fly: {}",
+        stderr(&fly)
+    );
+    assert!(served.status.success(), "serve: {}", stderr(&served));
+    let summary: serde_json::Value = serde_json::from_slice(&fly.stdout).unwrap();
+    assert_eq!(
+        summary["ending"],
+        "reached the end of the corridor",
+        "{summary}\nfly: {}\nserve: {}{}",
+        stderr(&fly),
+        stdout(&served),
+        stderr(&served)
+    );
+    assert!(summary["processed"].as_u64().unwrap() > 20, "{summary}");
+    // The recording is a flight like any other: analysed with its truth, replayed.
+    let analyze = crate::cbl(["analyze", out.to_str().unwrap(), "--json"]);
+    assert!(analyze.status.success(), "{}", stderr(&analyze));
+    let v: serde_json::Value = serde_json::from_slice(&analyze.stdout).unwrap();
+    let flight = &v["flights"][0];
+    assert!(
+        flight["near_cbl_truth"].is_object(),
+        "truth recorded: {flight}"
+    );
+    let info = crate::cbl(["info", out.to_str().unwrap(), "--json"]);
+    let v: serde_json::Value = serde_json::from_slice(&info.stdout).unwrap();
+    let record = &v[0]["metadata"]["cbl.flight"];
+    assert_eq!(record["source"], "ros2");
+    assert_eq!(record["ros2_topic"], "/camera/image_raw/compressed");
+    assert_eq!(record["ros2_type"], "sensor_msgs/msg/CompressedImage");
+    assert_eq!(record["time_mode"], "measured");
+    let replayed = dir.path().join("replayed.mcap");
+    let replay = crate::cbl([
+        "replay",
+        out.to_str().unwrap(),
+        "--angle-model",
+        root.join("samples/models/angle_v2.onnx").to_str().unwrap(),
+        "--distance-model",
+        root.join("samples/models/distance_v2.onnx")
+            .to_str()
+            .unwrap(),
+        "-o",
+        replayed.to_str().unwrap(),
+    ]);
+    assert!(replay.status.success(), "{}", stderr(&replay));
+}
+
+#[test]
+fn no_camera_on_the_wire_is_one_line_and_no_file() {
+    let Some(ns) = Netns::new() else { return };
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("none.mcap");
+    let fly = ns
+        .cbl(&[
+            "fly",
+            "--source",
+            "ros2:/camera/image_raw/compressed",
+            "--wait",
+            "1",
+            "-o",
+            out.to_str().unwrap(),
+        ])
+        .output()
+        .unwrap();
+    assert_eq!(fly.status.code(), Some(1), "{}", stderr(&fly));
+    let err = stderr(&fly);
+    assert_eq!(err.lines().count(), 1, "{err}");
+    assert!(
+        err.contains("no frame on /camera/image_raw/compressed"),
+        "{err}"
+    );
+    assert!(!out.exists() && std::fs::read_dir(dir.path()).unwrap().next().is_none());
+}
