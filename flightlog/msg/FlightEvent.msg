@@ -9,6 +9,8 @@ uint8 TIMEOUT=6
 uint8 SOURCE_ENDED=7
 uint8 INTERRUPTED=8
 uint8 WARNING=9
+uint8 LINK_LOST=10
+uint8 LINK_RESTORED=11
 
 # stamp: when the event happened, on the flight clock.
 std_msgs/Header header

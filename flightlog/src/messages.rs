@@ -255,6 +255,10 @@ pub enum EventKind {
     Interrupted = 8,
     /// Anything worth a person's attention that is not one of the above.
     Warning = 9,
+    /// A live source's frames stopped (the vehicle was told to hover).
+    LinkLost = 10,
+    /// A live source's frames came back after a [`EventKind::LinkLost`].
+    LinkRestored = 11,
 }
 
 impl EventKind {
@@ -270,6 +274,8 @@ impl EventKind {
             EventKind::SourceEnded => "SOURCE_ENDED",
             EventKind::Interrupted => "INTERRUPTED",
             EventKind::Warning => "WARNING",
+            EventKind::LinkLost => "LINK_LOST",
+            EventKind::LinkRestored => "LINK_RESTORED",
         }
     }
 }

@@ -151,6 +151,8 @@ pub struct FlightReport {
     /// Damage the source read past (a corrupt chunk of a bag, a message that is not a frame),
     /// each also logged as a WARNING event.
     pub source_damage: Vec<String>,
+    /// The source's own events (a live link lost and restored), `KIND: detail`.
+    pub source_events: Vec<String>,
     /// How it ended.
     pub ending: Ending,
     /// Flight time from the first to the last event, s.
@@ -262,6 +264,7 @@ pub fn fly(
         dropped: 0,
         bad_frames: 0,
         source_damage: Vec::new(),
+        source_events: Vec::new(),
         ending: Ending::SourceEnded,
         duration_s: 0.0,
         distance_flown_m: None,
@@ -285,18 +288,7 @@ pub fn fly(
         start_ns,
         event(start_ns, EventKind::Takeoff, None, source.describe().source),
     );
-    for damage in source.take_damage() {
-        sink.event(
-            start_ns,
-            event(
-                start_ns,
-                EventKind::Warning,
-                None,
-                format!("source: {damage}"),
-            ),
-        );
-        report.source_damage.push(damage);
-    }
+    drain_source(source, sink, start_ns, &mut report);
     // Frames being processed, soonest finished first (at most one with `Selection::Newest`).
     let mut in_flight: Vec<Busy> = Vec::new();
     let mut pending: Option<SourceFrame> = None;
@@ -364,18 +356,7 @@ pub fn fly(
                 source.arrived_frame()?
             };
             source_ended = next.is_none() && in_flight.is_empty();
-            for damage in source.take_damage() {
-                sink.event(
-                    now_ns,
-                    event(
-                        now_ns,
-                        EventKind::Warning,
-                        None,
-                        format!("source: {damage}"),
-                    ),
-                );
-                report.source_damage.push(damage);
-            }
+            drain_source(source, sink, now_ns, &mut report);
         }
         let done_at = in_flight.first().map(Busy::done_ns);
         let arrival = next.as_ref().map(|f| f.arrival_ns);
@@ -507,18 +488,7 @@ pub fn fly(
             continue;
         }
         next = source.next_frame()?;
-        for damage in source.take_damage() {
-            sink.event(
-                now_ns,
-                event(
-                    now_ns,
-                    EventKind::Warning,
-                    None,
-                    format!("source: {damage}"),
-                ),
-            );
-            report.source_damage.push(damage);
-        }
+        drain_source(source, sink, now_ns, &mut report);
         progress(&Progress {
             frames: report.frames,
             processed: report.processed,
@@ -531,6 +501,30 @@ pub fn fly(
     report.distance_flown_m = source.distance_flown_m();
     report.dropped = sink.frames_dropped();
     Ok(report)
+}
+
+/// Logs what the source met since it was last asked: damage as WARNING events at `t_ns` (and
+/// in the report), its own events (a live link lost or restored) as they are.
+fn drain_source(
+    source: &mut dyn Source,
+    sink: &mut dyn FlightSink,
+    t_ns: u64,
+    report: &mut FlightReport,
+) {
+    for damage in source.take_damage() {
+        sink.event(
+            t_ns,
+            event(t_ns, EventKind::Warning, None, format!("source: {damage}")),
+        );
+        report.source_damage.push(damage);
+    }
+    for e in source.take_events() {
+        let t = e.header.stamp.as_ns();
+        report
+            .source_events
+            .push(format!("{}: {}", e.kind.name(), e.detail));
+        sink.event(t, e);
+    }
 }
 
 /// The ending a closed-loop vehicle's status means (a crash, the end of the corridor), its

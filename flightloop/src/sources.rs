@@ -83,6 +83,12 @@ pub trait Source {
     fn take_damage(&mut self) -> Vec<String> {
         Vec::new()
     }
+    /// Events the source saw since the last call, stamped on the flight clock: a live link
+    /// lost (`LINK_LOST`) and restored (`LINK_RESTORED`), a land the source sent itself. The
+    /// loop logs each as it is.
+    fn take_events(&mut self) -> Vec<messages::FlightEvent> {
+        Vec::new()
+    }
     /// Whether frames arrive on their own time (a camera on a wire) rather than being read
     /// ahead: the loop then never waits for the next frame while the pilot has a decision to
     /// send. A live source stamps frames on its flight clock ([`Source::now_ns`]).

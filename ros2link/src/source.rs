@@ -131,6 +131,7 @@ pub struct Ros2Source {
     truths: BTreeMap<u64, TruthState>,
     status: SourceStatus,
     damage: Vec<String>,
+    link_events: Vec<FlightEvent>,
     commands_sent: u64,
     start_ns: u64,
 }
@@ -201,6 +202,7 @@ impl Ros2Source {
             truths: BTreeMap::new(),
             status: SourceStatus::Flying,
             damage: Vec::new(),
+            link_events: Vec::new(),
             commands_sent: 0,
             start_ns: 0,
             options,
@@ -344,6 +346,16 @@ impl Ros2Source {
         }
     }
 
+    fn event(&mut self, kind: EventKind, detail: String) {
+        self.link_events.push(FlightEvent {
+            header: flightlog::messages::Header::new(wall_ns(), ""),
+            kind,
+            has_frame_seq: false,
+            frame_seq: 0,
+            detail,
+        });
+    }
+
     fn publish_hover(&mut self) {
         if self.cmd.publish(Twist::default()).is_ok() {
             self.commands_sent += 1;
@@ -451,11 +463,12 @@ impl Source for Ros2Source {
         loop {
             if let Some(frame) = self.take_frame().map_err(source_error)? {
                 if hovered {
-                    self.damage.push(format!(
+                    let detail = format!(
                         "{}: frames again after {:.1} s of silence",
                         self.options.camera_topic,
                         silence_since.elapsed().as_secs_f64()
-                    ));
+                    );
+                    self.event(EventKind::LinkRestored, detail);
                 }
                 return Ok(Some(frame));
             }
@@ -467,17 +480,19 @@ impl Source for Ros2Source {
             let topic = self.options.camera_topic.clone();
             if !hovered && silent >= link_timeout {
                 hovered = true;
-                self.damage.push(format!(
+                let detail = format!(
                     "{topic}: no frame for {:.1} s: hover sent",
                     silent.as_secs_f64()
-                ));
+                );
+                self.event(EventKind::LinkLost, detail);
                 self.publish_hover();
             }
             if silent >= link_timeout + land_after {
-                self.damage.push(format!(
+                let detail = format!(
                     "{topic}: no frame for {:.1} s: land sent, the flight ends",
                     silent.as_secs_f64()
-                ));
+                );
+                self.event(EventKind::Land, detail);
                 self.send(wall_ns(), &land_decision());
                 return Ok(None);
             }
@@ -538,6 +553,10 @@ impl Source for Ros2Source {
 
     fn take_damage(&mut self) -> Vec<String> {
         std::mem::take(&mut self.damage)
+    }
+
+    fn take_events(&mut self) -> Vec<FlightEvent> {
+        std::mem::take(&mut self.link_events)
     }
 }
 

@@ -313,6 +313,7 @@ pub fn run(args: Args) -> Result<Outcome> {
             "dropped": summary.frames_dropped,
             "bad_frames": report.bad_frames,
             "source_damage": report.source_damage,
+            "source_events": report.source_events,
             "ending": report.ending.describe(),
             "crashed": matches!(report.ending, flightloop::Ending::Crashed(_)),
             "landed": report.ending == flightloop::Ending::Landed,
@@ -361,6 +362,9 @@ pub fn run(args: Args) -> Result<Outcome> {
     }
     for damage in &report.source_damage {
         errln!("cbl: source damaged, read past: {}", escape(damage));
+    }
+    for e in &report.source_events {
+        errln!("cbl: {}", escape(e));
     }
     // An interrupted flight's file is complete; lost frames are what exit 3 reports.
     Ok(Outcome::lost_if(

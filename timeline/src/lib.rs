@@ -576,6 +576,7 @@ fn log_runs(rec: &rerun::RecordingStream, runs: &[Run<'_>], options: &Options) -
                 EventKind::Land
                 | EventKind::FrameDropped
                 | EventKind::Warning
+                | EventKind::LinkLost
                 | EventKind::Timeout => rerun::TextLogLevel::WARN,
                 _ => rerun::TextLogLevel::INFO,
             };

@@ -1,0 +1,94 @@
+"""`cbl fly --source ros2:…` against a ROS 2 peer we did not write (Eclipse Cyclone DDS, PyPI
+`cyclonedds`; ros2_peer.py): every frame the peer publishes is recorded, and the commands the
+peer receives are the commands recorded, in order and value, then the hover and the land of a
+camera that fell silent.
+
+DDS discovery never leaves the machine: both peers run inside a network namespace this test
+makes (root and `ip` needed; without them the test is skipped and says why)."""
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+import uuid
+from pathlib import Path
+
+import pytest
+
+from conftest import cbl_messages, run_cbl
+
+HERE = Path(__file__).resolve().parent
+
+
+def can_make_namespaces() -> bool:
+    return os.geteuid() == 0 and shutil.which("ip") is not None
+
+
+@pytest.fixture
+def netns():
+    if not can_make_namespaces():
+        pytest.skip("a network namespace for DDS needs root and iproute2 (`ip`)")
+    name = f"cbl-py-{uuid.uuid4().hex[:8]}"
+    subprocess.run(["ip", "netns", "add", name], check=True)
+    try:
+        for args in (["link", "set", "lo", "up"], ["link", "set", "lo", "multicast", "on"],
+                     ["route", "add", "224.0.0.0/4", "dev", "lo"]):
+            subprocess.run(["ip", "-n", name, *args], check=True)
+        yield name
+    finally:
+        subprocess.run(["ip", "netns", "del", name], check=False)
+
+
+def test_a_cyclone_dds_camera_is_flown_and_its_vehicle_gets_every_command(cbl_bin, netns, tmp_path):
+    frames = []
+    for i, (y, yaw) in enumerate([(0.0, "0deg"), (0.3, "-6deg"), (-0.3, "6deg")]):
+        jpg = tmp_path / f"frame{i}.jpg"
+        run_cbl(cbl_bin, "sim", "frame", "--y", y, "--yaw", yaw, "-o", jpg)
+        frames.append(jpg)
+    out = tmp_path / "cyclone.mcap"
+    env = {k: v for k, v in os.environ.items() if k != "ROS_DOMAIN_ID"}
+    fly = subprocess.Popen(
+        ["ip", "netns", "exec", netns, str(cbl_bin), "fly", "--source",
+         "ros2:/camera/image_raw/compressed", "--qos", "reliable", "--wait", "20",
+         "--duration", "60", "-o", str(out), "--json"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+    peer = subprocess.run(
+        ["ip", "netns", "exec", netns, sys.executable, str(HERE / "ros2_peer.py"),
+         *map(str, frames), "--frames", "60", "--fps", "30", "--listen", "5"],
+        capture_output=True, text=True, timeout=120, env=env)
+    fly_out, fly_err = fly.communicate(timeout=60)
+    assert peer.returncode == 0, peer.stdout + peer.stderr
+    assert fly.returncode in (0, 3), fly_err
+    report = json.loads(peer.stdout)
+    summary = json.loads(fly_out)
+    # The camera fell silent: hover, then land, and the flight ended.
+    assert summary["ending"] == "source ended", summary
+    assert "hover sent" in fly_err and "land sent" in fly_err, fly_err
+    assert [e.split(":")[0] for e in summary["source_events"]] == ["LINK_LOST", "LAND"], summary
+
+    messages = cbl_messages(cbl_bin, out)
+    images = [m for m in messages if m["topic"] == "/camera/image/compressed"]
+    stamps = [m["message"]["header"]["stamp"] for m in images]
+    recorded = [s["sec"] * 1_000_000_000 + s["nanosec"] for s in stamps]
+    assert recorded == report["published"], "every published frame is recorded, in order"
+    assert summary["frames"] == len(report["published"]) == 60
+
+    commands = [m["message"] for m in messages if m["topic"] == "/cbl/command"]
+    assert len(commands) == summary["processed"] > 0
+    twists = report["twists"]
+    # One Twist per decision, in order, with the decision's setpoints (recorded as float32);
+    # then the hover of the silent camera and the zero Twist that goes with the land.
+    assert len(twists) == len(commands) + 2, (len(twists), len(commands))
+    for sent, command in zip(twists, commands):
+        assert sent[2:5] == [0.0, 0.0, 0.0]
+        for got, want in ((sent[0], command["pitch"]), (sent[1], command["roll"]),
+                          (sent[5], command["yaw"])):
+            assert abs(got - want) < 1e-6, (sent, command)
+    assert twists[-2:] == [[0.0] * 6, [0.0] * 6]
+    assert report["lands"] == 1
+    kinds = [m["message"]["kind"] for m in messages if m["topic"] == "/cbl/event"]
+    assert 10 in kinds, kinds  # LINK_LOST, logged in the file
+    info = json.loads(run_cbl(cbl_bin, "info", out, "--json").stdout)
+    flight = info[0]["metadata"]["cbl.flight"]
+    assert flight["source"] == "ros2" and flight["ros2_qos"].startswith("reliable")
