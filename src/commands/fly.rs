@@ -304,6 +304,20 @@ pub fn run(args: Args) -> Result<Outcome> {
     let summary = sink.close().context("finishing the flight log")?;
     let report = report?;
     let interrupted = stop.load(Ordering::Relaxed);
+    // A live vehicle is not left flying: an interrupted flight lands it.
+    if interrupted && source.live() {
+        source.send(
+            source.now_ns(),
+            &pilot::Decision {
+                action: flightlog::messages::Action::Land,
+                pitch: 0.0,
+                roll: 0.0,
+                yaw: 0.0,
+                out_of_bounds_s: 0.0,
+            },
+        );
+        errln!("cbl: interrupted: land sent to the vehicle");
+    }
 
     if args.json {
         print_json(&json!({

@@ -172,3 +172,54 @@ fn no_camera_on_the_wire_is_one_line_and_no_file() {
     );
     assert!(!out.exists() && std::fs::read_dir(dir.path()).unwrap().next().is_none());
 }
+
+#[test]
+fn an_interrupted_live_flight_lands_the_vehicle_and_keeps_a_clean_file() {
+    let Some(ns) = Netns::new() else { return };
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("interrupted.mcap");
+    let server = serve(&ns, &["--corridor", "3", "--duration", "60"]);
+    let fly = ns
+        .cbl(&[
+            "fly",
+            "--source",
+            "ros2:/camera/image_raw/compressed",
+            "--duration",
+            "60",
+            "-o",
+            out.to_str().unwrap(),
+        ])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    // `ip netns exec` execs cbl: the child's pid is cbl's. Interrupt once frames flow.
+    std::thread::sleep(std::time::Duration::from_secs(5));
+    // SAFETY: sending a signal to our own child.
+    unsafe { libc::kill(fly.id() as i32, libc::SIGINT) };
+    let flown = finish(fly);
+    let served = finish(server);
+    assert!(
+        flown.status.code().is_some_and(|c| c == 0 || c == 3),
+        "{}",
+        stderr(&flown)
+    );
+    assert!(
+        stderr(&flown).contains("land sent to the vehicle"),
+        "{}",
+        stderr(&flown)
+    );
+    assert!(
+        stdout(&served).contains("landed"),
+        "serve: {}{}",
+        stdout(&served),
+        stderr(&served)
+    );
+    let info = crate::cbl(["info", out.to_str().unwrap(), "--json"]);
+    assert_eq!(
+        info.status.code(),
+        Some(0),
+        "a complete file: {}",
+        stderr(&info)
+    );
+}
