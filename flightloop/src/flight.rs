@@ -478,17 +478,10 @@ pub fn fly(
         if live {
             // Asked for again at the top of the loop, when it is needed.
             next = None;
-            progress(&Progress {
-                frames: report.frames,
-                processed: report.processed,
-                distance_flown_m: source.distance_flown_m(),
-                action: last_action,
-                flight_s: (now_ns - start_ns) as f64 * 1e-9,
-            });
-            continue;
+        } else {
+            next = source.next_frame()?;
+            drain_source(source, sink, now_ns, &mut report);
         }
-        next = source.next_frame()?;
-        drain_source(source, sink, now_ns, &mut report);
         progress(&Progress {
             frames: report.frames,
             processed: report.processed,

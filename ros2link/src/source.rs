@@ -121,7 +121,8 @@ pub struct Ros2Source {
     events: Subscription<FlightEvent>,
     cmd: Publisher<Twist>,
     land: Publisher<Empty>,
-    node: Node,
+    // Held, not read: the participant lives as long as its readers and writers.
+    _node: Node,
     poll: Poll,
     options: LinkOptions,
     seq: u64,
@@ -132,7 +133,6 @@ pub struct Ros2Source {
     status: SourceStatus,
     damage: Vec<String>,
     link_events: Vec<FlightEvent>,
-    commands_sent: u64,
     start_ns: u64,
 }
 
@@ -193,7 +193,7 @@ impl Ros2Source {
             events,
             cmd,
             land,
-            node,
+            _node: node,
             poll,
             seq: 0,
             first: None,
@@ -203,7 +203,6 @@ impl Ros2Source {
             status: SourceStatus::Flying,
             damage: Vec::new(),
             link_events: Vec::new(),
-            commands_sent: 0,
             start_ns: 0,
             options,
         };
@@ -230,16 +229,6 @@ impl Ros2Source {
         source.start_ns = first.capture_ns;
         source.first = Some(first);
         Ok(source)
-    }
-
-    /// Commands published so far.
-    pub fn commands_sent(&self) -> u64 {
-        self.commands_sent
-    }
-
-    /// The node (for more topics on the same participant).
-    pub fn node(&self) -> &Node {
-        &self.node
     }
 
     fn wait(&mut self, at_most: Duration) {
@@ -357,9 +346,8 @@ impl Ros2Source {
     }
 
     fn publish_hover(&mut self) {
-        if self.cmd.publish(Twist::default()).is_ok() {
-            self.commands_sent += 1;
-        }
+        // Best effort: the land that follows is the fallback.
+        let _ = self.cmd.publish(Twist::default());
     }
 }
 
@@ -537,9 +525,7 @@ impl Source for Ros2Source {
                 ))
                 .is_ok()
         };
-        if published {
-            self.commands_sent += 1;
-        } else {
+        if !published {
             self.damage.push(format!(
                 "{}: a command could not be published",
                 self.options.cmd_topic
