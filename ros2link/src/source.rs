@@ -13,7 +13,7 @@ use pilot::Decision;
 use ros2_client::dds::rustdds::mio1::{Events, Interest, Poll, Token};
 use ros2_client::dds::{Node, Publisher, Subscription};
 
-use crate::wire::{self, CameraQos, Empty, Twist, WireOptions, types};
+use crate::wire::{self, AcknowledgedPublisher, CameraQos, Empty, Twist, WireOptions, types};
 use crate::{Error, Result};
 
 /// The largest frame taken, bytes; bigger ones are dropped with a warning.
@@ -113,6 +113,9 @@ fn stamp_ns(t: &Time) -> u64 {
 
 const CAMERA: Token = Token(0);
 
+/// How long a land waits for the vehicle's acknowledgment.
+const LAND_ACK_WAIT: Duration = Duration::from_secs(1);
+
 /// A camera on a ROS 2 topic, with the command topics of the vehicle it flies on.
 pub struct Ros2Source {
     // Declared first: dropped before the node they belong to.
@@ -120,7 +123,7 @@ pub struct Ros2Source {
     truth: Subscription<TruthState>,
     events: Subscription<FlightEvent>,
     cmd: Publisher<Twist>,
-    land: Publisher<Empty>,
+    land: AcknowledgedPublisher<Empty>,
     // Held, not read: the participant lives as long as its readers and writers.
     _node: Node,
     poll: Poll,
@@ -140,7 +143,7 @@ impl Ros2Source {
     /// Joins the wire and waits up to `options.wait` for the first frame; no frame is an
     /// error that says what to check.
     pub fn connect(options: LinkOptions) -> Result<Self> {
-        let mut node = wire::node(&options.wire, "cbl_pilot")?;
+        let (context, mut node) = wire::join(&options.wire, "cbl_pilot")?;
         let camera_qos = wire::camera_qos(options.camera_qos);
         let command_qos = wire::command_qos();
         let event_qos = wire::command_qos();
@@ -178,9 +181,8 @@ impl Ros2Source {
             .create_publisher(&cmd_topic, Some(command_qos.clone()))
             .map_err(|e| pub_err(&options.cmd_topic, &e))?;
         let land_topic = wire::topic(&node, &options.land_topic, types::EMPTY, &command_qos)?;
-        let land = node
-            .create_publisher(&land_topic, Some(command_qos.clone()))
-            .map_err(|e| pub_err(&options.land_topic, &e))?;
+        let land =
+            AcknowledgedPublisher::new(&context, &land_topic, &options.land_topic, &command_qos)?;
         let poll = Poll::new().map_err(|e| Error::Wire(format!("poll: {e}")))?;
         let registered = match &mut camera {
             Camera::Compressed(s) => poll.registry().register(s, CAMERA, Interest::READABLE),
@@ -515,7 +517,17 @@ impl Source for Ros2Source {
     fn send(&mut self, _sent_ns: u64, decision: &Decision) {
         let published = if decision.action == Action::Land {
             let _ = self.cmd.publish(Twist::default());
-            self.land.publish(Empty::default()).is_ok()
+            // The flight ends after a land, and the process soon after: wait until the
+            // vehicle's reader has the land (reliable delivery), not only until it is queued.
+            let sent = self.land.publish(Empty::default());
+            if sent && !self.land.wait_acknowledged(LAND_ACK_WAIT) {
+                self.damage.push(format!(
+                    "{}: the land was sent but not acknowledged within {:.1} s",
+                    self.options.land_topic,
+                    LAND_ACK_WAIT.as_secs_f64()
+                ));
+            }
+            sent
         } else {
             self.cmd
                 .publish(Twist::from_setpoints(

@@ -4,7 +4,7 @@
 
 use std::net::{IpAddr, Ipv4Addr};
 
-use ros2_client::dds::rustdds::DomainParticipantBuilder;
+use ros2_client::dds::rustdds::{DomainParticipantBuilder, QosPolicies, Topic};
 use ros2_client::dds::{Context, Node};
 use ros2_client::qos::{Durability, History, WhenFull};
 use ros2_client::{MessageTypeName, Name, NodeName, NodeOptions, QosProfile};
@@ -46,6 +46,11 @@ impl WireOptions {
 
 /// A node on the wire.
 pub fn node(options: &WireOptions, name: &str) -> Result<Node> {
+    join(options, name).map(|(_, node)| node)
+}
+
+/// A node on the wire and the context it lives in (for writers ros2-client does not make).
+pub fn join(options: &WireOptions, name: &str) -> Result<(Context, Node)> {
     let mut builder = DomainParticipantBuilder::new(options.domain);
     if options.loopback_only {
         builder = builder.with_only_networks([IpAddr::V4(Ipv4Addr::LOCALHOST)]);
@@ -57,9 +62,42 @@ pub fn node(options: &WireOptions, name: &str) -> Result<Node> {
         .map_err(|e| Error::Wire(format!("ROS 2 context: {e}")))?;
     let node_name =
         NodeName::new("/", name).map_err(|e| Error::Wire(format!("node name {name:?}: {e}")))?;
-    context
+    let node = context
         .new_node(node_name, NodeOptions::new().enable_rosout(false))
-        .map_err(|e| Error::Wire(format!("ROS 2 node {name}: {e}")))
+        .map_err(|e| Error::Wire(format!("ROS 2 node {name}: {e}")))?;
+    Ok((context, node))
+}
+
+/// A reliable writer whose messages can be waited on until every matched reader has
+/// acknowledged them — ros2-client's `Publisher` cannot — for what must reach the vehicle
+/// before the process ends (the land).
+pub struct AcknowledgedPublisher<M: Serialize> {
+    writer: ros2_client::dds::rustdds::no_key::DataWriterCdr<M>,
+}
+
+impl<M: Serialize> AcknowledgedPublisher<M> {
+    /// A writer on `topic` (ROS name `name`) in `context`'s participant, with `qos` (reliable
+    /// for the wait to mean anything).
+    pub fn new(context: &Context, topic: &Topic, name: &str, qos: &QosProfile) -> Result<Self> {
+        let policies = QosPolicies::from(qos);
+        let writer = context
+            .domain_participant()
+            .create_publisher(&policies)
+            .and_then(|p| p.create_datawriter_no_key_cdr::<M>(topic, Some(policies.clone())))
+            .map_err(|e| Error::Wire(format!("cannot publish {name}: {e}")))?;
+        Ok(Self { writer })
+    }
+
+    /// Sends `message`; false when it could not be written.
+    pub fn publish(&self, message: M) -> bool {
+        self.writer.write(message, None).is_ok()
+    }
+
+    /// Waits up to `at_most` until every matched reader has acknowledged all that was sent;
+    /// false on timeout (or no answer from a reader that went away).
+    pub fn wait_acknowledged(&self, at_most: std::time::Duration) -> bool {
+        matches!(self.writer.wait_for_acknowledgments(at_most), Ok(true))
+    }
 }
 
 /// How camera frames are taken: best effort (rmw's "sensor data": takes any publisher) or
@@ -97,7 +135,7 @@ pub fn topic(
     name: &str,
     (package, type_name): (&str, &str),
     qos: &QosProfile,
-) -> Result<ros2_client::dds::rustdds::Topic> {
+) -> Result<Topic> {
     let parsed = Name::parse(name).map_err(|e| Error::Wire(format!("topic {name:?}: {e}")))?;
     node.create_topic(&parsed, MessageTypeName::new(package, type_name), qos)
         .map_err(|e| Error::Wire(format!("topic {name}: {e}")))

@@ -317,6 +317,9 @@ pub fn run(args: Args) -> Result<Outcome> {
             },
         );
         errln!("cbl: interrupted: land sent to the vehicle");
+        for damage in source.take_damage() {
+            errln!("cbl: WARNING: {damage}");
+        }
     }
 
     if args.json {
