@@ -6,6 +6,7 @@ project(cbl_msgs)
 find_package(ament_cmake REQUIRED)
 find_package(rosidl_default_generators REQUIRED)
 find_package(std_msgs REQUIRED)
+find_package(geometry_msgs REQUIRED)
 
 rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/CblEstimate.msg"
@@ -13,7 +14,8 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/StageTiming.msg"
   "msg/FlightEvent.msg"
   "msg/TruthState.msg"
-  DEPENDENCIES std_msgs
+  "msg/FlownCommand.msg"
+  DEPENDENCIES std_msgs geometry_msgs
 )
 
 ament_package()

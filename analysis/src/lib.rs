@@ -9,7 +9,8 @@
 //!   [`analyze_file`] reads and analyses one file with its own thresholds;
 //! * [`tables`]: the metrics as rows of text, as `cbl analyze` and `cbl report` show them;
 //! * [`compare()`]: two runs frame for frame; [`Condition`] for CI gates;
-//! * [`fleet`]: a table of many flights and their aggregates by models and configuration.
+//! * [`fleet`]: a table of many flights and their aggregates by models and configuration;
+//! * [`shadow`]: what really flew in a shadow flight, as a run to compare the shadow with.
 //!
 //! ```no_run
 //! let flight = analysis::read_flight("flight.mcap".as_ref())?;
@@ -29,6 +30,7 @@ pub mod fleet;
 mod metrics;
 pub mod plot;
 mod read;
+pub mod shadow;
 mod table;
 pub mod tables;
 mod windows;
@@ -39,7 +41,8 @@ pub use metrics::{
     Quantiles, Thresholds, analyze, analyze_file, analyze_table, episodes, reversals,
 };
 pub use read::{
-    Command, Estimate, Event, Flight, Frame, Timing, Truth, read_flight, read_flight_with_images,
+    Command, Estimate, Event, Flight, Flown, Frame, Timing, Truth, read_flight,
+    read_flight_with_images,
 };
 pub use table::{COLUMNS, STAGES, export_table, frame_table, stage_durations_ms, write_table};
 pub use windows::{FailureWindow, Severity, failure_windows};

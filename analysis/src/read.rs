@@ -148,6 +148,23 @@ pub struct Event {
     pub detail: String,
 }
 
+/// A command the vehicle really flew, as a shadow flight saw it (`/cbl/flown_command`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Flown {
+    /// Arrival, flight clock ns.
+    pub arrival_ns: u64,
+    /// A land.
+    pub land: bool,
+    /// `linear.x`, `linear.y`, `angular.z` of the Twist (pitch forward, roll left, yaw left).
+    pub pitch: f64,
+    /// Roll left.
+    pub roll: f64,
+    /// Yaw left.
+    pub yaw: f64,
+    /// The action of Algorithm 1 it flies (`FlownCommand::action`); `None` when none does.
+    pub action: Option<Action>,
+}
+
 /// A flight as analysis sees it.
 #[derive(Debug, Clone)]
 pub struct Flight {
@@ -159,6 +176,8 @@ pub struct Flight {
     pub frames: Vec<Frame>,
     /// Every event, in file order.
     pub events: Vec<Event>,
+    /// A shadow flight's flown commands, in arrival order (empty otherwise).
+    pub flown: Vec<Flown>,
     /// Start of the flight (takeoff, else the first capture), ns.
     pub start_ns: u64,
     /// End of the flight (the last event, else the last message), ns.
@@ -226,6 +245,7 @@ fn read(path: &Path, with_images: bool) -> Result<Flight> {
     frames.rows.reserve(per_frame);
     frames.index.reserve(per_frame);
     let mut events = Vec::new();
+    let mut flown = Vec::new();
     let mut duplicates: BTreeMap<&'static str, (u64, u64)> = BTreeMap::new();
     let mut last_log_ns = 0u64;
     fn frame(frames: &mut Frames, seq: u64) -> &mut Frame {
@@ -241,6 +261,7 @@ fn read(path: &Path, with_images: bool) -> Result<Flight> {
         TOPIC_TIMING,
         TOPIC_EVENT,
         TOPIC_TRUTH,
+        TOPIC_FLOWN_COMMAND,
     ];
     let topics: Option<&[&str]> = (!with_images && truth_count > 0).then_some(&telemetry);
     for item in log.decoded(topics)? {
@@ -350,6 +371,14 @@ fn read(path: &Path, with_images: bool) -> Result<Flight> {
                     detail: m.detail,
                 });
             }
+            Message::Flown(m) => flown.push(Flown {
+                arrival_ns: m.header.stamp.as_ns(),
+                land: m.land,
+                pitch: m.twist.linear.x,
+                roll: m.twist.linear.y,
+                yaw: m.twist.angular.z,
+                action: m.action(),
+            }),
         }
     }
     let mut anomalies: Vec<String> = duplicates
@@ -400,6 +429,10 @@ fn read(path: &Path, with_images: bool) -> Result<Flight> {
         metadata,
         frames: frames.into_sorted(),
         events,
+        flown: {
+            flown.sort_by_key(|f: &Flown| f.arrival_ns);
+            flown
+        },
         start_ns,
         end_ns,
         damage,

@@ -22,6 +22,8 @@ pub const TOPIC_TIMING: &str = "/cbl/timing";
 pub const TOPIC_EVENT: &str = "/cbl/event";
 /// Topic of the simulator's ground truth.
 pub const TOPIC_TRUTH: &str = "/sim/truth";
+/// Topic of the commands a shadow flight saw the vehicle fly (only in shadow flights).
+pub const TOPIC_FLOWN_COMMAND: &str = "/cbl/flown_command";
 
 /// `builtin_interfaces/msg/Time`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
@@ -314,6 +316,108 @@ pub struct TruthState {
     pub distance: f64,
 }
 
+/// `geometry_msgs/msg/Vector3`.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct Vector3 {
+    /// x.
+    pub x: f64,
+    /// y.
+    pub y: f64,
+    /// z.
+    pub z: f64,
+}
+
+/// `geometry_msgs/msg/Twist`: a velocity command. `cbl` uses ardrone_autonomy's meaning
+/// (docs/CONVENTIONS.md): `linear.x` pitch forward, `linear.y` roll left, `angular.z` yaw
+/// left, each in [−1, 1]; all zero hovers.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct Twist {
+    /// Linear part.
+    pub linear: Vector3,
+    /// Angular part.
+    pub angular: Vector3,
+}
+
+impl Twist {
+    /// The Twist of setpoints (pitch forward, roll left, yaw left).
+    pub fn from_setpoints(pitch: f64, roll: f64, yaw: f64) -> Self {
+        Self {
+            linear: Vector3 {
+                x: pitch,
+                y: roll,
+                z: 0.0,
+            },
+            angular: Vector3 {
+                x: 0.0,
+                y: 0.0,
+                z: yaw,
+            },
+        }
+    }
+
+    /// The action of Algorithm 1 this command flies, read the way `cbl` writes one (a
+    /// correction may keep some pitch forward): a roll or yaw (|v| ≥ 1e-6) is the correction
+    /// — ROLL_LEFT/RIGHT or YAW_LEFT/RIGHT, the larger of the two by its sign; else a pitch
+    /// forward is FORWARD; all zero is HOVER. `None` for what Algorithm 1 never commands: a
+    /// backward pitch, a climb, sink or tilt (`linear.z`, `angular.x/y`), a NaN.
+    pub fn action(&self) -> Option<Action> {
+        const ZERO: f64 = 1e-6;
+        let (pitch, roll, yaw) = (self.linear.x, self.linear.y, self.angular.z);
+        let values = [
+            pitch,
+            roll,
+            yaw,
+            self.linear.z,
+            self.angular.x,
+            self.angular.y,
+        ];
+        if values.iter().any(|v| !v.is_finite()) {
+            return None;
+        }
+        let other = values[3].abs().max(values[4].abs()).max(values[5].abs());
+        if other >= ZERO || pitch <= -ZERO {
+            return None;
+        }
+        Some(if roll.abs() >= ZERO || yaw.abs() >= ZERO {
+            match (roll.abs() >= yaw.abs(), roll > 0.0, yaw > 0.0) {
+                (true, true, _) => Action::RollLeft,
+                (true, false, _) => Action::RollRight,
+                (false, _, true) => Action::YawLeft,
+                (false, _, false) => Action::YawRight,
+            }
+        } else if pitch >= ZERO {
+            Action::Forward
+        } else {
+            Action::Hover
+        })
+    }
+}
+
+/// `cbl_msgs/msg/FlownCommand`: a command the vehicle really flew, as a shadow flight saw it
+/// on the vehicle's command topics.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+pub struct FlownCommand {
+    /// stamp = arrival on the flight clock.
+    pub header: Header,
+    /// The last frame received before it arrived (0 before the first).
+    pub frame_seq: u64,
+    /// A land (`std_msgs/Empty` on the land topic); `twist` is then zero.
+    pub land: bool,
+    /// The command as received.
+    pub twist: Twist,
+}
+
+impl FlownCommand {
+    /// The action it flies: LAND for a land, else [`Twist::action`].
+    pub fn action(&self) -> Option<Action> {
+        if self.land {
+            Some(Action::Land)
+        } else {
+            self.twist.action()
+        }
+    }
+}
+
 /// A message type that has a fixed topic in the flight log.
 pub trait FlightMessage: Serialize + DeserializeOwned {
     /// Its topic.
@@ -346,6 +450,11 @@ flight_message!(ControlCommand, TOPIC_COMMAND, "cbl_msgs/msg/ControlCommand");
 flight_message!(StageTiming, TOPIC_TIMING, "cbl_msgs/msg/StageTiming");
 flight_message!(FlightEvent, TOPIC_EVENT, "cbl_msgs/msg/FlightEvent");
 flight_message!(TruthState, TOPIC_TRUTH, "cbl_msgs/msg/TruthState");
+flight_message!(
+    FlownCommand,
+    TOPIC_FLOWN_COMMAND,
+    "cbl_msgs/msg/FlownCommand"
+);
 
 /// Every topic of the flight log with its type name, in the order `cbl info` lists them.
 pub const TOPICS: &[(&str, &str)] = &[
@@ -355,7 +464,12 @@ pub const TOPICS: &[(&str, &str)] = &[
     (StageTiming::TOPIC, StageTiming::TYPE_NAME),
     (FlightEvent::TOPIC, FlightEvent::TYPE_NAME),
     (TruthState::TOPIC, TruthState::TYPE_NAME),
+    (FlownCommand::TOPIC, FlownCommand::TYPE_NAME),
 ];
+
+/// Topics whose channel a file has only when a message is written on them (a shadow flight's
+/// flown commands); every other topic's channel is in every file.
+pub const OPTIONAL_TOPICS: &[&str] = &[TOPIC_FLOWN_COMMAND];
 
 /// A message of any flight-log topic, decoded: the one dispatch over the topic types that
 /// `frames()`, `cat`, analysis and replay share.
@@ -374,6 +488,8 @@ pub enum Message {
     Event(FlightEvent),
     /// `/sim/truth`.
     Truth(TruthState),
+    /// `/cbl/flown_command` (shadow flights).
+    Flown(FlownCommand),
 }
 
 impl Message {
@@ -391,6 +507,7 @@ impl Message {
             TOPIC_TIMING => decode(data).map(Message::Timing),
             TOPIC_EVENT => decode(data).map(Message::Event),
             TOPIC_TRUTH => decode(data).map(Message::Truth),
+            TOPIC_FLOWN_COMMAND => decode(data).map(Message::Flown),
             _ => return None,
         })
     }
@@ -404,6 +521,7 @@ impl Message {
             Message::Timing(_) => TOPIC_TIMING,
             Message::Event(_) => TOPIC_EVENT,
             Message::Truth(_) => TOPIC_TRUTH,
+            Message::Flown(_) => TOPIC_FLOWN_COMMAND,
         }
     }
 
@@ -416,6 +534,7 @@ impl Message {
             Message::Timing(m) => &m.header,
             Message::Event(m) => &m.header,
             Message::Truth(m) => &m.header,
+            Message::Flown(m) => &m.header,
         }
     }
 
@@ -429,6 +548,8 @@ impl Message {
             Message::Timing(m) => Some(m.frame_seq),
             Message::Event(m) => m.has_frame_seq.then_some(m.frame_seq),
             Message::Truth(m) => Some(m.frame_seq),
+            // Several may follow one frame: not a per-frame record.
+            Message::Flown(_) => None,
         }
     }
 }
@@ -500,6 +621,30 @@ mod tests {
 
     fn header(ns: u64, frame: &str) -> Header {
         Header::new(ns, frame)
+    }
+
+    #[test]
+    fn a_twist_reads_back_as_the_action_cbl_sent() {
+        let t = Twist::from_setpoints;
+        assert_eq!(t(0.0, 0.0, 0.0).action(), Some(Action::Hover));
+        assert_eq!(t(0.3, 0.0, 0.0).action(), Some(Action::Forward));
+        // A correction with pitch kept (samples/configs/tuned.toml) is the correction.
+        assert_eq!(t(0.3, 0.1, 0.0).action(), Some(Action::RollLeft));
+        assert_eq!(t(0.3, -0.02, 0.0).action(), Some(Action::RollRight));
+        assert_eq!(t(0.0, 0.0, 0.5).action(), Some(Action::YawLeft));
+        assert_eq!(t(0.3, 0.0, -0.5).action(), Some(Action::YawRight));
+        assert_eq!(t(0.0, 0.1, -0.5).action(), Some(Action::YawRight));
+        // What Algorithm 1 never sends.
+        assert_eq!(t(-0.3, 0.0, 0.0).action(), None);
+        assert_eq!(t(f64::NAN, 0.0, 0.0).action(), None);
+        let mut climb = t(0.3, 0.0, 0.0);
+        climb.linear.z = 0.2;
+        assert_eq!(climb.action(), None);
+        let land = FlownCommand {
+            land: true,
+            ..FlownCommand::default()
+        };
+        assert_eq!(land.action(), Some(Action::Land));
     }
 
     /// Round trip through CDR, compared on the bytes so NaN payloads count too.

@@ -806,7 +806,7 @@ impl FlightLog {
                 Message::Timing(m) => set_once(&mut row.timing, raw.stamped(m)),
                 Message::Truth(m) => set_once(&mut row.truth, raw.stamped(m)),
                 Message::Image(m) => set_once(&mut row.image, raw.stamped(m)),
-                Message::Event(_) => true,
+                Message::Event(_) | Message::Flown(_) => true,
             };
             if !taken {
                 let entry = duplicates

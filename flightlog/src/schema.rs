@@ -38,6 +38,18 @@ const DEFINITIONS: &[(&str, &str)] = &[
         include_str!("../msg/FlightEvent.msg"),
     ),
     ("cbl_msgs/TruthState", include_str!("../msg/TruthState.msg")),
+    (
+        "geometry_msgs/Vector3",
+        include_str!("../ros2/geometry_msgs__Vector3.msg"),
+    ),
+    (
+        "geometry_msgs/Twist",
+        include_str!("../ros2/geometry_msgs__Twist.msg"),
+    ),
+    (
+        "cbl_msgs/FlownCommand",
+        include_str!("../msg/FlownCommand.msg"),
+    ),
 ];
 
 /// The schema encoding name MCAP uses for this form.

@@ -5,7 +5,7 @@ use std::fs::File;
 use std::io::BufWriter;
 use std::path::{Path, PathBuf};
 
-use crate::messages::{self, CompressedImage, FlightMessage, TOPICS};
+use crate::messages::{self, CompressedImage, FlightMessage, OPTIONAL_TOPICS, TOPICS};
 use crate::metadata::FlightMetadata;
 use crate::part_file::PartFile;
 use crate::schema::{self, SCHEMA_ENCODING};
@@ -75,8 +75,8 @@ pub struct WriteSummary {
 pub struct FlightWriter {
     mcap: mcap::Writer<BufWriter<File>>,
     part: PartFile,
-    /// Channel id of each entry of [`TOPICS`].
-    channel_ids: [u16; TOPICS.len()],
+    /// Channel id of each entry of [`TOPICS`]; `None` until an optional topic's first message.
+    channel_ids: [Option<u16>; TOPICS.len()],
     /// MCAP sequence counters for messages that carry no frame number.
     counters: [u32; TOPICS.len()],
     scratch: Vec<u8>,
@@ -110,18 +110,11 @@ impl FlightWriter {
             })
             .map_err(mcap_err)?;
         }
-        let mut channel_ids = [0u16; TOPICS.len()];
+        let mut channel_ids = [None; TOPICS.len()];
         for (slot, (topic, type_name)) in channel_ids.iter_mut().zip(TOPICS) {
-            let text = schema::full_definition(type_name).ok_or_else(|| Error::Unreadable {
-                path: part_path.clone(),
-                reason: format!("no schema for {type_name}"),
-            })?;
-            let schema_id = mcap
-                .add_schema(type_name, SCHEMA_ENCODING, text.as_bytes())
-                .map_err(mcap_err)?;
-            *slot = mcap
-                .add_channel(schema_id, topic, "cdr", &BTreeMap::new())
-                .map_err(mcap_err)?;
+            if !OPTIONAL_TOPICS.contains(topic) {
+                *slot = Some(add_channel(&mut mcap, topic, type_name, &part_path)?);
+            }
         }
         mcap.flush().map_err(mcap_err)?;
         Ok(Self {
@@ -153,8 +146,21 @@ impl FlightWriter {
             })
     }
 
-    fn channel_id(&self, slot: usize) -> u16 {
-        self.channel_ids.get(slot).copied().unwrap_or_default()
+    /// The channel of a topic slot, added on first use for an optional topic.
+    fn channel_id(&mut self, slot: usize) -> Result<u16> {
+        if let Some(Some(id)) = self.channel_ids.get(slot) {
+            return Ok(*id);
+        }
+        let (topic, type_name) = TOPICS.get(slot).copied().ok_or(Error::Encode {
+            type_name: "topic",
+            reason: format!("no topic slot {slot}"),
+        })?;
+        let path = self.part.part_path().to_path_buf();
+        let id = add_channel(&mut self.mcap, topic, type_name, &path)?;
+        if let Some(entry) = self.channel_ids.get_mut(slot) {
+            *entry = Some(id);
+        }
+        Ok(id)
     }
 
     fn mcap_err(&self) -> impl Fn(mcap::McapError) -> Error + '_ {
@@ -169,7 +175,7 @@ impl FlightWriter {
         sequence: u32,
     ) -> Result<()> {
         let header = mcap::records::MessageHeader {
-            channel_id: self.channel_id(slot),
+            channel_id: self.channel_id(slot)?,
             sequence,
             log_time: log_time_ns,
             publish_time: publish_time_ns,
@@ -205,7 +211,7 @@ impl FlightWriter {
             return self.write_slot(slot, log_time_ns, msg.header().stamp.as_ns(), sequence);
         }
         let header = mcap::records::MessageHeader {
-            channel_id: self.channel_id(slot),
+            channel_id: self.channel_id(slot)?,
             sequence,
             log_time: log_time_ns,
             publish_time: msg.header().stamp.as_ns(),
@@ -285,6 +291,25 @@ impl FlightWriter {
     }
 }
 
+/// Adds `topic`'s schema (its full `ros2msg` definition) and channel to `mcap`.
+fn add_channel(
+    mcap: &mut mcap::Writer<BufWriter<File>>,
+    topic: &str,
+    type_name: &str,
+    part_path: &Path,
+) -> Result<u16> {
+    let mcap_err = |source| Error::mcap(part_path, source);
+    let text = schema::full_definition(type_name).ok_or_else(|| Error::Unreadable {
+        path: part_path.to_path_buf(),
+        reason: format!("no schema for {type_name}"),
+    })?;
+    let schema_id = mcap
+        .add_schema(type_name, SCHEMA_ENCODING, text.as_bytes())
+        .map_err(mcap_err)?;
+    mcap.add_channel(schema_id, topic, "cdr", &BTreeMap::new())
+        .map_err(mcap_err)
+}
+
 /// Messages that belong to one camera frame say which.
 pub trait FrameNumbered {
     /// The frame's sequence number, if the message has one.
@@ -306,6 +331,13 @@ frame_numbered!(
     messages::StageTiming,
     messages::TruthState
 );
+
+// Several flown commands may follow one frame: numbered by their own counter.
+impl FrameNumbered for messages::FlownCommand {
+    fn frame_seq(&self) -> Option<u64> {
+        None
+    }
+}
 
 impl FrameNumbered for messages::FlightEvent {
     fn frame_seq(&self) -> Option<u64> {

@@ -108,6 +108,8 @@ impl Default for FlyOptions {
 pub enum Ending {
     /// The controller landed the vehicle.
     Landed,
+    /// Another navigator landed the vehicle (a shadow flight).
+    LandedByNavigator,
     /// The vehicle touched a wall.
     Crashed(String),
     /// It reached the end of the corridor.
@@ -127,6 +129,7 @@ impl Ending {
     pub fn describe(&self) -> String {
         match self {
             Ending::Landed => "landed (Algorithm 1)".into(),
+            Ending::LandedByNavigator => "landed by the navigator that flew".into(),
             Ending::Crashed(why) => format!("crashed: {why}"),
             Ending::EndOfCorridor => "reached the end of the corridor".into(),
             Ending::Timeout => "time limit".into(),
@@ -161,6 +164,8 @@ pub struct FlightReport {
     pub distance_flown_m: Option<f64>,
     /// Decisions per action.
     pub actions: std::collections::BTreeMap<&'static str, u64>,
+    /// Commands a shadow flight saw the vehicle fly (recorded on `/cbl/flown_command`).
+    pub flown: u64,
 }
 
 /// Progress for a progress line.
@@ -269,6 +274,7 @@ pub fn fly(
         duration_s: 0.0,
         distance_flown_m: None,
         actions: Default::default(),
+        flown: 0,
     };
     let on_demand = !options.record_images && source.images_on_demand();
     // A live source is asked for its next frame only when the loop needs it: waiting while
@@ -385,7 +391,7 @@ pub fn fly(
             if let Ok(step) = &b.step {
                 last_action = step.decision.action;
             }
-            if landed {
+            if landed && !source.shadow() {
                 sink.event(
                     t,
                     event(
@@ -511,6 +517,10 @@ fn drain_source(
         );
         report.source_damage.push(damage);
     }
+    for m in source.take_flown() {
+        report.flown += 1;
+        sink.flown(m.header.stamp.as_ns(), m);
+    }
     for e in source.take_events() {
         let t = e.header.stamp.as_ns();
         report
@@ -544,6 +554,10 @@ fn vehicle_ending(
                 event(t, EventKind::Land, frame_seq, "end of the corridor".into()),
             );
             Some(Ending::EndOfCorridor)
+        }
+        SourceStatus::Landed(why) => {
+            sink.event(t, event(t, EventKind::Land, frame_seq, why));
+            Some(Ending::LandedByNavigator)
         }
     }
 }

@@ -39,6 +39,8 @@ pub enum SourceStatus {
     Crashed(String),
     /// Reached the end region of the corridor.
     EndOfCorridor,
+    /// Landed by someone else (a shadow flight saw the land on the vehicle's land topic).
+    Landed(String),
 }
 
 /// A source of frames.
@@ -104,6 +106,17 @@ pub trait Source {
     /// processed).
     fn now_ns(&self) -> u64 {
         0
+    }
+    /// Whether this flight is a shadow: another navigator flies the vehicle, decisions are
+    /// recorded and never sent, and a LAND decided here does not end the flight (the
+    /// vehicle's own ending does).
+    fn shadow(&self) -> bool {
+        false
+    }
+    /// A shadow's view of what the vehicle really flew since the last call, stamped on the
+    /// flight clock; the loop records each on `/cbl/flown_command`.
+    fn take_flown(&mut self) -> Vec<messages::FlownCommand> {
+        Vec::new()
     }
 }
 

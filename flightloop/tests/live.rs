@@ -108,6 +108,7 @@ impl FlightSink for Messages {
     fn timing(&mut self, _: u64, _: StageTiming) {}
     fn event(&mut self, _: u64, _: FlightEvent) {}
     fn truth(&mut self, _: u64, _: TruthState) {}
+    fn flown(&mut self, _: u64, _: FlownCommand) {}
     fn frames_dropped(&self) -> u64 {
         0
     }

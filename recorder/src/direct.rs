@@ -103,6 +103,9 @@ impl FlightSink for DirectRecorder {
     fn truth(&mut self, t_ns: u64, m: TruthState) {
         self.write(t_ns, &m)
     }
+    fn flown(&mut self, t_ns: u64, m: FlownCommand) {
+        self.write(t_ns, &m)
+    }
     fn frames_dropped(&self) -> u64 {
         0
     }

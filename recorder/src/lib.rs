@@ -98,6 +98,7 @@ enum Item {
     Timing(u64, StageTiming),
     Event(u64, FlightEvent),
     Truth(u64, TruthState),
+    Flown(u64, FlownCommand),
     Flush,
     Finish,
 }
@@ -212,6 +213,11 @@ impl Recorder {
         self.send(Item::Truth(t_ns, m));
     }
 
+    /// A command the vehicle flew (shadow flights), logged at `t_ns`.
+    pub fn flown(&self, t_ns: u64, m: FlownCommand) {
+        self.send(Item::Flown(t_ns, m));
+    }
+
     /// Asks the writer to flush now.
     pub fn flush(&self) {
         self.send(Item::Flush);
@@ -311,7 +317,8 @@ fn write_loop(
             | Item::Command(t, _)
             | Item::Timing(t, _)
             | Item::Event(t, _)
-            | Item::Truth(t, _) => Some(*t),
+            | Item::Truth(t, _)
+            | Item::Flown(t, _) => Some(*t),
             Item::Flush | Item::Finish => None,
         };
         if let Some(t) = t_ns {
@@ -332,6 +339,7 @@ fn write_loop(
             Item::Timing(t, m) => writer.write(t, &m)?,
             Item::Event(t, m) => writer.write(t, &m)?,
             Item::Truth(t, m) => writer.write(t, &m)?,
+            Item::Flown(t, m) => writer.write(t, &m)?,
             Item::Flush => {
                 writer.flush()?;
                 last_flush_wall = clock.now();

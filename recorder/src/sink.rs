@@ -23,6 +23,8 @@ pub trait FlightSink {
     fn event(&mut self, t_ns: u64, m: FlightEvent);
     /// Ground truth.
     fn truth(&mut self, t_ns: u64, m: TruthState);
+    /// A command the vehicle flew, seen by a shadow flight.
+    fn flown(&mut self, t_ns: u64, m: FlownCommand);
     /// Images dropped so far.
     fn frames_dropped(&self) -> u64;
     /// Whether writing has failed (disk full, file size limit, I/O error): nothing more can be
@@ -52,6 +54,9 @@ impl FlightSink for Recorder {
     }
     fn truth(&mut self, t_ns: u64, m: TruthState) {
         Recorder::truth(self, t_ns, m)
+    }
+    fn flown(&mut self, t_ns: u64, m: FlownCommand) {
+        Recorder::flown(self, t_ns, m)
     }
     fn frames_dropped(&self) -> u64 {
         Recorder::frames_dropped(self)

@@ -93,7 +93,7 @@ impl RecordedFlight {
                 Message::Truth(m) => {
                     truth.entry(m.frame_seq).or_insert(raw.stamped(m));
                 }
-                Message::Image(_) => {}
+                Message::Image(_) | Message::Flown(_) => {}
             }
         }
         let image_count = log

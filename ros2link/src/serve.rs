@@ -273,6 +273,7 @@ pub fn serve(
             SourceStatus::Flying => None,
             SourceStatus::Crashed(why) => Some((EventKind::Crash, why)),
             SourceStatus::EndOfCorridor => Some((EventKind::EndOfCorridor, String::new())),
+            SourceStatus::Landed(why) => Some((EventKind::Land, why)),
         };
         if let Some((kind, detail)) = ended {
             report.ending = match kind {

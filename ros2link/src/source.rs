@@ -5,7 +5,7 @@ use std::collections::BTreeMap;
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
 use flightlog::messages::{
-    Action, CompressedImage, EventKind, FlightEvent, Image, Time, TruthState,
+    Action, CompressedImage, EventKind, FlightEvent, FlownCommand, Header, Image, Time, TruthState,
 };
 use flightlog::metadata::FlightInfo;
 use flightloop::{Source, SourceFrame, SourceStatus};
@@ -58,10 +58,14 @@ pub struct LinkOptions {
     pub camera_type: CameraType,
     /// How frames are taken.
     pub camera_qos: CameraQos,
-    /// Velocity commands (`geometry_msgs/msg/Twist`).
+    /// Velocity commands (`geometry_msgs/msg/Twist`): published, or in a shadow flight taken
+    /// as what the vehicle flew.
     pub cmd_topic: String,
-    /// Land (`std_msgs/msg/Empty`).
+    /// Land (`std_msgs/msg/Empty`): published, or taken in a shadow flight.
     pub land_topic: String,
+    /// A shadow flight: publish nothing; record the commands another navigator sends on
+    /// `cmd_topic` and `land_topic` beside this pilot's own decisions.
+    pub shadow: bool,
     /// Ground truth of a simulator served on the wire (`cbl sim serve`), recorded when present.
     pub truth_topic: String,
     /// Crash and end of corridor of a simulator served on the wire.
@@ -86,6 +90,7 @@ impl LinkOptions {
             camera_qos: CameraQos::BestEffort,
             cmd_topic: "/cmd_vel".into(),
             land_topic: "/land".into(),
+            shadow: false,
             truth_topic: crate::TRUTH_TOPIC.into(),
             event_topic: crate::EVENT_TOPIC.into(),
             wait: Duration::from_secs(10),
@@ -93,6 +98,20 @@ impl LinkOptions {
             land_after: Duration::from_secs(2),
         }
     }
+}
+
+/// Where commands go — or, in a shadow flight, where the flown ones come from.
+enum Commands {
+    // Boxed: readers and writers are large, and of different sizes.
+    Sent {
+        cmd: Box<Publisher<Twist>>,
+        land: Box<AcknowledgedPublisher<Empty>>,
+    },
+    Watched {
+        cmd: Box<Subscription<Twist>>,
+        land: Box<Subscription<Empty>>,
+        flown: Vec<FlownCommand>,
+    },
 }
 
 enum Camera {
@@ -105,6 +124,14 @@ pub fn wall_ns() -> u64 {
     SystemTime::now()
         .duration_since(UNIX_EPOCH)
         .map_or(0, |d| u64::try_from(d.as_nanos()).unwrap_or(u64::MAX))
+}
+
+/// When DDS received a sample, ns since the UNIX epoch (now, when it does not say).
+fn received_ns(info: &ros2_client::MessageInfo) -> u64 {
+    info.received_timestamp()
+        .and_then(|t| u64::try_from(t.to_nanos()).ok())
+        .filter(|t| *t > 0)
+        .unwrap_or_else(wall_ns)
 }
 
 fn stamp_ns(t: &Time) -> u64 {
@@ -122,8 +149,7 @@ pub struct Ros2Source {
     camera: Camera,
     truth: Subscription<TruthState>,
     events: Subscription<FlightEvent>,
-    cmd: Publisher<Twist>,
-    land: AcknowledgedPublisher<Empty>,
+    commands: Commands,
     // Held, not read: the participant lives as long as its readers and writers.
     _node: Node,
     poll: Poll,
@@ -177,12 +203,36 @@ impl Ros2Source {
             Error::Wire(format!("cannot publish {what}: {e}"))
         };
         let cmd_topic = wire::topic(&node, &options.cmd_topic, types::TWIST, &command_qos)?;
-        let cmd = node
-            .create_publisher(&cmd_topic, Some(command_qos.clone()))
-            .map_err(|e| pub_err(&options.cmd_topic, &e))?;
         let land_topic = wire::topic(&node, &options.land_topic, types::EMPTY, &command_qos)?;
-        let land =
-            AcknowledgedPublisher::new(&context, &land_topic, &options.land_topic, &command_qos)?;
+        let commands = if options.shadow {
+            // Reliable readers match reliable writers only; best effort takes every writer
+            // (a navigator may publish either), as the camera's default does.
+            let watch_qos = wire::camera_qos(CameraQos::BestEffort);
+            Commands::Watched {
+                cmd: Box::new(
+                    node.create_subscription(&cmd_topic, Some(watch_qos.clone()))
+                        .map_err(|e| sub_err(&options.cmd_topic, &e))?,
+                ),
+                land: Box::new(
+                    node.create_subscription(&land_topic, Some(watch_qos))
+                        .map_err(|e| sub_err(&options.land_topic, &e))?,
+                ),
+                flown: Vec::new(),
+            }
+        } else {
+            Commands::Sent {
+                cmd: Box::new(
+                    node.create_publisher(&cmd_topic, Some(command_qos.clone()))
+                        .map_err(|e| pub_err(&options.cmd_topic, &e))?,
+                ),
+                land: Box::new(AcknowledgedPublisher::new(
+                    &context,
+                    &land_topic,
+                    &options.land_topic,
+                    &command_qos,
+                )?),
+            }
+        };
         let poll = Poll::new().map_err(|e| Error::Wire(format!("poll: {e}")))?;
         let registered = match &mut camera {
             Camera::Compressed(s) => poll.registry().register(s, CAMERA, Interest::READABLE),
@@ -193,8 +243,7 @@ impl Ros2Source {
             camera,
             truth,
             events,
-            cmd,
-            land,
+            commands,
             _node: node,
             poll,
             seq: 0,
@@ -256,6 +305,34 @@ impl Ros2Source {
                 _ => {}
             }
         }
+        let last_frame = self.seq.saturating_sub(1);
+        if let Commands::Watched { cmd, land, flown } = &mut self.commands {
+            let arrived = received_ns;
+            while let Ok(Some((twist, info))) = cmd.take() {
+                flown.push(FlownCommand {
+                    header: Header::new(arrived(&info), "base_link"),
+                    frame_seq: last_frame,
+                    land: false,
+                    twist,
+                });
+            }
+            while let Ok(Some((_, info))) = land.take() {
+                flown.push(FlownCommand {
+                    header: Header::new(arrived(&info), "base_link"),
+                    frame_seq: last_frame,
+                    land: true,
+                    twist: Twist::default(),
+                });
+                if self.status == SourceStatus::Flying {
+                    self.status = SourceStatus::Landed(format!(
+                        "the vehicle was landed (a land on {}; shadow flight)",
+                        self.options.land_topic
+                    ));
+                }
+            }
+            // Twists and lands come from two readers: in arrival order.
+            flown.sort_by_key(|m| m.header.stamp.as_ns());
+        }
     }
 
     /// The next frame that has arrived, checked and numbered, or `None`.
@@ -263,10 +340,14 @@ impl Ros2Source {
         loop {
             self.take_side_topics();
             let taken = match &self.camera {
-                Camera::Compressed(s) => s.take().map(|m| m.map(|(m, _)| Received::Compressed(m))),
-                Camera::Raw(s) => s.take().map(|m| m.map(|(m, _)| Received::Raw(m))),
+                Camera::Compressed(s) => s
+                    .take()
+                    .map(|m| m.map(|(m, info)| (Received::Compressed(m), info))),
+                Camera::Raw(s) => s
+                    .take()
+                    .map(|m| m.map(|(m, info)| (Received::Raw(m), info))),
             };
-            let received = match taken {
+            let (received, info) = match taken {
                 Ok(Some(received)) => received,
                 Ok(None) => return Ok(None),
                 Err(e) => {
@@ -277,7 +358,9 @@ impl Ros2Source {
                     continue;
                 }
             };
-            let arrival_ns = wall_ns();
+            // Arrival is when DDS received it (the frame may have waited while the pilot was
+            // busy), on the same clock as a shadow's flown commands.
+            let arrival_ns = received_ns(&info).min(wall_ns());
             let (header, converted) = match received {
                 Received::Compressed(m) => (m.header.clone(), compressed_frame(m)),
                 Received::Raw(m) => (m.header.clone(), raw_frame(&m)),
@@ -349,7 +432,9 @@ impl Ros2Source {
 
     fn publish_hover(&mut self) {
         // Best effort: the land that follows is the fallback.
-        let _ = self.cmd.publish(Twist::default());
+        if let Commands::Sent { cmd, .. } = &self.commands {
+            let _ = cmd.publish(Twist::default());
+        }
     }
 }
 
@@ -433,6 +518,10 @@ impl Source for Ros2Source {
         );
         extra.insert("ros2_cmd_topic".into(), o.cmd_topic.clone());
         extra.insert("ros2_land_topic".into(), o.land_topic.clone());
+        if o.shadow {
+            // The commands topics were watched, not written.
+            extra.insert("ros2_shadow".into(), "true".into());
+        }
         FlightInfo {
             source: "ros2".into(),
             vehicle: "ros2".into(),
@@ -471,11 +560,24 @@ impl Source for Ros2Source {
             if !hovered && silent >= link_timeout {
                 hovered = true;
                 let detail = format!(
-                    "{topic}: no frame for {:.1} s: hover sent",
-                    silent.as_secs_f64()
+                    "{topic}: no frame for {:.1} s: {}",
+                    silent.as_secs_f64(),
+                    if self.options.shadow {
+                        "nothing sent (shadow flight)"
+                    } else {
+                        "hover sent"
+                    }
                 );
                 self.event(EventKind::LinkLost, detail);
                 self.publish_hover();
+            }
+            if self.options.shadow && silent >= link_timeout + land_after {
+                let detail = format!(
+                    "{topic}: no frame for {:.1} s: the shadow flight ends",
+                    silent.as_secs_f64()
+                );
+                self.event(EventKind::LinkLost, detail);
+                return Ok(None);
             }
             if silent >= link_timeout + land_after {
                 let detail = format!(
@@ -511,16 +613,31 @@ impl Source for Ros2Source {
     }
 
     fn closed_loop(&self) -> bool {
-        true
+        !self.options.shadow
+    }
+
+    fn shadow(&self) -> bool {
+        self.options.shadow
+    }
+
+    fn take_flown(&mut self) -> Vec<FlownCommand> {
+        match &mut self.commands {
+            Commands::Watched { flown, .. } => std::mem::take(flown),
+            Commands::Sent { .. } => Vec::new(),
+        }
     }
 
     fn send(&mut self, _sent_ns: u64, decision: &Decision) {
+        // A shadow sends nothing: its decisions are only recorded.
+        let Commands::Sent { cmd, land } = &self.commands else {
+            return;
+        };
         let published = if decision.action == Action::Land {
-            let _ = self.cmd.publish(Twist::default());
+            let _ = cmd.publish(Twist::default());
             // The flight ends after a land, and the process soon after: wait until the
             // vehicle's reader has the land (reliable delivery), not only until it is queued.
-            let sent = self.land.publish(Empty::default());
-            if sent && !self.land.wait_acknowledged(LAND_ACK_WAIT) {
+            let sent = land.publish(Empty::default());
+            if sent && !land.wait_acknowledged(LAND_ACK_WAIT) {
                 self.damage.push(format!(
                     "{}: the land was sent but not acknowledged within {:.1} s",
                     self.options.land_topic,
@@ -529,13 +646,12 @@ impl Source for Ros2Source {
             }
             sent
         } else {
-            self.cmd
-                .publish(Twist::from_setpoints(
-                    decision.pitch,
-                    decision.roll,
-                    decision.yaw,
-                ))
-                .is_ok()
+            cmd.publish(Twist::from_setpoints(
+                decision.pitch,
+                decision.roll,
+                decision.yaw,
+            ))
+            .is_ok()
         };
         if !published {
             self.damage.push(format!(

@@ -157,45 +157,9 @@ pub mod types {
     pub const EVENT: (&str, &str) = ("cbl_msgs", "FlightEvent");
 }
 
-/// `geometry_msgs/msg/Vector3`.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
-pub struct Vector3 {
-    /// x.
-    pub x: f64,
-    /// y.
-    pub y: f64,
-    /// z.
-    pub z: f64,
-}
-
-/// `geometry_msgs/msg/Twist`: velocity commands. `cbl` uses ardrone_autonomy's meaning
-/// (docs/CONVENTIONS.md): `linear.x` pitch forward, `linear.y` roll left, `angular.z` yaw
-/// left, each in [−1, 1]; all zero hovers.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
-pub struct Twist {
-    /// Linear part.
-    pub linear: Vector3,
-    /// Angular part.
-    pub angular: Vector3,
-}
-
-impl Twist {
-    /// The Twist of setpoints (pitch forward, roll left, yaw left).
-    pub fn from_setpoints(pitch: f64, roll: f64, yaw: f64) -> Self {
-        Self {
-            linear: Vector3 {
-                x: pitch,
-                y: roll,
-                z: 0.0,
-            },
-            angular: Vector3 {
-                x: 0.0,
-                y: 0.0,
-                z: yaw,
-            },
-        }
-    }
-}
+/// `geometry_msgs/msg/Twist` (and its `Vector3`): the flight log's own, since a shadow flight
+/// records the Twists it sees.
+pub use flightlog::messages::{Twist, Vector3};
 
 /// `std_msgs/msg/Empty` (CDR needs a byte for an empty struct, as rosidl generates it).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]

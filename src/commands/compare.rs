@@ -12,12 +12,17 @@ use crate::shared::analysed::{ThresholdArgs, warn_damage};
 use crate::shared::output::{print_json, table};
 use crate::shared::terminal::{errln, escape, outln};
 
-/// Compare two runs of a flight frame by frame; gate on conditions.
+/// Compare two runs of a flight (or a shadow flight with what flew) frame by frame; gate on
+/// conditions.
 #[derive(clap::Args)]
 #[command(
     after_help = "Compares run B with run A frame by frame (on frame_seq): every metric \
 side by side with its delta (B − A), the estimate differences, the share of decisions that \
 agree, and every divergence segment (consecutive frames decided differently) with its times.
+
+With one file, a shadow flight (`cbl fly --source ros2:TOPIC --shadow`): A is what really \
+flew (each processed frame paired with the last flown command that arrived before the next \
+frame), B this pilot's decisions.
 
 --fail-if \"METRIC OP VALUE\" (repeatable) tests run B's value, or B − A with a delta. prefix: \
 e.g. \"time_near_cbl_share < 0.8\", \"delta.corrections_per_min > 5\", \"command_agreement < \
@@ -27,10 +32,10 @@ Exit codes: 0 success, 1 error, 2 bad usage, 3 compared but a file was damaged, 
 condition held."
 )]
 pub struct Args {
-    /// Run A (e.g. the original).
+    /// Run A (e.g. the original), or a shadow flight alone.
     a: PathBuf,
-    /// Run B (e.g. the replay or the candidate).
-    b: PathBuf,
+    /// Run B (e.g. the replay or the candidate); absent for a shadow flight.
+    b: Option<PathBuf>,
     #[command(flatten)]
     thresholds: ThresholdArgs,
     /// Exit 4 when this condition holds (repeatable).
@@ -123,8 +128,29 @@ pub fn run(args: Args) -> Result<Outcome> {
         .iter()
         .map(|c| Condition::parse(c))
         .collect::<analysis::Result<_>>()?;
-    let (fa, ma) = args.thresholds.analyse(&args.a)?;
-    let (fb, mb) = args.thresholds.analyse(&args.b)?;
+    let (fa, ma, fb, mb, shadow) = match &args.b {
+        Some(b) => {
+            let (fa, ma) = args.thresholds.analyse(&args.a)?;
+            let (fb, mb) = args.thresholds.analyse(b)?;
+            (fa, ma, fb, mb, None)
+        }
+        None => {
+            let (fb, mut mb) = args.thresholds.analyse(&args.a)?;
+            let run = analysis::shadow::flown_run(&fb)?;
+            let thresholds = analysis::Thresholds::for_flight(&fb)
+                .with_sets(&args.thresholds.pairs()?)?;
+            let mut ma = analysis::analyze(&run.flight, &thresholds).map_err(|source| {
+                analysis::Error::Analysis {
+                    path: args.a.clone(),
+                    source: Box::new(source),
+                }
+            })?;
+            ma.file = format!("{} (flown)", ma.file);
+            mb.file = format!("{} (shadow)", mb.file);
+            let counts = (run.paired, run.before_first, run.unmatched);
+            (run.flight, ma, fb, mb, Some(counts))
+        }
+    };
     let damaged = warn_damage(&ma) | warn_damage(&mb);
     let c = analysis::compare(&fa, &ma, &fb, &mb);
     if let Some(dir) = &args.plot {
@@ -140,9 +166,23 @@ pub fn run(args: Args) -> Result<Outcome> {
     if args.json {
         let mut v = serde_json::to_value(&c)?;
         v["failed_conditions"] = json!(failed);
+        if let Some((paired, before_first, unmatched)) = shadow {
+            v["shadow"] = json!({
+                "paired": paired,
+                "before_first_flown": before_first,
+                "flown_not_an_action": unmatched,
+            });
+        }
         print_json(&v)?;
     } else {
         print_comparison(&c);
+        if let Some((paired, before_first, unmatched)) = shadow {
+            outln!(
+                "  shadow      {paired} decisions paired with a flown command; {before_first} \
+                 before the first flown; {unmatched} with a flown command Algorithm 1 never \
+                 gives (left out)"
+            );
+        }
     }
     if !failed.is_empty() {
         for f in &failed {

@@ -115,6 +115,16 @@ struct Ros2Args {
     /// later and the flight ends.
     #[arg(long, default_value_t = 1.0, value_name = "S")]
     link_timeout: f64,
+    /// A shadow flight: another navigator flies the vehicle. The models and Algorithm 1 run
+    /// on the frames as in flight, nothing is published, and the commands that were really
+    /// flown (on --shadow-cmd-topic and --land-topic) are recorded beside this pilot's own:
+    /// `cbl compare FILE` then shows where they disagree. The flight ends when the vehicle is
+    /// landed, crashes or its camera stops.
+    #[arg(long)]
+    shadow: bool,
+    /// The velocity commands a shadow flight watches (default: --cmd-topic).
+    #[arg(long, value_name = "TOPIC", requires = "shadow")]
+    shadow_cmd_topic: Option<String>,
 }
 
 #[derive(Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -140,8 +150,12 @@ fn seconds(what: &str, s: f64) -> Result<std::time::Duration> {
 impl Ros2Args {
     fn link(&self, topic: &str) -> Result<ros2link::LinkOptions> {
         let mut link = ros2link::LinkOptions::new(topic, self.wire.wire()?);
-        link.cmd_topic = self.cmd_topic.clone();
+        link.cmd_topic = self
+            .shadow_cmd_topic
+            .clone()
+            .unwrap_or_else(|| self.cmd_topic.clone());
         link.land_topic = self.land_topic.clone();
+        link.shadow = self.shadow;
         link.camera_type = match self.camera_type {
             CameraTypeArg::Auto => ros2link::CameraType::for_topic(topic),
             CameraTypeArg::Compressed => ros2link::CameraType::Compressed,
@@ -182,6 +196,9 @@ pub fn run(args: Args) -> Result<Outcome> {
 
     let mut sim_setup = None;
     let live = args.source.starts_with("ros2:");
+    if args.ros2.shadow && !live {
+        bail!("--shadow watches a live vehicle: it needs --source ros2:TOPIC");
+    }
     let time_mode = if live { Mode::Measured } else { args.time_mode };
     let (mut source, id): (Box<dyn Source>, String) = if args.source == "sim" {
         let setup = args
@@ -197,7 +214,12 @@ pub fn run(args: Args) -> Result<Outcome> {
         let link = args.ros2.link(topic)?;
         let source = ros2link::Ros2Source::connect(link)?;
         let started = source.describe().start_time_ns / 1_000_000_000;
-        (Box::new(source), format!("ros2{}-{started}", topic.replace('/', "_")))
+        // A shadow records beside the navigator that flies: never the same default name.
+        let role = if args.ros2.shadow { "-shadow" } else { "" };
+        (
+            Box::new(source),
+            format!("ros2{}{role}-{started}", topic.replace('/', "_")),
+        )
     } else if let Some(path) = args.source.strip_prefix("bag:") {
         let path = Path::new(path);
         let stem = path
@@ -305,7 +327,7 @@ pub fn run(args: Args) -> Result<Outcome> {
     let report = report?;
     let interrupted = stop.load(Ordering::Relaxed);
     // A live vehicle is not left flying: an interrupted flight lands it.
-    if interrupted && source.live() {
+    if interrupted && source.live() && !source.shadow() {
         source.send(
             source.now_ns(),
             &pilot::Decision {
@@ -333,10 +355,15 @@ pub fn run(args: Args) -> Result<Outcome> {
             "source_events": report.source_events,
             "ending": report.ending.describe(),
             "crashed": matches!(report.ending, flightloop::Ending::Crashed(_)),
-            "landed": report.ending == flightloop::Ending::Landed,
+            "landed": matches!(
+                report.ending,
+                flightloop::Ending::Landed | flightloop::Ending::LandedByNavigator
+            ),
             "duration_s": report.duration_s,
             "distance_flown_m": report.distance_flown_m,
             "actions": report.actions,
+            "shadow": source.shadow(),
+            "flown_commands": report.flown,
             "messages": summary.messages,
             "file_bytes": summary.file.file_bytes,
         }))?;
@@ -361,6 +388,13 @@ pub fn run(args: Args) -> Result<Outcome> {
             .map(|(a, n)| format!("{a} {n}"))
             .collect();
         outln!("  commands   {}", actions.join(", "));
+        if source.shadow() {
+            outln!(
+                "  shadow     nothing sent; {} flown commands recorded (cbl compare {})",
+                report.flown,
+                summary.file.path.display()
+            );
+        }
         outln!(
             "  file       {} messages, {}",
             summary.messages,

@@ -223,3 +223,113 @@ fn an_interrupted_live_flight_lands_the_vehicle_and_keeps_a_clean_file() {
         stderr(&info)
     );
 }
+
+/// The number before `what` in a line such as `663 frames, 144 commands taken`.
+fn count_before(text: &str, what: &str) -> Option<u64> {
+    let at = text.find(what)?;
+    text[..at].split_whitespace().last()?.parse().ok()
+}
+
+#[test]
+fn a_shadow_flight_publishes_nothing_records_what_flew_and_compares_with_it() {
+    let Some(ns) = Netns::new() else { return };
+    let dir = tempfile::tempdir().unwrap();
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let tuned = root.join("samples/configs/tuned.toml");
+    let flown = dir.path().join("flown.mcap");
+    let shadowed = dir.path().join("shadow.mcap");
+    let server = serve(&ns, &["--corridor", "3", "--duration", "60"]);
+    let fly = |out: &Path, extra: &[&str]| {
+        ns.cbl(
+            &[
+                &[
+                    "fly",
+                    "--source",
+                    "ros2:/camera/image_raw/compressed",
+                    "--config",
+                    tuned.to_str().unwrap(),
+                    "--duration",
+                    "60",
+                    "-o",
+                    out.to_str().unwrap(),
+                    "--json",
+                ],
+                extra,
+            ]
+            .concat(),
+        )
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap()
+    };
+    // The shadow runs the same models and configuration as the navigator that flies.
+    let shadow = fly(&shadowed, &["--shadow"]);
+    let pilot = fly(&flown, &[]);
+    let (pilot, shadow, served) = (finish(pilot), finish(shadow), finish(server));
+    let context = format!(
+        "pilot: {}\nshadow: {}\nserve: {}{}",
+        stderr(&pilot),
+        stderr(&shadow),
+        stdout(&served),
+        stderr(&served)
+    );
+    assert!(
+        pilot.status.code().is_some_and(|c| c == 0 || c == 3),
+        "{context}"
+    );
+    assert!(
+        shadow.status.code().is_some_and(|c| c == 0 || c == 3),
+        "{context}"
+    );
+    let pilot_summary: serde_json::Value = serde_json::from_slice(&pilot.stdout).unwrap();
+    let summary: serde_json::Value = serde_json::from_slice(&shadow.stdout).unwrap();
+    assert_eq!(
+        pilot_summary["ending"], "reached the end of the corridor",
+        "{context}"
+    );
+    // The shadow ends with the vehicle, and saw what it flew.
+    assert_eq!(
+        summary["ending"], "reached the end of the corridor",
+        "{summary}"
+    );
+    assert_eq!(summary["shadow"], true);
+    let processed = pilot_summary["processed"].as_u64().unwrap();
+    let seen = summary["flown_commands"].as_u64().unwrap();
+    assert!(
+        seen + 5 >= processed && seen <= processed + 2,
+        "the shadow saw {seen} of the {processed} commands sent\n{context}"
+    );
+    // Nothing was published by the shadow: the vehicle took the pilot's commands only.
+    let taken = count_before(&stdout(&served), "commands taken").unwrap();
+    assert!(
+        taken <= processed + 2,
+        "{taken} commands taken, {processed} sent by the pilot\n{context}"
+    );
+    let info = crate::cbl(["info", shadowed.to_str().unwrap(), "--json"]);
+    let v: serde_json::Value = serde_json::from_slice(&info.stdout).unwrap();
+    assert_eq!(v[0]["metadata"]["cbl.flight"]["ros2_shadow"], "true", "{v}");
+    // compare of the shadow alone: what flew (A) against what the shadow decided (B). Same
+    // models, same configuration, same frames: they agree on nearly every frame.
+    let compare = crate::cbl(["compare", shadowed.to_str().unwrap(), "--json"]);
+    assert!(compare.status.success(), "{}", stderr(&compare));
+    let c: serde_json::Value = serde_json::from_slice(&compare.stdout).unwrap();
+    let paired = c["shadow"]["paired"].as_u64().unwrap();
+    assert!(
+        paired + 10 >= processed,
+        "{paired} paired of {processed}: {c}"
+    );
+    let agreement = c["command_agreement"].as_f64().unwrap();
+    assert!(agreement >= 0.95, "agreement {agreement}: {c}");
+    // A shadow is a flight like any other for the rest of the toolkit.
+    let analyze = crate::cbl(["analyze", shadowed.to_str().unwrap(), "--json"]);
+    assert!(analyze.status.success(), "{}", stderr(&analyze));
+    // And not a shadow, compare alone says so in one line.
+    let alone = crate::cbl(["compare", flown.to_str().unwrap()]);
+    assert_eq!(alone.status.code(), Some(1));
+    assert!(
+        stderr(&alone).contains("not a shadow flight"),
+        "{}",
+        stderr(&alone)
+    );
+}

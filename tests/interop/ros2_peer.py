@@ -6,7 +6,11 @@ Publishes JPEG frames as sensor_msgs/msg/CompressedImage on rt/camera/image_raw/
 (geometry_msgs/msg/Twist) and rt/land (std_msgs/msg/Empty) for a while, and prints one JSON
 object: the stamps it published, every Twist it received in order, and how many lands.
 
-    python ros2_peer.py FRAME.jpg... --frames 60 --fps 30 --listen 5
+With --navigate it is also the navigator that flies (for `cbl fly --shadow`): after each
+frame it publishes a Twist of its own on rt/cmd_vel, and after the last one a land on rt/land;
+the JSON then has the Twists it sent too.
+
+    python ros2_peer.py FRAME.jpg... --frames 60 --fps 30 --listen 5 [--navigate]
 """
 
 import argparse
@@ -76,6 +80,7 @@ def main() -> int:
     parser.add_argument("--fps", type=float, default=30.0)
     parser.add_argument("--listen", type=float, default=5.0)
     parser.add_argument("--match-timeout", type=float, default=15.0)
+    parser.add_argument("--navigate", action="store_true")
     args = parser.parse_args()
     jpegs = [open(p, "rb").read() for p in args.frames_jpeg]
 
@@ -89,6 +94,12 @@ def main() -> int:
                                   qos=camera_qos), qos=camera_qos)
     twists = DataReader(dp, Topic(dp, "rt/cmd_vel", Twist_, qos=command_qos), qos=command_qos)
     lands = DataReader(dp, Topic(dp, "rt/land", Empty_, qos=command_qos), qos=command_qos)
+    navigator = lander = None
+    if args.navigate:
+        navigator = DataWriter(dp, Topic(dp, "rt/cmd_vel", Twist_, qos=command_qos),
+                               qos=command_qos)
+        lander = DataWriter(dp, Topic(dp, "rt/land", Empty_, qos=command_qos), qos=command_qos)
+    sent = []
 
     received, land_count = [], 0
 
@@ -121,12 +132,28 @@ def main() -> int:
                                        nanosec=stamp % 1_000_000_000), frame_id="camera"),
             format="jpeg", data=list(jpegs[i % len(jpegs)])))
         published.append(stamp)
+        if navigator is not None:
+            # Forward with a roll, a yaw, a hover, and once a backward pitch (which Algorithm 1
+            # never sends): distinct values, so each one can be found again.
+            kind = i % 4
+            twist = [0.2 + i * 0.001, [0.1, 0.0, 0.0, 0.0][kind], 0.0, 0.0, 0.0,
+                     [0.0, -0.4, 0.0, 0.0][kind]]
+            if kind == 2:
+                twist = [0.0] * 6
+            if i == 7:
+                twist = [-0.1, 0.0, 0.0, 0.0, 0.0, 0.0]
+            time.sleep(0.003)  # the navigator's "inference"
+            navigator.write(Twist_(linear=Vector3_(*twist[:3]), angular=Vector3_(*twist[3:])))
+            sent.append(twist)
+    if lander is not None:
+        lander.write(Empty_(structure_needs_at_least_one_member=0))
     end = time.monotonic() + args.listen
     while time.monotonic() < end:
         drain()
         time.sleep(0.01)
     drain()
-    print(json.dumps({"published": published, "twists": received, "lands": land_count}))
+    print(json.dumps({"published": published, "twists": received, "lands": land_count,
+                      "sent": sent}))
     return 0
 
 

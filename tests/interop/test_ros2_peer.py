@@ -92,3 +92,66 @@ def test_a_cyclone_dds_camera_is_flown_and_its_vehicle_gets_every_command(cbl_bi
     info = json.loads(run_cbl(cbl_bin, "info", out, "--json").stdout)
     flight = info[0]["metadata"]["cbl.flight"]
     assert flight["source"] == "ros2" and flight["ros2_qos"].startswith("reliable")
+
+
+def flight_messages(path: Path) -> dict:
+    """Every message of a flight decoded by the Python `mcap-ros2-support` decoder, by topic."""
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    by_topic = {}
+    with open(path, "rb") as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        for _, channel, message, decoded in reader.iter_decoded_messages():
+            by_topic.setdefault(channel.topic, []).append((message.log_time, decoded))
+    return by_topic
+
+
+def test_a_shadow_of_a_cyclone_dds_navigator_records_what_it_flew_and_sends_nothing(
+        cbl_bin, netns, tmp_path):
+    frames = []
+    for i, (y, yaw) in enumerate([(0.0, "0deg"), (0.3, "-6deg"), (-0.3, "6deg")]):
+        jpg = tmp_path / f"frame{i}.jpg"
+        run_cbl(cbl_bin, "sim", "frame", "--y", y, "--yaw", yaw, "-o", jpg)
+        frames.append(jpg)
+    out = tmp_path / "shadow.mcap"
+    env = {k: v for k, v in os.environ.items() if k != "ROS_DOMAIN_ID"}
+    fly = subprocess.Popen(
+        ["ip", "netns", "exec", netns, str(cbl_bin), "fly", "--source",
+         "ros2:/camera/image_raw/compressed", "--shadow", "--wait", "20",
+         "--duration", "60", "-o", str(out), "--json"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+    peer = subprocess.run(
+        ["ip", "netns", "exec", netns, sys.executable, str(HERE / "ros2_peer.py"),
+         *map(str, frames), "--frames", "40", "--fps", "30", "--listen", "3", "--navigate"],
+        capture_output=True, text=True, timeout=120, env=env)
+    fly_out, fly_err = fly.communicate(timeout=60)
+    assert peer.returncode == 0, peer.stdout + peer.stderr
+    assert fly.returncode in (0, 3), fly_err
+    report = json.loads(peer.stdout)
+    summary = json.loads(fly_out)
+    # The navigator landed the vehicle: the shadow's flight ends with it.
+    assert summary["ending"] == "landed by the navigator that flew", (summary, fly_err)
+    assert summary["landed"] is True
+    assert summary["shadow"] is True and summary["processed"] > 0
+    # The shadow published nothing: every Twist on the wire is one the navigator sent, and the
+    # only land is the navigator's.
+    assert all(t in report["sent"] for t in report["twists"]), report
+    assert report["lands"] <= 1
+
+    messages = flight_messages(out)
+    flown = [m for _, m in messages["/cbl/flown_command"]]
+    twists = [m for m in flown if not m.land]
+    assert [[t.twist.linear.x, t.twist.linear.y, t.twist.linear.z, t.twist.angular.x,
+             t.twist.angular.y, t.twist.angular.z] for t in twists] == report["sent"], \
+        "every Twist the navigator sent is recorded, in order, exactly"
+    assert [m.land for m in flown][-1] is True and sum(m.land for m in flown) == 1
+    # Every channel of the file decodes with the Python decoder, the shadow's too.
+    assert {"/camera/image/compressed", "/cbl/estimate", "/cbl/command", "/cbl/timing",
+            "/cbl/event", "/cbl/flown_command"} <= set(messages)
+    # And `cbl compare` of the shadow alone pairs its decisions with what flew; the backward
+    # pitch is no action of Algorithm 1 and is left out.
+    compare = json.loads(run_cbl(cbl_bin, "compare", out, "--json").stdout)
+    assert compare["shadow"]["paired"] > 0
+    assert compare["shadow"]["flown_not_an_action"] >= 1
+    assert 0.0 <= compare["command_agreement"] <= 1.0
