@@ -10,8 +10,9 @@ use flightlog::messages::{
 use flightlog::metadata::FlightInfo;
 use flightloop::{Source, SourceFrame, SourceStatus};
 use pilot::Decision;
+use ros2_client::dds::rustdds::TopicDescription;
 use ros2_client::dds::rustdds::mio1::{Events, Interest, Poll, Token};
-use ros2_client::dds::{Node, Publisher, Subscription};
+use ros2_client::dds::{Context, Node, Publisher, Subscription};
 
 use crate::wire::{self, AcknowledgedPublisher, CameraQos, Empty, Twist, WireOptions, types};
 use crate::{Error, Result};
@@ -152,6 +153,12 @@ pub struct Ros2Source {
     commands: Commands,
     // Held, not read: the participant lives as long as its readers and writers.
     _node: Node,
+    context: Context,
+    /// The camera topic's DDS name and type, to check the writers discovered on it.
+    camera_dds: (String, String),
+    /// Writers on the camera topic already reported as not matching.
+    reported_writers: std::collections::BTreeSet<String>,
+    writers_checked_at: Option<Instant>,
     poll: Poll,
     options: LinkOptions,
     seq: u64,
@@ -178,6 +185,10 @@ impl Ros2Source {
             CameraType::Raw => types::IMAGE,
         };
         let camera_topic = wire::topic(&node, &options.camera_topic, (pkg, name), &camera_qos)?;
+        let camera_dds = (
+            TopicDescription::name(&camera_topic),
+            wire::dds_type_name((pkg, name)),
+        );
         let sub_err = |what: &str, e: &dyn std::fmt::Display| {
             Error::Wire(format!("cannot subscribe {what}: {e}"))
         };
@@ -245,6 +256,10 @@ impl Ros2Source {
             events,
             commands,
             _node: node,
+            context,
+            camera_dds,
+            reported_writers: Default::default(),
+            writers_checked_at: None,
             poll,
             seq: 0,
             first: None,
@@ -264,15 +279,23 @@ impl Ros2Source {
             }
             let now = Instant::now();
             if now >= deadline {
+                let mismatched = source.mismatched_writers(true);
+                let why = if mismatched.is_empty() {
+                    format!(
+                        "is the camera publishing (`ros2 topic info -v {}`), on this domain \
+                         (ROS_DOMAIN_ID), with a QoS this subscription takes (--qos \
+                         best_effort takes any)?",
+                        source.options.camera_topic
+                    )
+                } else {
+                    mismatched.join("; ")
+                };
                 return Err(Error::NoFrames(format!(
-                    "no frame on {} ({}) within {:.1} s, domain {}: is the camera publishing \
-                     (`ros2 topic info -v {}`), on this domain (ROS_DOMAIN_ID), with a QoS \
-                     this subscription takes (--qos best_effort takes any)?",
+                    "no frame on {} ({}) within {:.1} s, domain {}: {why}",
                     source.options.camera_topic,
                     source.options.camera_type.ros_name(),
                     source.options.wait.as_secs_f64(),
                     source.options.wire.domain,
-                    source.options.camera_topic
                 )));
             }
             source.wait(deadline - now);
@@ -290,7 +313,46 @@ impl Ros2Source {
             .poll(&mut events, Some(at_most.min(Duration::from_millis(50))));
     }
 
+    /// Writers on the camera topic this subscription does not take (another type; best effort
+    /// while frames are taken reliable only), with what to change to take them: every one
+    /// now with `all`, else those not reported before, at most once a second.
+    fn mismatched_writers(&mut self, all: bool) -> Vec<String> {
+        let due = self
+            .writers_checked_at
+            .is_none_or(|t| t.elapsed() >= Duration::from_secs(1));
+        if !(all || due) {
+            return Vec::new();
+        }
+        self.writers_checked_at = Some(Instant::now());
+        let (dds_topic, dds_type) = &self.camera_dds;
+        let mut found = Vec::new();
+        for w in wire::writers_on(&self.context, dds_topic) {
+            let why = if &w.type_name != dds_type {
+                format!(
+                    "a publisher on {} sends {} where {} is taken (--camera-type)",
+                    self.options.camera_topic,
+                    w.type_name,
+                    self.options.camera_type.ros_name()
+                )
+            } else if !w.reliable && self.options.camera_qos == CameraQos::Reliable {
+                format!(
+                    "a publisher on {} offers best effort and --qos reliable takes reliable \
+                     publishers only (--qos best_effort takes it)",
+                    self.options.camera_topic
+                )
+            } else {
+                continue;
+            };
+            if self.reported_writers.insert(w.guid) || all {
+                found.push(why);
+            }
+        }
+        found
+    }
+
     fn take_side_topics(&mut self) {
+        let mismatched = self.mismatched_writers(false);
+        self.damage.extend(mismatched);
         while let Ok(Some((truth, _))) = self.truth.take() {
             self.truths.insert(stamp_ns(&truth.header.stamp), truth);
         }

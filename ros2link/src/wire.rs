@@ -141,6 +141,42 @@ pub fn topic(
         .map_err(|e| Error::Wire(format!("topic {name}: {e}")))
 }
 
+/// A writer discovered on the wire.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct SeenWriter {
+    /// Its GUID, as text (to report each once).
+    pub guid: String,
+    /// Its DDS type name (`sensor_msgs::msg::dds_::CompressedImage_`).
+    pub type_name: String,
+    /// Whether it offers reliable delivery (best effort otherwise).
+    pub reliable: bool,
+}
+
+/// The writers other participants announced on `topic` (a DDS topic name, `rt/…`).
+pub fn writers_on(context: &Context, dds_topic: &str) -> Vec<SeenWriter> {
+    use ros2_client::dds::rustdds::policy::Reliability;
+    context
+        .domain_participant()
+        .discovered_writers()
+        .into_iter()
+        .filter(|w| w.publication_topic_data.topic_name == dds_topic)
+        .map(|w| SeenWriter {
+            guid: format!("{:?}", w.publication_topic_data.key),
+            type_name: w.publication_topic_data.type_name.clone(),
+            // A writer that says nothing offers the DDS default for writers: reliable.
+            reliable: !matches!(
+                w.publication_topic_data.reliability,
+                Some(Reliability::BestEffort)
+            ),
+        })
+        .collect()
+}
+
+/// The DDS name of a ROS type, `sensor_msgs::msg::dds_::CompressedImage_`.
+pub fn dds_type_name((package, type_name): (&str, &str)) -> String {
+    MessageTypeName::new(package, type_name).dds_msg_type()
+}
+
 /// ROS 2 type names of what goes on the wire.
 pub mod types {
     /// `sensor_msgs/msg/CompressedImage`.

@@ -333,3 +333,69 @@ fn a_shadow_flight_publishes_nothing_records_what_flew_and_compares_with_it() {
         stderr(&alone)
     );
 }
+
+#[test]
+fn a_publisher_this_subscription_does_not_take_is_named_not_silently_missed() {
+    let Some(ns) = Netns::new() else { return };
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("none.mcap");
+    // The served camera is best effort (rmw's sensor data); frames taken reliable only.
+    let server = serve(&ns, &["--corridor", "3", "--duration", "8"]);
+    let fly = ns
+        .cbl(&[
+            "fly",
+            "--source",
+            "ros2:/camera/image_raw/compressed",
+            "--qos",
+            "reliable",
+            "--wait",
+            "4",
+            "-o",
+            out.to_str().unwrap(),
+        ])
+        .output()
+        .unwrap();
+    let _ = finish(server);
+    assert_eq!(fly.status.code(), Some(1), "{}", stderr(&fly));
+    let err = stderr(&fly);
+    assert_eq!(err.lines().count(), 1, "{err}");
+    assert!(
+        err.contains("offers best effort") && err.contains("--qos best_effort"),
+        "{err}"
+    );
+    assert!(!out.exists());
+    // Raw frames on the topic a compressed camera is expected on: the type is named.
+    let server = serve(
+        &ns,
+        &[
+            "--corridor",
+            "3",
+            "--duration",
+            "8",
+            "--raw",
+            "--topic",
+            "/camera/image",
+        ],
+    );
+    let fly = ns
+        .cbl(&[
+            "fly",
+            "--source",
+            "ros2:/camera/image",
+            "--camera-type",
+            "compressed",
+            "--wait",
+            "4",
+            "-o",
+            out.to_str().unwrap(),
+        ])
+        .output()
+        .unwrap();
+    let _ = finish(server);
+    assert_eq!(fly.status.code(), Some(1), "{}", stderr(&fly));
+    let err = stderr(&fly);
+    assert!(
+        err.contains("sends sensor_msgs::msg::dds_::Image_") && err.contains("--camera-type"),
+        "{err}"
+    );
+}
