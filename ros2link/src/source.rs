@@ -17,8 +17,9 @@ use ros2_client::dds::{Context, Node, Publisher, Subscription};
 use crate::wire::{self, AcknowledgedPublisher, CameraQos, Empty, Twist, WireOptions, types};
 use crate::{Error, Result};
 
-/// The largest frame taken, bytes; bigger ones are dropped with a warning.
-pub const MAX_FRAME_BYTES: usize = 10 << 20;
+/// The largest frame taken, bytes (8 MiB: a 1080p rgb8 Image is 6.2 MB); bigger ones are
+/// dropped with a warning.
+pub const MAX_FRAME_BYTES: usize = 8 << 20;
 
 /// What the camera topic carries.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -164,6 +165,9 @@ pub struct Ros2Source {
     seq: u64,
     first: Option<SourceFrame>,
     last_stamp_ns: Option<u64>,
+    /// The last DDS sequence number taken from each camera publisher: a gap is frames lost
+    /// before `cbl` took them (on the wire, or pushed out of the reader's keep-last history).
+    last_sample: BTreeMap<ros2_client::Gid, i64>,
     last_frame_at: Instant,
     truths: BTreeMap<u64, TruthState>,
     status: SourceStatus,
@@ -264,6 +268,7 @@ impl Ros2Source {
             seq: 0,
             first: None,
             last_stamp_ns: None,
+            last_sample: BTreeMap::new(),
             last_frame_at: Instant::now(),
             truths: BTreeMap::new(),
             status: SourceStatus::Flying,
@@ -420,6 +425,17 @@ impl Ros2Source {
                     continue;
                 }
             };
+            let sample = info.sequence_number();
+            if let Some(last) = self.last_sample.insert(info.publisher_gid(), sample)
+                && sample > last + 1
+            {
+                self.damage.push(format!(
+                    "{}: {} frames lost before they were taken (a burst faster than the \
+                     pilot, past the reader's keep-last-5 history, or lost on the wire)",
+                    self.options.camera_topic,
+                    sample - last - 1
+                ));
+            }
             // Arrival is when DDS received it (the frame may have waited while the pilot was
             // busy), on the same clock as a shadow's flown commands.
             let arrival_ns = received_ns(&info).min(wall_ns());
@@ -507,7 +523,7 @@ enum Received {
 
 fn compressed_frame(m: CompressedImage) -> std::result::Result<(String, Vec<u8>), String> {
     if m.data.len() > MAX_FRAME_BYTES {
-        return Err(format!("{} bytes, over the 10 MiB limit", m.data.len()));
+        return Err(format!("{} bytes, over the 8 MiB limit", m.data.len()));
     }
     // image_transport writes e.g. "rgb8; jpeg compressed bgr8": the codec is what counts.
     let declared = m.format.to_ascii_lowercase();
@@ -527,7 +543,7 @@ fn compressed_frame(m: CompressedImage) -> std::result::Result<(String, Vec<u8>)
 
 fn raw_frame(m: &Image) -> std::result::Result<(String, Vec<u8>), String> {
     if m.data.len() > MAX_FRAME_BYTES {
-        return Err(format!("{} bytes, over the 10 MiB limit", m.data.len()));
+        return Err(format!("{} bytes, over the 8 MiB limit", m.data.len()));
     }
     let (w, h, step) = (m.width as usize, m.height as usize, m.step as usize);
     let channels = match m.encoding.as_str() {

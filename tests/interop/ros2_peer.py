@@ -10,7 +10,11 @@ With --navigate it is also the navigator that flies (for `cbl fly --shadow`): af
 frame it publishes a Twist of its own on rt/cmd_vel, and after the last one a land on rt/land;
 the JSON then has the Twists it sent too.
 
+--big-at I sends frame I as a 10 MB JPEG (a valid header, then padding); --burst-at I --burst N
+sends N frames back to back at frame I, as fast as the writer takes them.
+
     python ros2_peer.py FRAME.jpg... --frames 60 --fps 30 --listen 5 [--navigate]
+        [--big-at I] [--burst-at I --burst N]
 """
 
 import argparse
@@ -81,6 +85,9 @@ def main() -> int:
     parser.add_argument("--listen", type=float, default=5.0)
     parser.add_argument("--match-timeout", type=float, default=15.0)
     parser.add_argument("--navigate", action="store_true")
+    parser.add_argument("--big-at", type=int, default=-1)
+    parser.add_argument("--burst-at", type=int, default=-1)
+    parser.add_argument("--burst", type=int, default=0)
     args = parser.parse_args()
     jpegs = [open(p, "rb").read() for p in args.frames_jpeg]
 
@@ -121,17 +128,30 @@ def main() -> int:
     published = []
     period = 1.0 / args.fps
     start = time.monotonic()
+    big = None
+
+    def publish(data):
+        stamp = time.time_ns()
+        camera.write(CompressedImage_(
+            header=Header_(stamp=Time_(sec=stamp // 1_000_000_000,
+                                       nanosec=stamp % 1_000_000_000), frame_id="camera"),
+            format="jpeg", data=data))
+        published.append(stamp)
+        return stamp
+
+    frames = [list(j) for j in jpegs]
     for i in range(args.frames):
         due = start + i * period
         while time.monotonic() < due:
             drain()
             time.sleep(0.002)
-        stamp = time.time_ns()
-        camera.write(CompressedImage_(
-            header=Header_(stamp=Time_(sec=stamp // 1_000_000_000,
-                                       nanosec=stamp % 1_000_000_000), frame_id="camera"),
-            format="jpeg", data=list(jpegs[i % len(jpegs)])))
-        published.append(stamp)
+        if i == args.big_at:
+            big = publish(frames[0] + [0] * (10_000_000 - len(frames[0])))
+        elif i == args.burst_at:
+            for k in range(args.burst):
+                publish(frames[k % len(frames)])
+        else:
+            publish(frames[i % len(frames)])
         if navigator is not None:
             # Forward with a roll, a yaw, a hover, and once a backward pitch (which Algorithm 1
             # never sends): distinct values, so each one can be found again.
@@ -153,7 +173,7 @@ def main() -> int:
         time.sleep(0.01)
     drain()
     print(json.dumps({"published": published, "twists": received, "lands": land_count,
-                      "sent": sent}))
+                      "sent": sent, "big": big}))
     return 0
 
 

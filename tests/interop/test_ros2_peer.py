@@ -155,3 +155,61 @@ def test_a_shadow_of_a_cyclone_dds_navigator_records_what_it_flew_and_sends_noth
     assert compare["shadow"]["paired"] > 0
     assert compare["shadow"]["flown_not_an_action"] >= 1
     assert 0.0 <= compare["command_agreement"] <= 1.0
+
+
+def fly_a_burst_and_a_big_frame(cbl_bin, netns, tmp_path, qos):
+    """Flies the peer's camera with a 10 MB frame at 10 and a burst of 60 frames at 20; returns
+    what was published, recorded, dropped by the recorder, counted as lost, and the warnings."""
+    jpg = tmp_path / "frame.jpg"
+    run_cbl(cbl_bin, "sim", "frame", "-o", jpg)
+    out = tmp_path / f"burst-{qos}.mcap"
+    env = {k: v for k, v in os.environ.items() if k != "ROS_DOMAIN_ID"}
+    fly = subprocess.Popen(
+        ["ip", "netns", "exec", netns, str(cbl_bin), "fly", "--source",
+         "ros2:/camera/image_raw/compressed", "--qos", qos, "--wait", "20",
+         "--duration", "60", "-o", str(out), "--json"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+    peer = subprocess.run(
+        ["ip", "netns", "exec", netns, sys.executable, str(HERE / "ros2_peer.py"), str(jpg),
+         "--frames", "40", "--fps", "30", "--listen", "4", "--big-at", "10",
+         "--burst-at", "20", "--burst", "60"],
+        capture_output=True, text=True, timeout=120, env=env)
+    fly_out, fly_err = fly.communicate(timeout=60)
+    assert peer.returncode == 0, peer.stdout + peer.stderr
+    # Frames were lost or not taken: exit 3, and the file is complete.
+    assert fly.returncode == 3, fly_err
+    report = json.loads(peer.stdout)
+    summary = json.loads(fly_out)
+    messages = cbl_messages(cbl_bin, out)
+    stamps = [m["message"]["header"]["stamp"] for m in messages
+              if m["topic"] == "/camera/image/compressed"]
+    recorded = [s["sec"] * 1_000_000_000 + s["nanosec"] for s in stamps]
+    events = [m["message"] for m in messages if m["topic"] == "/cbl/event"]
+    warnings = [e["detail"] for e in events if e["kind"] == 9]  # WARNING
+    dropped = sum(e["kind"] == 4 for e in events)  # FRAME_DROPPED by the recorder
+    lost = sum(int(w.split(": ")[2].split(" frames lost")[0]) for w in warnings
+               if "frames lost before they were taken" in w)
+    too_big = [w for w in warnings if "10000000 bytes, over the 8 MiB limit" in w]
+    assert summary["frames"] == len(recorded) + dropped
+    assert recorded == sorted(recorded) and set(recorded) <= set(report["published"])
+    assert report["big"] not in recorded
+    return report, recorded, dropped, lost, too_big
+
+
+def test_a_burst_and_a_10_mb_frame_are_accounted_for_never_silently_lost(cbl_bin, netns, tmp_path):
+    # Reliable: the 10 MB frame arrives and is refused with a warning naming its size; nothing
+    # else is lost.
+    report, recorded, dropped, lost, too_big = fly_a_burst_and_a_big_frame(
+        cbl_bin, netns, tmp_path, "reliable")
+    published = report["published"]
+    assert len(published) == 39 + 60
+    assert len(too_big) == 1
+    assert len(recorded) + dropped + lost + 1 == len(published), (len(recorded), dropped, lost)
+    # Best effort: a frame that does not arrive whole (the 10 MB one's fragments) is a gap in
+    # the publisher's sequence numbers, counted; every published frame is still accounted for.
+    report, recorded, dropped, lost, too_big = fly_a_burst_and_a_big_frame(
+        cbl_bin, netns, tmp_path, "best-effort")
+    published = report["published"]
+    assert len(recorded) + dropped + lost + len(too_big) == len(published), \
+        (len(recorded), dropped, lost, len(too_big))
+    assert lost + len(too_big) >= 1
