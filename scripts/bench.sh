@@ -14,9 +14,9 @@ target="${CARGO_TARGET_DIR:-$root/target}"
 examples="$target/release/examples"
 run_case() { printf '\n== %s\n$ %s\n' "$1" "${*:2}"; "${@:2}"; }
 if ((quick)); then
-  render=200 rec=(600 3) pilot=(60 3) replay=(10 3) analysis=(2 1 50) rerun=(20 2) study=(2 1) read=3000 wire=60
+  render=200 rec=(600 3) pilot=(60 3) replay=(10 3) analysis=(2 1 50) rerun=(20 2) study=(2 1) read=3000 wire=60 live=5
 else
-  render=2000 rec=(3000 9) pilot=(200 7) replay=(20 7) analysis=(60 3 1000) rerun=(60 5) study=(4 3) read=36000 wire=300
+  render=2000 rec=(3000 9) pilot=(200 7) replay=(20 7) analysis=(60 3 1000) rerun=(60 5) study=(4 3) read=36000 wire=300 live=30
 fi
 run_case "simulator: render fps, and render + JPEG" "$examples/render_bench" "$render"
 run_case "recorder: enqueue µs per frame, writer vs bare mcap (with and without fsync)" \
@@ -36,10 +36,14 @@ if [[ $(id -u) -eq 0 ]] && command -v ip > /dev/null; then
   status=0
   run_case "ROS 2 wire: publish -> take latency and sustained rate (loopback, netns)" \
     ip netns exec "$ns" "$examples/wire_bench" "$wire" || status=$?
+  ((status == 0)) && run_case "live flight over ROS 2: the recorder's CPU share (netns)" \
+    ip netns exec "$ns" "$root/.venv/bin/python" "$root/scripts/bench-live-cpu.py" \
+    "$target/release/cbl" "$live" || status=$?
   ip netns del "$ns"
   ((status == 0)) || exit "$status"
 else
   run_case "ROS 2 wire: publish -> take latency and sustained rate (loopback)" "$examples/wire_bench" "$wire"
+  printf '\n== live flight over ROS 2: skipped (a network namespace needs root and iproute2)\n'
 fi
 
 printf '\n== reading a flight: flightlog vs the Python mcap reader (every message, raw)\n'
