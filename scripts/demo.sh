@@ -14,6 +14,10 @@
 #   6. a crash: the v1 log cut at 60 %, read anyway, and cbl recover'ed into a complete file
 #   7. the Rerun timeline of the v1 flight and its v2 replay (cbl rerun), plots (cbl analyze
 #      --plot) and the HTML report of the v1 flight against its v2 re-fly (cbl report)
+#   9. a live flight over ROS 2 when the machine allows it (root and iproute2: DDS runs in a
+#      network namespace of its own, so discovery never leaves the machine): the simulator
+#      served as a ROS 2 drone, flown by cbl fly --source ros2:, with a shadow running the v2
+#      models beside it; analysed, and the shadow compared with what flew
 # CBL_DEMO_OUT changes the output directory; CBL_DEMO_QUICK=1 shortens the flights (the demo
 # test, tests/interop/test_demo.py).
 set -euo pipefail
@@ -86,6 +90,32 @@ rm -rf "$out/plots"
 "$cbl" analyze "$out/flight-v1.mcap" "$out/flight-v1.refly-v2.mcap" --plot "$out/plots" > /dev/null
 "$cbl" compare "$out/flight-v1.mcap" "$out/flight-v1.refly-v2.mcap" --plot "$out/plots" > /dev/null
 "$cbl" report "$out/flight-v1.mcap" "$out/flight-v1.refly-v2.mcap" -o "$out/report.html"
+
+step "9. a live flight over ROS 2: cbl sim serve flown by cbl fly --source ros2:, a v2 shadow beside it"
+if [[ $(id -u) -eq 0 ]] && command -v ip > /dev/null; then
+  ns="cbl-demo-$$"
+  ip netns add "$ns"
+  trap 'ip netns del "$ns" 2> /dev/null || true' EXIT
+  ip -n "$ns" link set lo up; ip -n "$ns" link set lo multicast on
+  ip -n "$ns" route add 224.0.0.0/4 dev lo
+  live=(--source ros2:/camera/image_raw/compressed --duration "$seconds"
+        --config "$root/samples/configs/tuned.toml")
+  rm -f "$out/live.mcap" "$out/live-shadow-v2.mcap"
+  ip netns exec "$ns" "$cbl" sim serve --corridor 3 --duration $((seconds + 10)) &
+  served=$!
+  ip netns exec "$ns" "$cbl" fly "${live[@]}" --shadow "${v2[@]}" -o "$out/live-shadow-v2.mcap" \
+    > "$out/live-shadow-v2.txt" &
+  shadow=$!
+  ip netns exec "$ns" "$cbl" fly "${live[@]}" -o "$out/live.mcap" || [[ $? -eq 3 ]]
+  wait "$shadow" || [[ $? -eq 3 ]]
+  wait "$served"
+  ip netns del "$ns"; trap - EXIT
+  cat "$out/live-shadow-v2.txt"
+  "$cbl" analyze "$out/live.mcap" | head -n 12
+  "$cbl" compare "$out/live-shadow-v2.mcap" | grep -E "^  (commands|divergence|shadow) "
+else
+  echo "skipped: a network namespace for DDS needs root and iproute2 (ip)"
+fi
 
 step "done: what was written"
 ls -1 "$out" | sed "s|^|  $out/|"

@@ -168,6 +168,8 @@ pub struct Ros2Source {
     /// The last DDS sequence number taken from each camera publisher: a gap is frames lost
     /// before `cbl` took them (on the wire, or pushed out of the reader's keep-last history).
     last_sample: BTreeMap<ros2_client::Gid, i64>,
+    /// A land was sent: the vehicle is not told twice.
+    land_sent: bool,
     last_frame_at: Instant,
     truths: BTreeMap<u64, TruthState>,
     status: SourceStatus,
@@ -269,6 +271,7 @@ impl Ros2Source {
             first: None,
             last_stamp_ns: None,
             last_sample: BTreeMap::new(),
+            land_sent: false,
             last_frame_at: Instant::now(),
             truths: BTreeMap::new(),
             status: SourceStatus::Flying,
@@ -711,6 +714,11 @@ impl Source for Ros2Source {
             return;
         };
         let published = if decision.action == Action::Land {
+            if self.land_sent {
+                // Once is enough (a silent camera's land, then the end of the flight's).
+                return;
+            }
+            self.land_sent = true;
             let _ = cmd.publish(Twist::default());
             // The flight ends after a land, and the process soon after: wait until the
             // vehicle's reader has the land (reliable delivery), not only until it is queued.

@@ -322,12 +322,21 @@ pub fn run(args: Args) -> Result<Outcome> {
         },
     );
     bar.finish_and_clear();
-    // Finish the file whatever happened in the loop, then report the loop's error if any.
-    let summary = sink.close().context("finishing the flight log")?;
-    let report = report?;
     let interrupted = stop.load(Ordering::Relaxed);
-    // A live vehicle is not left flying: an interrupted flight lands it.
-    if interrupted && source.live() && !source.shadow() {
+    // A live vehicle is never left flying on its last command: whatever ended the flight (the
+    // time limit, a signal, an error in the loop, a silent camera), it is told to land — first,
+    // before the file is finished. Not a shadow (it sends nothing), nor a vehicle that landed
+    // or said itself that it crashed or reached the end of the corridor.
+    let ended_by_vehicle = matches!(
+        &report,
+        Ok(r) if matches!(
+            r.ending,
+            flightloop::Ending::Landed
+                | flightloop::Ending::Crashed(_)
+                | flightloop::Ending::EndOfCorridor
+        )
+    );
+    if source.live() && !source.shadow() && !ended_by_vehicle {
         source.send(
             source.now_ns(),
             &pilot::Decision {
@@ -338,11 +347,19 @@ pub fn run(args: Args) -> Result<Outcome> {
                 out_of_bounds_s: 0.0,
             },
         );
-        errln!("cbl: interrupted: land sent to the vehicle");
+        let why = match &report {
+            _ if interrupted => "interrupted".to_string(),
+            Ok(r) => r.ending.describe(),
+            Err(_) => "the flight loop stopped on an error".to_string(),
+        };
+        errln!("cbl: {}: land sent to the vehicle", escape(&why));
         for damage in source.take_damage() {
-            errln!("cbl: WARNING: {damage}");
+            errln!("cbl: WARNING: {}", escape(&damage));
         }
     }
+    // Finish the file whatever happened in the loop, then report the loop's error if any.
+    let summary = sink.close().context("finishing the flight log")?;
+    let report = report?;
 
     if args.json {
         print_json(&json!({

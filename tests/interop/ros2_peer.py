@@ -147,6 +147,9 @@ def main() -> int:
             time.sleep(0.002)
         if i == args.big_at:
             big = publish(frames[0] + [0] * (10_000_000 - len(frames[0])))
+            # Delivered whole before the next frame can push it out of the keep-last history
+            # (a best-effort reader acknowledges nothing: then this only waits).
+            camera.wait_for_acks(duration(seconds=3))
         elif i == args.burst_at:
             for k in range(args.burst):
                 publish(frames[k % len(frames)])

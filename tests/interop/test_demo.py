@@ -22,7 +22,7 @@ def test_the_demo_writes_what_it_says(tmp_path):
     )
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     for step in ["== 2.", "== 3.", "== 4.", "== 4b.", "== 4c.", "== 4d.", "== 5.", "== 6.",
-                 "== 7.", "== 8.", "== done"]:
+                 "== 7.", "== 8.", "== 9.", "== done"]:
         assert step in proc.stdout, step
     # The A/B table of v1 against v2, and the study's table with a failure in it.
     assert "B − A" in proc.stdout
@@ -34,6 +34,15 @@ def test_the_demo_writes_what_it_says(tmp_path):
         messages = python_messages(out / name)
         assert messages, name
         assert {topic for topic, *_ in messages} <= set(TOPICS), name
+    # The live flight over ROS 2 (where a network namespace can be made) and its v2 shadow.
+    if os.geteuid() == 0 and shutil.which("ip"):
+        assert "shadow     nothing sent" in proc.stdout
+        assert {t for t, *_ in python_messages(out / "live.mcap")} <= set(TOPICS)
+        shadow = {t for t, *_ in python_messages(out / "live-shadow-v2.mcap")}
+        assert "/cbl/flown_command" in shadow and shadow <= set(TOPICS) | {"/cbl/flown_command"}
+        assert "decisions paired with a flown command" in proc.stdout
+    else:
+        assert "skipped: a network namespace" in proc.stdout
     study = sorted((out / "study").rglob("*.mcap"))
     assert len(study) == 4
     for path in study:
