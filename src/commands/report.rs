@@ -331,7 +331,10 @@ fn flight_section(label: &str, flight: &Flight, m: &FlightMetrics, plots: &[Plot
     html! {
         section.flight {
             h2 { (label) (flight.name()) }
-            p { code { (path) } br; (meta.flight.id) " · " (meta.flight.corridor) }
+            p {
+                code { (path) } br; (meta.flight.id)
+                @if !meta.flight.corridor.is_empty() { " · " (meta.flight.corridor) }
+            }
             div.cards {
                 (card("ending", &ending, class))
                 (card("flight", &format!("{} s", number(m.duration_s, 1)), ""))
@@ -404,6 +407,20 @@ fn flight_section(label: &str, flight: &Flight, m: &FlightMetrics, plots: &[Plot
                 p {
                     "Simulated: corridor family " (sim.corridor_family) ", corridor "
                     (sim.corridor_index) ", seed " (sim.seed) ", wind σ " (sim.wind_mps) " m/s."
+                }
+            }
+
+            @if meta.flight.source == "ros2" {
+                @let extra = |k: &str| meta.flight.extra.get(k).cloned().unwrap_or_default();
+                p {
+                    @if extra("ros2_shadow") == "true" {
+                        "Shadow flight over ROS 2 (nothing sent; what flew is on /cbl/flown_command): camera "
+                    } @else {
+                        "Live flight over ROS 2: camera "
+                    }
+                    code { (extra("ros2_topic")) } " (" (extra("ros2_type")) "), domain "
+                    (extra("ros2_domain")) ", QoS " (extra("ros2_qos")) "; commands "
+                    code { (extra("ros2_cmd_topic")) } ", land " code { (extra("ros2_land_topic")) } "."
                 }
             }
 

@@ -144,6 +144,28 @@ fn a_live_flight_over_ros2_against_the_served_simulator_is_recorded_and_analysed
         replayed.to_str().unwrap(),
     ]);
     assert!(replay.status.success(), "{}", stderr(&replay));
+    // Shown in Rerun and in the report like any other, the report saying where it came from.
+    let rrd = dir.path().join("live.rrd");
+    let rerun = crate::cbl([
+        "rerun",
+        out.to_str().unwrap(),
+        "--save",
+        rrd.to_str().unwrap(),
+    ]);
+    assert!(rerun.status.success() && rrd.exists(), "{}", stderr(&rerun));
+    let html = dir.path().join("live.html");
+    let report = crate::cbl([
+        "report",
+        out.to_str().unwrap(),
+        "-o",
+        html.to_str().unwrap(),
+    ]);
+    assert!(report.status.success(), "{}", stderr(&report));
+    let page = std::fs::read_to_string(&html).unwrap();
+    assert!(
+        page.contains("Live flight over ROS 2: camera <code>/camera/image_raw/compressed</code>"),
+        "the report names the live source"
+    );
 }
 
 #[test]
