@@ -38,7 +38,7 @@ mod windows;
 pub use compare::{Comparison, Condition, compare};
 pub use metrics::{
     Accuracy, Corrections, Counts, DEFINITIONS, Episode, Episodes, FlightMetrics, Near, Outcome,
-    Quantiles, Thresholds, analyze, analyze_file, analyze_table, episodes, reversals,
+    Quantiles, Thresholds, analyze, analyze_file, analyze_table, episodes, reversals, scalar_names,
 };
 pub use read::{
     Command, Estimate, Event, Flight, Flown, Frame, Timing, Truth, read_flight,

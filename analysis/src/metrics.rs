@@ -895,3 +895,51 @@ impl FlightMetrics {
         m
     }
 }
+
+/// Every name [`FlightMetrics::scalars`] can give, in a fixed order: the columns of a table
+/// of many flights whose files must share one schema (a batch run's rows). A flight gives a
+/// subset (no truth: no `truth_*`, `theta_*`, `d_mae`).
+pub fn scalar_names() -> Vec<String> {
+    let mut names: Vec<String> = [
+        "duration_s",
+        "success",
+        "crashed",
+        "landed",
+        "end_of_corridor",
+        "timed_out",
+        "distance_m",
+        "speed_mps",
+        "frames_received",
+        "frames_processed",
+        "frames_dropped",
+        "decision_rate_hz",
+        "time_near_cbl_s",
+        "time_near_cbl_share",
+        "centred_share",
+        "aligned_share",
+        "truth_time_near_cbl_share",
+        "truth_centred_share",
+        "truth_aligned_share",
+        "corrections",
+        "corrections_per_min",
+        "roll_reversals_per_min",
+        "yaw_reversals_per_min",
+    ]
+    .map(String::from)
+    .to_vec();
+    for stage in crate::table::STAGES {
+        let stage = stage.trim_end_matches("_ms");
+        names.push(format!("latency_{stage}_p50_ms"));
+        names.push(format!("latency_{stage}_p95_ms"));
+    }
+    names.extend(
+        [
+            "theta_mae_deg",
+            "theta_wrong_side_share",
+            "d_mae",
+            "failure_windows",
+        ]
+        .map(String::from),
+    );
+    names
+}

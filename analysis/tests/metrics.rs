@@ -232,6 +232,14 @@ fn failure_windows_and_accuracy_with_truth() {
     let truth = m.near_cbl_truth.as_ref().unwrap();
     // |y| ≤ 0.15 m at frames 0 and 1: 0.2 s of 2 s.
     assert!(close(truth.centred_s, 0.2), "{truth:?}");
+    // The fixed column list of many-flight tables covers every scalar a flight gives.
+    let names = analysis::scalar_names();
+    let given: Vec<String> = m.scalars().into_keys().collect();
+    assert!(
+        given.iter().all(|k| names.contains(k)),
+        "{given:?} ⊄ {names:?}"
+    );
+    assert!(given.contains(&"truth_time_near_cbl_share".to_string()));
 }
 
 #[test]

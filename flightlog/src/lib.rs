@@ -43,6 +43,7 @@ pub mod clock;
 mod framing;
 pub mod messages;
 pub mod metadata;
+mod names;
 mod part_file;
 mod problem;
 mod reader;
@@ -52,6 +53,7 @@ pub mod synthetic;
 mod walk;
 mod writer;
 
+pub use names::safe_file_name;
 pub use part_file::PartFile;
 pub use problem::{Problem, ProblemKind};
 pub use reader::{

@@ -1,0 +1,133 @@
+//! Metric rows: one Parquet file per flight × variant under `RUN/rows/variant=NAME/`, every
+//! file with the same columns, read back as one hive-partitioned dataset.
+
+use std::path::{Path, PathBuf};
+
+use polars::prelude::*;
+
+use crate::{Error, Result, io_error, part_path};
+
+/// One flight × variant's row, before it is written.
+#[derive(Debug, Clone, PartialEq)]
+pub(crate) struct Row {
+    pub flight: String,
+    pub flight_id: String,
+    pub source_sha256: String,
+    /// `ok` or `failed`.
+    pub status: &'static str,
+    /// Why it failed (empty when ok).
+    pub reason: String,
+    /// The conditions the flight flew in (`analysis::fleet::conditions`), `-` when unknown.
+    pub conditions: String,
+    /// Wind gust strength of a simulated flight, m/s.
+    pub wind_mps: Option<f64>,
+    /// Corridor width of a flight with truth, m (its median).
+    pub corridor_width_m: Option<f64>,
+    /// The metrics of `cbl analyze --json` by name ([`analysis::scalar_names`]).
+    pub metrics: std::collections::BTreeMap<String, f64>,
+}
+
+/// The text columns of a row, then the numeric ones, in file order (the hive column
+/// `variant` comes from the directory).
+pub fn row_columns() -> Vec<String> {
+    let mut c: Vec<String> = [
+        "flight",
+        "flight_id",
+        "source_sha256",
+        "status",
+        "reason",
+        "conditions",
+        "wind_mps",
+        "corridor_width_m",
+    ]
+    .map(String::from)
+    .to_vec();
+    c.extend(analysis::scalar_names());
+    c
+}
+
+/// Writes `row` to `path` (as `.part`, then renamed).
+pub(crate) fn write_row(path: &Path, row: &Row) -> Result<()> {
+    let text = |name: &str, v: &str| Column::new(name.into(), [v]);
+    let mut columns = vec![
+        text("flight", &row.flight),
+        text("flight_id", &row.flight_id),
+        text("source_sha256", &row.source_sha256),
+        text("status", row.status),
+        text("reason", &row.reason),
+        text("conditions", &row.conditions),
+        Column::new("wind_mps".into(), [row.wind_mps]),
+        Column::new("corridor_width_m".into(), [row.corridor_width_m]),
+    ];
+    for name in analysis::scalar_names() {
+        let v = row.metrics.get(&name).copied();
+        columns.push(Column::new(name.as_str().into(), [v]));
+    }
+    let mut df = DataFrame::new(1, columns)?;
+    if let Some(dir) = path.parent() {
+        std::fs::create_dir_all(dir).map_err(|e| io_error(dir, "cannot create", e))?;
+    }
+    let part = part_path(path);
+    let file = std::fs::File::create(&part).map_err(|e| io_error(&part, "cannot write", e))?;
+    ParquetWriter::new(file).finish(&mut df)?;
+    std::fs::rename(&part, path).map_err(|e| io_error(path, "cannot rename into place", e))
+}
+
+/// The dataset of a run's rows (`RUN/rows/variant=*/*.parquet`), `variant` from the folders;
+/// `None` when no row is written yet.
+pub fn read_rows(run: &Path) -> Result<Option<DataFrame>> {
+    let rows = run.join("rows");
+    let any = std::fs::read_dir(&rows)
+        .map(|dirs| dirs.filter_map(|d| d.ok()).any(|d| has_parquet(&d.path())))
+        .unwrap_or(false);
+    if !any {
+        return Ok(None);
+    }
+    let glob = rows.join("variant=*").join("*.parquet");
+    let glob = glob
+        .to_str()
+        .ok_or_else(|| Error::Input(format!("{}: not a UTF-8 path", rows.display())))?;
+    let args = ScanArgsParquet {
+        hive_options: polars::io::HiveOptions::new_enabled(),
+        ..ScanArgsParquet::default()
+    };
+    let df = LazyFrame::scan_parquet(PlRefPath::new(glob), args)?
+        .sort(["variant", "flight"], SortMultipleOptions::default())
+        .collect()?;
+    Ok(Some(df))
+}
+
+fn has_parquet(dir: &Path) -> bool {
+    std::fs::read_dir(dir)
+        .map(|files| {
+            files
+                .filter_map(|f| f.ok())
+                .any(|f| f.path().extension().is_some_and(|x| x == "parquet"))
+        })
+        .unwrap_or(false)
+}
+
+/// Writes every row of `run` as one table, `RUN/merged.parquet` (and `.csv` beside it when
+/// `csv`), and returns it.
+pub fn merge(run: &Path, csv: bool) -> Result<(DataFrame, PathBuf)> {
+    let mut df = read_rows(run)?.ok_or_else(|| {
+        Error::Input(format!(
+            "{}: no rows yet (run a shard first)",
+            run.display()
+        ))
+    })?;
+    let out = run.join("merged.parquet");
+    let part = part_path(&out);
+    let file = std::fs::File::create(&part).map_err(|e| io_error(&part, "cannot write", e))?;
+    ParquetWriter::new(file).finish(&mut df)?;
+    std::fs::rename(&part, &out).map_err(|e| io_error(&out, "cannot rename into place", e))?;
+    if csv {
+        let path = run.join("merged.csv");
+        let part = part_path(&path);
+        let file = std::fs::File::create(&part).map_err(|e| io_error(&part, "cannot write", e))?;
+        CsvWriter::new(file).include_header(true).finish(&mut df)?;
+        std::fs::rename(&part, &path)
+            .map_err(|e| io_error(&path, "cannot rename into place", e))?;
+    }
+    Ok((df, out))
+}

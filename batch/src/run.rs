@@ -1,0 +1,369 @@
+//! Running a shard, and what is done, failed and pending.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use flightlog::metadata::RecorderInfo;
+use pilot::{ControllerConfig, Runtime};
+use replay::{FrameSelection, Overrides, ReflyOptions, ReplayOptions};
+
+use crate::manifest::{FileRef, Manifest, PlannedFlight, PlannedVariant};
+use crate::rows::{Row, read_rows, write_row};
+use crate::variants::Mode;
+use crate::{Error, Result};
+
+/// `RUN/out/variant=NAME/FLIGHT.mcap`.
+pub fn output_path(run: &Path, variant: &str, flight: &str) -> PathBuf {
+    run.join("out")
+        .join(format!("variant={variant}"))
+        .join(format!("{flight}.mcap"))
+}
+
+/// `RUN/rows/variant=NAME/FLIGHT.parquet`.
+pub fn row_path(run: &Path, variant: &str, flight: &str) -> PathBuf {
+    run.join("rows")
+        .join(format!("variant={variant}"))
+        .join(format!("{flight}.parquet"))
+}
+
+/// What became of one flight × variant.
+#[derive(Debug, Clone, PartialEq)]
+pub enum ItemOutcome {
+    /// Replayed and analysed now.
+    Done,
+    /// Its row was already there.
+    Skipped,
+    /// Bad input: a row with status `failed` and this reason.
+    Failed(String),
+}
+
+/// A shard's work.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct ShardReport {
+    /// The shard (`None`: every item).
+    pub shard: Option<u32>,
+    /// Items it holds.
+    pub items: usize,
+    /// Done now.
+    pub done: usize,
+    /// Already done before.
+    pub skipped: usize,
+    /// Failed now: (flight name, variant, reason).
+    pub failed: Vec<(String, String, String)>,
+}
+
+fn check_unchanged(file: &FileRef, what: &str) -> Result<()> {
+    let now = flightlog::sha256_file(&file.path)
+        .map_err(|e| Error::Infrastructure(format!("{what} {}: {e}", file.path.display())))?;
+    if now != file.sha256 {
+        return Err(Error::Infrastructure(format!(
+            "{what} {} changed since the plan (sha256 {} → {now}): plan a new run",
+            file.path.display(),
+            file.sha256
+        )));
+    }
+    Ok(())
+}
+
+/// The overrides of a variant, its files checked against the plan.
+fn overrides(v: &PlannedVariant) -> Result<Overrides> {
+    for (file, what) in [
+        (&v.angle_model, "angle model"),
+        (&v.distance_model, "distance model"),
+        (&v.config, "controller configuration"),
+    ] {
+        if let Some(file) = file {
+            check_unchanged(file, what)?;
+        }
+    }
+    let config = match &v.config {
+        Some(file) => Some((
+            file.path.clone(),
+            ControllerConfig::from_file(&file.path).map_err(Error::Infrastructure)?,
+        )),
+        None => None,
+    };
+    let sets = v
+        .set
+        .iter()
+        .filter_map(|s| s.split_once('='))
+        .map(|(k, v)| (k.trim().to_string(), v.trim().to_string()))
+        .collect();
+    Ok(Overrides {
+        angle_model: v.angle_model.as_ref().map(|f| f.path.clone()),
+        distance_model: v.distance_model.as_ref().map(|f| f.path.clone()),
+        model_dirs: v.model_dirs.clone(),
+        config,
+        sets,
+    })
+}
+
+/// Whether a replay error is the flight's (bad input, a failed row) or the machine's.
+fn is_bad_input(e: &replay::Error) -> bool {
+    matches!(
+        e,
+        replay::Error::Input(_)
+            | replay::Error::Settings(_)
+            | replay::Error::Flight(_)
+            | replay::Error::Log(_)
+    )
+}
+
+fn median(mut v: Vec<f64>) -> Option<f64> {
+    v.retain(|x| x.is_finite());
+    if v.is_empty() {
+        return None;
+    }
+    v.sort_by(f64::total_cmp);
+    v.get(v.len() / 2).copied()
+}
+
+/// Replays and analyses one item, its row written (ok or failed); Err only for the machine.
+fn run_item(
+    run: &Path,
+    flight: &PlannedFlight,
+    variant: &PlannedVariant,
+    overrides: &Overrides,
+    runtime: Option<&Runtime>,
+    recorder: &RecorderInfo,
+) -> Result<ItemOutcome> {
+    let row_file = row_path(run, &variant.name, &flight.name);
+    let mut row = Row {
+        flight: flight.name.clone(),
+        flight_id: flight.flight_id.clone(),
+        source_sha256: flight.sha256.clone(),
+        status: "failed",
+        reason: String::new(),
+        conditions: "-".into(),
+        wind_mps: None,
+        corridor_width_m: None,
+        metrics: BTreeMap::new(),
+    };
+    let fail = |mut row: Row, reason: String| -> Result<ItemOutcome> {
+        row.reason = reason.clone();
+        write_row(&row_file, &row)?;
+        Ok(ItemOutcome::Failed(reason))
+    };
+    match flightlog::sha256_file(&flight.path) {
+        Ok(now) if now == flight.sha256 => {}
+        Ok(now) => {
+            return fail(
+                row,
+                format!("the flight changed since the plan (sha256 now {now})"),
+            );
+        }
+        Err(e) => return fail(row, format!("cannot read the flight: {e}")),
+    }
+    let out = output_path(run, &variant.name, &flight.name);
+    if let Some(dir) = out.parent() {
+        std::fs::create_dir_all(dir)
+            .map_err(|e| Error::Infrastructure(format!("{}: cannot create: {e}", dir.display())))?;
+    }
+    let mut quiet = |_: &flightloop::Progress| {};
+    let done = match variant.mode {
+        Mode::Replay | Mode::Controller => {
+            let options = ReplayOptions {
+                overrides: overrides.clone(),
+                selection: FrameSelection::Recorded,
+                reuse_estimates: variant.mode == Mode::Controller,
+                include_frames: false,
+                recorder: recorder.clone(),
+            };
+            let runtime = if variant.mode == Mode::Controller {
+                None
+            } else {
+                runtime
+            };
+            replay::replay(&flight.path, &out, &options, runtime, &mut quiet)
+        }
+        Mode::Refly => {
+            let runtime = runtime
+                .ok_or_else(|| Error::Infrastructure("a re-fly needs ONNX Runtime".into()))?;
+            let options = ReflyOptions {
+                overrides: overrides.clone(),
+                recorder: recorder.clone(),
+                no_images: true,
+            };
+            replay::refly(&flight.path, &out, &options, runtime, &mut quiet)
+        }
+    };
+    if let Err(e) = done {
+        return if is_bad_input(&e) {
+            fail(row, e.to_string())
+        } else {
+            Err(Error::Infrastructure(format!(
+                "{} × {}: {e}",
+                flight.name, variant.name
+            )))
+        };
+    }
+    let (analysed, metrics) = match analysis::analyze_file(&out, &[]) {
+        Ok(result) => result,
+        Err(e) => return fail(row, format!("analysis: {e}")),
+    };
+    row.status = "ok";
+    row.conditions = analysis::fleet::conditions(&analysed.metadata);
+    row.wind_mps = analysed
+        .metadata
+        .sim
+        .as_ref()
+        .and_then(|s| s.wind_mps.parse().ok());
+    row.corridor_width_m = median(
+        analysed
+            .frames
+            .iter()
+            .filter_map(|f| f.truth.map(|t| t.corridor_width_m))
+            .collect(),
+    );
+    row.metrics = metrics.scalars();
+    write_row(&row_file, &row)?;
+    Ok(ItemOutcome::Done)
+}
+
+/// Runs shard `shard` of the run in `run` (every item with `None`): each flight × variant not
+/// done yet is replayed into `RUN/out/…` and its row written to `RUN/rows/…`; a flight that
+/// is bad input gets a `failed` row and the shard goes on. `progress(done, of)` after each
+/// item. An error is the machine's (a model changed since the plan, a disk): the shard stops
+/// and a rerun continues where it stopped.
+pub fn run_shard(
+    run: &Path,
+    shard: Option<u32>,
+    runtime: Option<&Runtime>,
+    recorder: &RecorderInfo,
+    progress: &mut dyn FnMut(usize, usize),
+) -> Result<ShardReport> {
+    let manifest = Manifest::read(run)?;
+    if let Some(s) = shard
+        && s >= manifest.shards
+    {
+        return Err(Error::Input(format!(
+            "shard {s}: the run has shards 0..{} (from the manifest)",
+            manifest.shards
+        )));
+    }
+    let items: Vec<(usize, usize)> = manifest
+        .items()
+        .filter(|(f, v)| shard.is_none_or(|s| manifest.shard_of(*f, *v) == s))
+        .collect();
+    let mut report = ShardReport {
+        shard,
+        items: items.len(),
+        ..ShardReport::default()
+    };
+    let mut resolved: BTreeMap<usize, Overrides> = BTreeMap::new();
+    for (n, (fi, vi)) in items.into_iter().enumerate() {
+        let (Some(flight), Some(variant)) = (manifest.flights.get(fi), manifest.variants.get(vi))
+        else {
+            continue;
+        };
+        if row_path(run, &variant.name, &flight.name).exists() {
+            report.skipped += 1;
+            progress(n + 1, report.items);
+            continue;
+        }
+        let overrides = match resolved.get(&vi) {
+            Some(o) => o.clone(),
+            None => {
+                let o = overrides(variant)?;
+                resolved.insert(vi, o.clone());
+                o
+            }
+        };
+        match run_item(run, flight, variant, &overrides, runtime, recorder)? {
+            ItemOutcome::Done => report.done += 1,
+            ItemOutcome::Skipped => report.skipped += 1,
+            ItemOutcome::Failed(why) => {
+                report
+                    .failed
+                    .push((flight.name.clone(), variant.name.clone(), why))
+            }
+        }
+        progress(n + 1, report.items);
+    }
+    Ok(report)
+}
+
+/// Done, failed or pending.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Status {
+    /// A row with status `ok`.
+    Done,
+    /// A row with status `failed`.
+    Failed,
+    /// No row yet.
+    Pending,
+}
+
+/// Where a run stands.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct StatusReport {
+    /// Shard count.
+    pub shards: u32,
+    /// Per variant: (done, failed, pending).
+    pub by_variant: BTreeMap<String, (usize, usize, usize)>,
+    /// Per shard: (done, failed, pending).
+    pub by_shard: BTreeMap<u32, (usize, usize, usize)>,
+    /// Shards with pending items: the ones to resubmit.
+    pub resubmit: Vec<u32>,
+    /// Failed items: (flight, variant, reason).
+    pub failed: Vec<(String, String, String)>,
+}
+
+/// Where the run in `run` stands: every item of the manifest done, failed or pending, and the
+/// shards to resubmit.
+pub fn status(run: &Path) -> Result<StatusReport> {
+    let manifest = Manifest::read(run)?;
+    // (variant, flight) → (status, reason) of the rows written.
+    let mut written: BTreeMap<(String, String), (String, String)> = BTreeMap::new();
+    if let Some(df) = read_rows(run)? {
+        let text = |name: &str| crate::ab::strings(&df, name);
+        let (variants, flights) = (text("variant")?, text("flight")?);
+        let (statuses, reasons) = (text("status")?, text("reason")?);
+        for (((v, f), s), r) in variants.into_iter().zip(flights).zip(statuses).zip(reasons) {
+            written.insert((v, f), (s, r));
+        }
+    }
+    let mut report = StatusReport {
+        shards: manifest.shards,
+        by_variant: BTreeMap::new(),
+        by_shard: (0..manifest.shards).map(|s| (s, (0, 0, 0))).collect(),
+        resubmit: Vec::new(),
+        failed: Vec::new(),
+    };
+    for (fi, vi) in manifest.items() {
+        let (Some(flight), Some(variant)) = (manifest.flights.get(fi), manifest.variants.get(vi))
+        else {
+            continue;
+        };
+        let status = match written.get(&(variant.name.clone(), flight.name.clone())) {
+            Some((s, _)) if s == "ok" => Status::Done,
+            Some((_, reason)) => {
+                report
+                    .failed
+                    .push((flight.name.clone(), variant.name.clone(), reason.clone()));
+                Status::Failed
+            }
+            None => Status::Pending,
+        };
+        let bump = |t: &mut (usize, usize, usize)| match status {
+            Status::Done => t.0 += 1,
+            Status::Failed => t.1 += 1,
+            Status::Pending => t.2 += 1,
+        };
+        bump(report.by_variant.entry(variant.name.clone()).or_default());
+        bump(
+            report
+                .by_shard
+                .entry(manifest.shard_of(fi, vi))
+                .or_default(),
+        );
+    }
+    report.resubmit = report
+        .by_shard
+        .iter()
+        .filter(|(_, t)| t.2 > 0)
+        .map(|(s, _)| *s)
+        .collect();
+    Ok(report)
+}
