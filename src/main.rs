@@ -57,6 +57,8 @@ commands! {
     Compare => compare,
     Fleet => fleet,
     Report => report,
+    Batch => batch,
+    Ab => ab,
 }
 
 #[derive(Parser)]

@@ -296,7 +296,14 @@ pub fn ab(rows: &DataFrame, a: &str, b: &str, options: &AbOptions) -> Result<AbR
     let metrics = analysis::scalar_names();
     let by = options.by.as_deref();
     let (sa, sb) = (side(rows, a, &metrics, by)?, side(rows, b, &metrics, by)?);
-    let all_flights: std::collections::BTreeSet<&String> = sa.keys().chain(sb.keys()).collect();
+    // Every flight either variant has a row for, failed or not.
+    let flights = strings(rows, "flight")?;
+    let all_flights: std::collections::BTreeSet<&String> = variants
+        .iter()
+        .zip(&flights)
+        .filter(|(v, _)| *v == a || *v == b)
+        .map(|(_, f)| f)
+        .collect();
     let both: Vec<&String> = sa.keys().filter(|f| sb.contains_key(*f)).collect();
     let mut report = AbReport {
         a: a.to_string(),

@@ -2,6 +2,7 @@
 
 mod analyze;
 mod bad_input;
+mod batch;
 mod eval;
 mod fly;
 mod hostile;

@@ -1,0 +1,198 @@
+//! `cbl ab`: the paired answer of a batch run — B against A, flight by flight, with confidence.
+
+use std::path::PathBuf;
+
+use anyhow::{Result, bail};
+use serde_json::json;
+
+use crate::shared::Outcome;
+use crate::shared::output::{print_json, table};
+use crate::shared::terminal::{errln, escape, outln};
+
+/// Variant B against A over a batch run: paired differences, confidence intervals, sign tests.
+#[derive(clap::Args)]
+#[command(after_help = "\
+For every metric (the names of `cbl analyze --json`), the flights both variants ran without \
+failing are paired: mean A, mean B, the mean of B − A with a seeded bootstrap confidence \
+interval (percentile method), the median of B − A, how many flights B is above / below / \
+level with A, and the exact two-sided sign test p-value (ties left out). --by breaks the \
+pairs down by the flights' conditions (wind, vehicle model) or corridor width band.
+
+--fail-if \"METRIC.STAT OP VALUE\" (repeatable), STAT one of delta (the mean of B − A), \
+ci_low, ci_high, median, p: e.g. \"truth_time_near_cbl_share.ci_high < 0\" (B is surely \
+worse), \"crashed.delta > 0\". Exit codes: 0 success, 1 error, 2 bad usage, 4 a --fail-if \
+condition held.")]
+pub struct Args {
+    /// The batch run (its rows; `cbl batch merge` is not needed).
+    run: PathBuf,
+    /// Variant A (the baseline).
+    #[arg(long)]
+    a: String,
+    /// Variant B (the candidate).
+    #[arg(long)]
+    b: String,
+    /// Break the pairs down by `conditions` or `width_band`.
+    #[arg(long, value_name = "COLUMN")]
+    by: Option<String>,
+    /// Bootstrap resamples.
+    #[arg(long, default_value_t = 10_000, value_parser = clap::value_parser!(u32).range(100..=10_000_000))]
+    resamples: u32,
+    /// Confidence level of the intervals.
+    #[arg(long, default_value_t = 0.95)]
+    confidence: f64,
+    /// Seed of the bootstrap.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Show every metric (default: the ones a reviewer reads first).
+    #[arg(long)]
+    all: bool,
+    /// Exit 4 when this condition holds (repeatable).
+    #[arg(long = "fail-if", value_name = "CONDITION")]
+    fail_if: Vec<String>,
+    /// Print the report as JSON.
+    #[arg(long)]
+    json: bool,
+}
+
+/// The metrics shown by default.
+const SHOWN: [&str; 10] = [
+    "success",
+    "crashed",
+    "truth_time_near_cbl_share",
+    "time_near_cbl_share",
+    "corrections_per_min",
+    "roll_reversals_per_min",
+    "theta_mae_deg",
+    "theta_wrong_side_share",
+    "latency_end_to_end_p50_ms",
+    "failure_windows",
+];
+
+/// A `--fail-if` gate: `METRIC.STAT OP VALUE`.
+struct Gate {
+    text: String,
+    metric: String,
+    stat: String,
+    op: String,
+    value: f64,
+}
+
+fn parse_gate(text: &str) -> Result<Gate> {
+    let parts: Vec<&str> = text.split_whitespace().collect();
+    let [lhs, op, value] = parts.as_slice() else {
+        bail!("--fail-if {text:?}: expected \"METRIC.STAT OP VALUE\"");
+    };
+    let Some((metric, stat)) = lhs.rsplit_once('.') else {
+        bail!("--fail-if {text:?}: expected METRIC.STAT (delta, ci_low, ci_high, median, p)");
+    };
+    if !["delta", "ci_low", "ci_high", "median", "p"].contains(&stat) {
+        bail!("--fail-if {text:?}: STAT is delta, ci_low, ci_high, median or p");
+    }
+    if !["<", "<=", ">", ">=", "==", "!="].contains(op) {
+        bail!("--fail-if {text:?}: OP is <, <=, >, >=, == or !=");
+    }
+    if !analysis::scalar_names().iter().any(|m| m == metric) {
+        bail!("--fail-if {text:?}: no metric {metric:?}");
+    }
+    let value: f64 = value
+        .parse()
+        .map_err(|_| anyhow::anyhow!("--fail-if {text:?}: {value:?} is not a number"))?;
+    Ok(Gate {
+        text: text.to_string(),
+        metric: metric.to_string(),
+        stat: stat.to_string(),
+        op: op.to_string(),
+        value,
+    })
+}
+
+fn holds(g: &Gate, r: &batch::AbReport) -> Result<bool> {
+    let Some(m) = r.get(&g.metric) else {
+        bail!(
+            "--fail-if {:?}: no flight has {} in both variants",
+            g.text,
+            g.metric
+        );
+    };
+    let x = match g.stat.as_str() {
+        "delta" => m.mean_delta,
+        "ci_low" => m.ci_low,
+        "ci_high" => m.ci_high,
+        "median" => m.median_delta,
+        _ => m.sign_test_p,
+    };
+    Ok(match g.op.as_str() {
+        "<" => x < g.value,
+        "<=" => x <= g.value,
+        ">" => x > g.value,
+        ">=" => x >= g.value,
+        "==" => x == g.value,
+        _ => x != g.value,
+    })
+}
+
+/// Runs `cbl ab`.
+pub fn run(args: Args) -> Result<Outcome> {
+    if !(args.confidence > 0.0 && args.confidence < 1.0) {
+        bail!("--confidence must be between 0 and 1");
+    }
+    let gates = args
+        .fail_if
+        .iter()
+        .map(|g| parse_gate(g))
+        .collect::<Result<Vec<_>>>()?;
+    let Some(rows) = batch::read_rows(&args.run)? else {
+        bail!(
+            "{}: no rows yet (run its shards with `cbl batch run`)",
+            args.run.display()
+        );
+    };
+    let options = batch::AbOptions {
+        resamples: args.resamples as usize,
+        confidence: args.confidence,
+        seed: args.seed,
+        by: args.by.clone(),
+    };
+    let report = batch::ab(&rows, &args.a, &args.b, &options)?;
+    let mut failed = Vec::new();
+    for g in &gates {
+        if holds(g, &report)? {
+            failed.push(g.text.clone());
+        }
+    }
+    if args.json {
+        let mut v = serde_json::to_value(&report)?;
+        v["failed_conditions"] = json!(failed);
+        print_json(&v)?;
+    } else {
+        outln!(
+            "B {} against A {}: {} flights paired, {} left out (failed or missing in one)",
+            escape(&report.b),
+            escape(&report.a),
+            report.paired_flights,
+            report.unpaired_flights
+        );
+        let ci = format!("{:.0} % CI of the mean Δ", 100.0 * report.confidence);
+        let mut t = table(&[
+            "metric", "group", "n", "mean A", "mean B", "mean Δ", &ci, "median Δ", "B>/B</=",
+            "sign p",
+        ]);
+        let shown: &[&str] = if args.all { &[] } else { &SHOWN };
+        for row in batch::ab_table(&report, shown) {
+            t.add_row(row.iter().map(|c| escape(c).into_owned()).collect::<Vec<_>>());
+        }
+        outln!("{t}");
+        outln!(
+            "  Δ = B − A per flight; bootstrap {} resamples, seed {}; sign test exact, two-sided",
+            report.resamples,
+            report.seed
+        );
+    }
+    if !failed.is_empty() {
+        for f in &failed {
+            errln!("cbl: condition held: {}", escape(f));
+        }
+        return Ok(Outcome::ConditionFailed);
+    }
+    Ok(Outcome::Clean)
+}
