@@ -25,6 +25,14 @@ if ! command -v ip > /dev/null && [[ $(id -u) -eq 0 ]]; then
   apt-get install -y --no-install-recommends iproute2 > /dev/null \
     || { apt-get update > /dev/null && apt-get install -y --no-install-recommends iproute2 > /dev/null; }
 fi
+# A one-node Slurm for the batch-run test (tests/interop/test_slurm.py starts it inside a
+# network namespace of its own; root needed).
+if ! command -v slurmctld > /dev/null && [[ $(id -u) -eq 0 ]]; then
+  echo "test: installing Slurm and munge (Debian) for the batch-run test" >&2
+  slurm=(slurmctld slurmd slurm-client munge)
+  apt-get install -y --no-install-recommends "${slurm[@]}" > /dev/null \
+    || { apt-get update > /dev/null && apt-get install -y --no-install-recommends "${slurm[@]}" > /dev/null; }
+fi
 target="${CARGO_TARGET_DIR:-$root/target}"
 
 cargo build --release --workspace --all-targets
