@@ -19,7 +19,7 @@ import pytest
 
 from conftest import ROOT, run_cbl
 
-SLURM = ["slurmctld", "slurmd", "sbatch", "squeue", "scancel", "munged", "nsenter"]
+SLURM = ["slurmctld", "slurmd", "sbatch", "squeue", "scancel", "munged", "munge", "nsenter"]
 
 
 def missing() -> str:
@@ -72,10 +72,17 @@ PartitionName=debug Nodes=localhost Default=YES MaxTime=INFINITE State=UP
 """)
     env = dict(os.environ, SLURM_CONF=str(conf))
     started_munge = False
-    if subprocess.run(["pgrep", "-x", "munged"], capture_output=True).returncode != 0:
+    # munged is usable when a credential can be made (`munge -n`); else start one (--force:
+    # past a stale socket of a munged that died).
+    if subprocess.run(["munge", "-n"], capture_output=True).returncode != 0:
         Path("/run/munge").mkdir(parents=True, exist_ok=True)
         shutil.chown("/run/munge", "munge", "munge")
-        subprocess.run(["su", "-s", "/bin/sh", "munge", "-c", "/usr/sbin/munged"], check=True)
+        subprocess.run(["su", "-s", "/bin/sh", "munge", "-c", "/usr/sbin/munged --force"],
+                       check=True)
+        deadline = time.monotonic() + 10
+        while subprocess.run(["munge", "-n"], capture_output=True).returncode != 0:
+            assert time.monotonic() < deadline, "munged did not start"
+            time.sleep(0.2)
         started_munge = True
 
     def inside(*args, **kw):
