@@ -217,13 +217,17 @@ pub fn write_table(table: &mut DataFrame, path: &std::path::Path) -> Result<()> 
         path: part.clone(),
         source: e,
     };
-    let file = std::fs::File::create(&part).map_err(io)?;
+    // Buffered: both writers make many small writes.
+    let mut file = std::io::BufWriter::new(std::fs::File::create(&part).map_err(io)?);
     let parquet = path.extension().is_some_and(|e| e == "parquet");
     let result = if parquet {
-        ParquetWriter::new(file).finish(table).map(|_| ())
+        ParquetWriter::new(&mut file).finish(table).map(|_| ())
     } else {
-        CsvWriter::new(file).include_header(true).finish(table)
+        CsvWriter::new(&mut file).include_header(true).finish(table)
     };
+    let result = result
+        .and_then(|()| std::io::Write::flush(&mut file).map_err(polars::error::PolarsError::from));
+    drop(file);
     if let Err(e) = result {
         let _ = std::fs::remove_file(&part);
         return Err(e.into());

@@ -257,16 +257,18 @@ pub fn plan(
             &flight_id
         });
         let short = sha256.get(..8).unwrap_or(&sha256);
+        // The id, else the id and the sha256's first 8 hex digits, else a counter after them
+        // (the same bytes listed under two paths): each name tried once.
         let mut name = base.clone();
-        let mut n = 1;
-        while !names.insert(name.clone()) {
-            name = if n == 1 {
-                format!("{base}-{short}")
-            } else {
-                format!("{base}-{short}-{n}")
-            };
-            n += 1;
+        if names.contains(&name) {
+            name = format!("{base}-{short}");
+            let mut n = 2;
+            while names.contains(&name) {
+                name = format!("{base}-{short}-{n}");
+                n += 1;
+            }
         }
+        names.insert(name.clone());
         planned.push(PlannedFlight {
             path,
             sha256,

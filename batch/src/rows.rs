@@ -9,9 +9,12 @@ use crate::{Error, Result, io_error, part_path};
 
 /// One flight × variant's row, before it is written.
 #[derive(Debug, Clone, PartialEq)]
-pub(crate) struct Row {
+pub struct Row {
+    /// The flight's name in the run.
     pub flight: String,
+    /// Its flight id.
     pub flight_id: String,
+    /// sha256 of the source flight.
     pub source_sha256: String,
     /// `ok` or `failed`.
     pub status: &'static str,
@@ -47,7 +50,7 @@ pub fn row_columns() -> Vec<String> {
 }
 
 /// Writes `row` to `path` (as `.part`, then renamed).
-pub(crate) fn write_row(path: &Path, row: &Row) -> Result<()> {
+pub fn write_row(path: &Path, row: &Row) -> Result<()> {
     let text = |name: &str, v: &str| Column::new(name.into(), [v]);
     let mut columns = vec![
         text("flight", &row.flight),
@@ -69,7 +72,16 @@ pub(crate) fn write_row(path: &Path, row: &Row) -> Result<()> {
     }
     let part = part_path(path);
     let file = std::fs::File::create(&part).map_err(|e| io_error(&part, "cannot write", e))?;
-    ParquetWriter::new(file).finish(&mut df)?;
+    // One row: compression, statistics and threads cost more than they save.
+    // Buffered: the writer makes thousands of small writes per file.
+    let mut out = std::io::BufWriter::new(file);
+    ParquetWriter::new(&mut out)
+        .with_compression(ParquetCompression::Uncompressed)
+        .with_statistics(StatisticsOptions::empty())
+        .set_parallel(false)
+        .finish(&mut df)?;
+    std::io::Write::flush(&mut out).map_err(|e| io_error(&part, "cannot write", e))?;
+    drop(out);
     std::fs::rename(&part, path).map_err(|e| io_error(path, "cannot rename into place", e))
 }
 
@@ -119,13 +131,21 @@ pub fn merge(run: &Path, csv: bool) -> Result<(DataFrame, PathBuf)> {
     let out = run.join("merged.parquet");
     let part = part_path(&out);
     let file = std::fs::File::create(&part).map_err(|e| io_error(&part, "cannot write", e))?;
-    ParquetWriter::new(file).finish(&mut df)?;
+    let mut buffered = std::io::BufWriter::new(file);
+    ParquetWriter::new(&mut buffered).finish(&mut df)?;
+    std::io::Write::flush(&mut buffered).map_err(|e| io_error(&part, "cannot write", e))?;
+    drop(buffered);
     std::fs::rename(&part, &out).map_err(|e| io_error(&out, "cannot rename into place", e))?;
     if csv {
         let path = run.join("merged.csv");
         let part = part_path(&path);
         let file = std::fs::File::create(&part).map_err(|e| io_error(&part, "cannot write", e))?;
-        CsvWriter::new(file).include_header(true).finish(&mut df)?;
+        let mut buffered = std::io::BufWriter::new(file);
+        CsvWriter::new(&mut buffered)
+            .include_header(true)
+            .finish(&mut df)?;
+        std::io::Write::flush(&mut buffered).map_err(|e| io_error(&part, "cannot write", e))?;
+        drop(buffered);
         std::fs::rename(&part, &path)
             .map_err(|e| io_error(&path, "cannot rename into place", e))?;
     }
