@@ -28,9 +28,10 @@ mod variants;
 
 pub use ab::{AbOptions, AbReport, MetricAb, ab, ab_table};
 pub use manifest::{FileRef, Manifest, PlannedFlight, PlannedVariant, plan};
-pub use rows::{Row, merge, read_rows, row_columns, write_row};
+pub use rows::{Row, merge, read_rows, row_columns, rows_frame, write_row};
 pub use run::{
-    ItemOutcome, ShardReport, Status, StatusReport, output_path, row_path, run_shard, status,
+    ItemOutcome, ShardReport, Status, StatusReport, output_path, row_path, rows_of_flights,
+    run_shard, status,
 };
 pub use variants::{Mode, VariantSpec, parse_variants};
 

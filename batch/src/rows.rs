@@ -49,24 +49,42 @@ pub fn row_columns() -> Vec<String> {
     c
 }
 
+/// Rows as a table with [`row_columns`] (and `variant` first when given, as the hive column
+/// reads back).
+pub fn rows_frame(rows: &[Row], variants: Option<&[String]>) -> Result<DataFrame> {
+    let text = |name: &str, f: &dyn Fn(&Row) -> String| {
+        Column::new(name.into(), rows.iter().map(f).collect::<Vec<String>>())
+    };
+    let mut columns = Vec::new();
+    if let Some(v) = variants {
+        columns.push(Column::new("variant".into(), v.to_vec()));
+    }
+    columns.extend([
+        text("flight", &|r| r.flight.clone()),
+        text("flight_id", &|r| r.flight_id.clone()),
+        text("source_sha256", &|r| r.source_sha256.clone()),
+        text("status", &|r| r.status.to_string()),
+        text("reason", &|r| r.reason.clone()),
+        text("conditions", &|r| r.conditions.clone()),
+        Column::new(
+            "wind_mps".into(),
+            rows.iter().map(|r| r.wind_mps).collect::<Vec<_>>(),
+        ),
+        Column::new(
+            "corridor_width_m".into(),
+            rows.iter().map(|r| r.corridor_width_m).collect::<Vec<_>>(),
+        ),
+    ]);
+    for name in analysis::scalar_names() {
+        let values: Vec<Option<f64>> = rows.iter().map(|r| r.metrics.get(&name).copied()).collect();
+        columns.push(Column::new(name.as_str().into(), values));
+    }
+    Ok(DataFrame::new(rows.len(), columns)?)
+}
+
 /// Writes `row` to `path` (as `.part`, then renamed).
 pub fn write_row(path: &Path, row: &Row) -> Result<()> {
-    let text = |name: &str, v: &str| Column::new(name.into(), [v]);
-    let mut columns = vec![
-        text("flight", &row.flight),
-        text("flight_id", &row.flight_id),
-        text("source_sha256", &row.source_sha256),
-        text("status", row.status),
-        text("reason", &row.reason),
-        text("conditions", &row.conditions),
-        Column::new("wind_mps".into(), [row.wind_mps]),
-        Column::new("corridor_width_m".into(), [row.corridor_width_m]),
-    ];
-    for name in analysis::scalar_names() {
-        let v = row.metrics.get(&name).copied();
-        columns.push(Column::new(name.as_str().into(), [v]));
-    }
-    let mut df = DataFrame::new(1, columns)?;
+    let mut df = rows_frame(std::slice::from_ref(row), None)?;
     if let Some(dir) = path.parent() {
         std::fs::create_dir_all(dir).map_err(|e| io_error(dir, "cannot create", e))?;
     }

@@ -197,10 +197,18 @@ fn run_item(
             )))
         };
     }
-    let (analysed, metrics) = match analysis::analyze_file(&out, &[]) {
-        Ok(result) => result,
-        Err(e) => return fail(row, format!("analysis: {e}")),
-    };
+    if let Err(reason) = analyse_into(&mut row, &out) {
+        return fail(row, reason);
+    }
+    write_row(&row_file, &row)?;
+    Ok(ItemOutcome::Done)
+}
+
+/// Analyses the flight at `path` into `row` (status `ok`, conditions, metrics); the reason
+/// when it cannot be analysed.
+fn analyse_into(row: &mut Row, path: &Path) -> std::result::Result<(), String> {
+    let (analysed, metrics) =
+        analysis::analyze_file(path, &[]).map_err(|e| format!("analysis: {e}"))?;
     row.status = "ok";
     row.conditions = analysis::fleet::conditions(&analysed.metadata);
     row.wind_mps = analysed
@@ -216,8 +224,54 @@ fn run_item(
             .collect(),
     );
     row.metrics = metrics.scalars();
-    write_row(&row_file, &row)?;
-    Ok(ItemOutcome::Done)
+    Ok(())
+}
+
+/// The rows of two plain sets of flights for [`crate::ab()`] (variants `a` and `b`): each flight
+/// analysed and keyed by its source flight — the `cbl.replay` record's source sha256 for a
+/// replay or re-fly, else its own sha256 — so originals pair with their replays and replays
+/// of one source with each other. Two flights of one set with the same source are refused.
+pub fn rows_of_flights(a: &[PathBuf], b: &[PathBuf]) -> Result<polars::prelude::DataFrame> {
+    let mut rows = Vec::new();
+    let mut variants = Vec::new();
+    for (side, files) in [("a", a), ("b", b)] {
+        let mut keys = BTreeMap::new();
+        for path in files {
+            let meta = flightlog::FlightLog::open(path)
+                .map(|log| log.metadata())
+                .map_err(|e| Error::Input(format!("{}: {e}", path.display())))?;
+            let key = match &meta.replay {
+                Some(r) if !r.source_sha256.is_empty() => r.source_sha256.clone(),
+                _ => flightlog::sha256_file(path)
+                    .map_err(|e| Error::Input(format!("{}: {e}", path.display())))?,
+            };
+            if let Some(other) = keys.insert(key.clone(), path.clone()) {
+                return Err(Error::Input(format!(
+                    "{} and {} come from the same source flight (sha256 {key}): pair one \
+                     of them",
+                    other.display(),
+                    path.display()
+                )));
+            }
+            let mut row = Row {
+                flight: key.clone(),
+                flight_id: meta.flight.id.clone(),
+                source_sha256: key,
+                status: "failed",
+                reason: String::new(),
+                conditions: "-".into(),
+                wind_mps: None,
+                corridor_width_m: None,
+                metrics: BTreeMap::new(),
+            };
+            if let Err(reason) = analyse_into(&mut row, path) {
+                row.reason = reason;
+            }
+            rows.push(row);
+            variants.push(side.to_string());
+        }
+    }
+    crate::rows::rows_frame(&rows, Some(&variants))
 }
 
 /// Runs shard `shard` of the run in `run` (every item with `None`): each flight × variant not

@@ -6,10 +6,12 @@ use anyhow::{Result, bail};
 use serde_json::json;
 
 use crate::shared::Outcome;
+use crate::shared::inputs::{Take, flight_files};
 use crate::shared::output::{print_json, table};
 use crate::shared::terminal::{errln, escape, outln};
 
-/// Variant B against A over a batch run: paired differences, confidence intervals, sign tests.
+/// Variant B against A over a batch run (or two directories of flights): paired differences,
+/// confidence intervals, sign tests.
 #[derive(clap::Args)]
 #[command(after_help = "\
 For every metric (the names of `cbl analyze --json`), the flights both variants ran without \
@@ -18,19 +20,25 @@ interval (percentile method), the median of B − A, how many flights B is above
 level with A, and the exact two-sided sign test p-value (ties left out). --by breaks the \
 pairs down by the flights' conditions (wind, vehicle model) or corridor width band.
 
+`cbl ab DIR_A DIR_B` compares two plain sets of flights (directories or files; earlier \
+replays included) instead of a run: each flight is analysed and paired by its source flight \
+(a replay's or re-fly's cbl.replay source sha256, else the file's own sha256), so the \
+originals pair with their replays, or the replays of one source through A with those through B.
+
 --fail-if \"METRIC.STAT OP VALUE\" (repeatable), STAT one of delta (the mean of B − A), \
 ci_low, ci_high, median, p: e.g. \"truth_time_near_cbl_share.ci_high < 0\" (B is surely \
 worse), \"crashed.delta > 0\". Exit codes: 0 success, 1 error, 2 bad usage, 4 a --fail-if \
 condition held.")]
 pub struct Args {
-    /// The batch run (its rows; `cbl batch merge` is not needed).
-    run: PathBuf,
-    /// Variant A (the baseline).
+    /// The batch run (its rows; `cbl batch merge` is not needed), or DIR_A DIR_B.
+    #[arg(required = true, num_args = 1..=2, value_name = "RUN | DIR_A DIR_B")]
+    inputs: Vec<PathBuf>,
+    /// Variant A of a run (the baseline).
     #[arg(long)]
-    a: String,
-    /// Variant B (the candidate).
+    a: Option<String>,
+    /// Variant B of a run (the candidate).
     #[arg(long)]
-    b: String,
+    b: Option<String>,
     /// Break the pairs down by `conditions` or `width_band`.
     #[arg(long, value_name = "COLUMN")]
     by: Option<String>,
@@ -141,19 +149,40 @@ pub fn run(args: Args) -> Result<Outcome> {
         .iter()
         .map(|g| parse_gate(g))
         .collect::<Result<Vec<_>>>()?;
-    let Some(rows) = batch::read_rows(&args.run)? else {
-        bail!(
-            "{}: no rows yet (run its shards with `cbl batch run`)",
-            args.run.display()
-        );
-    };
     let options = batch::AbOptions {
         resamples: args.resamples as usize,
         confidence: args.confidence,
         seed: args.seed,
         by: args.by.clone(),
     };
-    let report = batch::ab(&rows, &args.a, &args.b, &options)?;
+    let mut report = match args.inputs.as_slice() {
+        [run] => {
+            let (Some(a), Some(b)) = (&args.a, &args.b) else {
+                bail!("a run's A/B names its variants: --a NAME --b NAME");
+            };
+            let Some(rows) = batch::read_rows(run)? else {
+                bail!(
+                    "{}: no rows yet (run its shards with `cbl batch run`)",
+                    run.display()
+                );
+            };
+            batch::ab(&rows, a, b, &options)?
+        }
+        [dir_a, dir_b] => {
+            if args.a.is_some() || args.b.is_some() {
+                bail!("--a and --b name a run's variants; two directories are A and B");
+            }
+            let a = flight_files(std::slice::from_ref(dir_a), Take::AllFlights)?;
+            let b = flight_files(std::slice::from_ref(dir_b), Take::AllFlights)?;
+            let rows = batch::rows_of_flights(&a, &b)?;
+            let mut r = batch::ab(&rows, "a", "b", &options)?;
+            r.a = dir_a.display().to_string();
+            r.b = dir_b.display().to_string();
+            r
+        }
+        _ => bail!("give a batch run, or two directories of flights"),
+    };
+    report.metrics.retain(|m| m.n > 0);
     let mut failed = Vec::new();
     for g in &gates {
         if holds(g, &report)? {

@@ -326,6 +326,30 @@ fn a_sharded_run_in_any_order_killed_and_resumed_equals_a_one_process_run() {
         .status
         .code()
     };
+    // The same answer from plain directories: the original flights (flown with v1) against
+    // the run's v2 replays, paired by source sha256 — a v1 replay reproduces its original.
+    let dirs = cbl([
+        "ab",
+        flights.to_str().unwrap(),
+        run.join("out/variant=v2").to_str().unwrap(),
+        "--json",
+    ]);
+    assert!(dirs.status.success(), "{}", stderr(&dirs));
+    let d: serde_json::Value = serde_json::from_slice(&dirs.stdout).unwrap();
+    assert_eq!(d["paired_flights"], 4, "{d}");
+    for metric in ["time_near_cbl_share", "corrections_per_min", "theta_mae_deg"] {
+        let pick = |v: &serde_json::Value| {
+            v["metrics"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .find(|m| m["metric"] == metric && m["group"] == "all")
+                .map(|m| (m["mean_delta"].as_f64().unwrap(), m["b_higher"].clone()))
+                .unwrap()
+        };
+        let (x, y) = (pick(&r), pick(&d));
+        assert!((x.0 - y.0).abs() < 1e-9 && x.1 == y.1, "{metric}: {x:?} vs {y:?}");
+    }
     assert_eq!(gate("frames_received.delta != 0"), Some(0));
     assert_eq!(gate("frames_received.delta == 0"), Some(4));
     assert_eq!(gate("nonsense.delta > 0"), Some(1));
