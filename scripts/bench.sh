@@ -14,9 +14,9 @@ target="${CARGO_TARGET_DIR:-$root/target}"
 examples="$target/release/examples"
 run_case() { printf '\n== %s\n$ %s\n' "$1" "${*:2}"; "${@:2}"; }
 if ((quick)); then
-  render=200 rec=(600 3) pilot=(60 3) replay=(10 3) analysis=(2 1 50) rerun=(20 2) study=(2 1) read=3000 wire=60 live=5 batch=(100 1000)
+  render=200 rec=(600 3) pilot=(60 3) replay=(10 3) analysis=(2 1 50) rerun=(20 2) study=(2 1) read=3000 wire=60 live=5 batch=(100 1000) cores=(2 1)
 else
-  render=2000 rec=(3000 9) pilot=(200 7) replay=(20 7) analysis=(60 3 1000) rerun=(60 5) study=(4 3) read=36000 wire=300 live=30 batch=(1000 10000)
+  render=2000 rec=(3000 9) pilot=(200 7) replay=(20 7) analysis=(60 3 1000) rerun=(60 5) study=(4 3) read=36000 wire=300 live=30 batch=(1000 10000) cores=(8 3)
 fi
 run_case "simulator: render fps, and render + JPEG" "$examples/render_bench" "$render"
 run_case "recorder: enqueue µs per frame, writer vs bare mcap (with and without fsync)" \
@@ -29,6 +29,8 @@ run_case "Rerun export: cbl rerun vs rerun mcap convert" "$root/scripts/bench-re
 run_case "study mode: cbl fly --no-images vs a recorded flight" "$root/scripts/bench-study.sh" "${study[@]}"
 run_case "batch runs: plan, rows, status, merge, ab at two sizes; the skip path" \
   "$examples/batch_bench" "${batch[@]}"
+run_case "batch runs: two shards on two cores vs one after the other on one" \
+  "$root/scripts/bench-batch-cores.sh" "${cores[@]}"
 # DDS on the wire: inside a network namespace of its own when root (discovery cannot leave the
 # machine); otherwise the bench keeps discovery on 127.0.0.1 itself.
 if [[ $(id -u) -eq 0 ]] && command -v ip > /dev/null; then
