@@ -169,3 +169,45 @@ pub fn merge(run: &Path, csv: bool) -> Result<(DataFrame, PathBuf)> {
     }
     Ok((df, out))
 }
+
+/// A run's `ok` rows as `cbl fleet` groups flights (`analysis::fleet::group_table`): `models`
+/// is the variant (`variant=NAME`), `controller` the variant's mode and settings; `None`
+/// before any row is written.
+pub fn fleet_rows(run: &Path, manifest: &crate::Manifest) -> Result<Option<DataFrame>> {
+    let Some(rows) = read_rows(run)? else {
+        return Ok(None);
+    };
+    let mut settings = Vec::new();
+    for v in &manifest.variants {
+        let mut s = v.mode.name().to_string();
+        if let Some(c) = &v.config {
+            s.push_str(&format!(
+                " {}",
+                c.path.file_name().unwrap_or_default().to_string_lossy()
+            ));
+        }
+        for set in &v.set {
+            s.push_str(&format!(" {set}"));
+        }
+        settings.push((v.name.clone(), s));
+    }
+    let mut controller = lit("-");
+    for (name, s) in settings.into_iter().rev() {
+        controller = when(col("variant").eq(lit(name)))
+            .then(lit(s))
+            .otherwise(controller);
+    }
+    let df = rows
+        .lazy()
+        .filter(col("status").eq(lit("ok")))
+        .with_columns([
+            concat_variant().alias("models"),
+            controller.alias("controller"),
+        ])
+        .collect()?;
+    Ok(Some(df))
+}
+
+fn concat_variant() -> Expr {
+    col("variant").cast(DataType::String)
+}

@@ -26,6 +26,9 @@ commanded land), crashes, lands, and mean ± std of the main figures. -o writes 
 flight (.csv or .parquet), --groups the aggregates. Files that are not flight logs are \
 reported and skipped.
 
+A batch run directory (`cbl batch`) as the only argument: its rows are read as they are, one \
+group per variant (its mode and settings as the controller) and conditions.
+
 Exit codes: 0 success, 1 error (no flight could be read), 2 bad usage, 3 some files were \
 skipped or damaged."
 )]
@@ -49,6 +52,11 @@ pub struct Args {
 /// Runs `cbl fleet`.
 pub fn run(args: Args) -> Result<Outcome> {
     args.thresholds.pairs()?;
+    if let [dir] = args.flights.as_slice()
+        && batch::Manifest::path(dir).is_file()
+    {
+        return run_of_batch(dir, &args);
+    }
     let inputs = flight_files(&args.flights, Take::AllFlights)?;
     let bar = progress(inputs.len() as u64, "fleet", "flights");
     let results: Vec<Result<(FlightMetrics, String, String)>> =
@@ -116,6 +124,30 @@ pub fn run(args: Args) -> Result<Outcome> {
         print_groups(&records, &known_configs());
     }
     Ok(outcome)
+}
+
+/// `cbl fleet RUN`: a batch run's rows, read as they are (no flight is analysed again), one
+/// group per variant and conditions.
+fn run_of_batch(run: &std::path::Path, args: &Args) -> Result<Outcome> {
+    let manifest = batch::Manifest::read(run)?;
+    let Some(mut flights) = batch::fleet_rows(run, &manifest)? else {
+        bail!("{}: no rows yet (run its shards with `cbl batch run`)", run.display());
+    };
+    let mut groups = analysis::fleet::group_table(&flights)?;
+    if let Some(out) = &args.output {
+        analysis::write_table(&mut flights, out)?;
+    }
+    if let Some(out) = &args.groups {
+        analysis::write_table(&mut groups, out)?;
+    }
+    let records = analysis::fleet::records(&groups);
+    if args.json {
+        print_json(&json!({"flights": flights.height(), "groups": records}))?;
+    } else {
+        outln!("{} rows of the run {} (ok rows only)", flights.height(), run.display());
+        print_groups(&records, &BTreeMap::new());
+    }
+    Ok(Outcome::Clean)
 }
 
 /// Names for the controller configurations people know: the defaults (the paper's) and every

@@ -337,7 +337,11 @@ fn a_sharded_run_in_any_order_killed_and_resumed_equals_a_one_process_run() {
     assert!(dirs.status.success(), "{}", stderr(&dirs));
     let d: serde_json::Value = serde_json::from_slice(&dirs.stdout).unwrap();
     assert_eq!(d["paired_flights"], 4, "{d}");
-    for metric in ["time_near_cbl_share", "corrections_per_min", "theta_mae_deg"] {
+    for metric in [
+        "time_near_cbl_share",
+        "corrections_per_min",
+        "theta_mae_deg",
+    ] {
         let pick = |v: &serde_json::Value| {
             v["metrics"]
                 .as_array()
@@ -348,8 +352,36 @@ fn a_sharded_run_in_any_order_killed_and_resumed_equals_a_one_process_run() {
                 .unwrap()
         };
         let (x, y) = (pick(&r), pick(&d));
-        assert!((x.0 - y.0).abs() < 1e-9 && x.1 == y.1, "{metric}: {x:?} vs {y:?}");
+        assert!(
+            (x.0 - y.0).abs() < 1e-9 && x.1 == y.1,
+            "{metric}: {x:?} vs {y:?}"
+        );
     }
+    // cbl fleet reads the run's rows as they are: one group per variant.
+    let fleet = cbl(["fleet", run.to_str().unwrap(), "--json"]);
+    assert!(fleet.status.success(), "{}", stderr(&fleet));
+    let f: serde_json::Value = serde_json::from_slice(&fleet.stdout).unwrap();
+    assert_eq!(f["flights"], 13, "{f}");
+    let groups: Vec<(String, f64)> = f["groups"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|g| {
+            (
+                g["models"].as_str().unwrap().to_string(),
+                g["flights"].as_f64().unwrap(),
+            )
+        })
+        .collect();
+    assert_eq!(
+        groups,
+        [
+            ("dt3".to_string(), 5.0),
+            ("v1".to_string(), 4.0),
+            ("v2".to_string(), 4.0)
+        ],
+        "{f}"
+    );
     assert_eq!(gate("frames_received.delta != 0"), Some(0));
     assert_eq!(gate("frames_received.delta == 0"), Some(4));
     assert_eq!(gate("nonsense.delta > 0"), Some(1));
