@@ -351,6 +351,20 @@ pub fn ab(rows: &DataFrame, a: &str, b: &str, options: &AbOptions) -> Result<AbR
     Ok(report)
 }
 
+/// The metrics a reviewer reads first (`cbl ab` and the run report show these by default).
+pub const HEADLINE_METRICS: [&str; 10] = [
+    "success",
+    "crashed",
+    "truth_time_near_cbl_share",
+    "time_near_cbl_share",
+    "corrections_per_min",
+    "roll_reversals_per_min",
+    "theta_mae_deg",
+    "theta_wrong_side_share",
+    "latency_end_to_end_p50_ms",
+    "failure_windows",
+];
+
 /// The report's rows of the metrics a reviewer reads first, as text cells: metric, group, n,
 /// mean A, mean B, mean Δ, [CI], median Δ, B>A/B<A/=, p.
 pub fn ab_table(report: &AbReport, metrics: &[&str]) -> Vec<Vec<String>> {

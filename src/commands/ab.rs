@@ -62,20 +62,6 @@ pub struct Args {
     json: bool,
 }
 
-/// The metrics shown by default.
-const SHOWN: [&str; 10] = [
-    "success",
-    "crashed",
-    "truth_time_near_cbl_share",
-    "time_near_cbl_share",
-    "corrections_per_min",
-    "roll_reversals_per_min",
-    "theta_mae_deg",
-    "theta_wrong_side_share",
-    "latency_end_to_end_p50_ms",
-    "failure_windows",
-];
-
 /// A `--fail-if` gate: `METRIC.STAT OP VALUE`.
 struct Gate {
     text: String,
@@ -206,7 +192,11 @@ pub fn run(args: Args) -> Result<Outcome> {
             "metric", "group", "n", "mean A", "mean B", "mean Δ", &ci, "median Δ", "B>/B</=",
             "sign p",
         ]);
-        let shown: &[&str] = if args.all { &[] } else { &SHOWN };
+        let shown: &[&str] = if args.all {
+            &[]
+        } else {
+            &batch::ab::HEADLINE_METRICS
+        };
         for row in batch::ab_table(&report, shown) {
             t.add_row(row.iter().map(|c| escape(c).into_owned()).collect::<Vec<_>>());
         }

@@ -30,11 +30,22 @@ that opens the flight in Rerun. Two flights (A B): the same for each, preceded b
 side by side with B − A, the command agreement and the divergence segments (`cbl compare`). \
 The page needs nothing but the file: no network, no scripts, plots embedded.
 
+A batch run (`cbl batch`) with --a NAME --b NAME: the paired A/B of the two variants over every \
+flight both ran (`cbl ab`: mean and median of B − A, bootstrap 95 % intervals, B above / below \
+/ level, sign tests), where the run stands, the failed flights with their reasons and the \
+variants with their models' sha256.
+
 Exit codes: 0 success, 1 error, 2 bad usage, 3 a flight was damaged (the report says where).")]
 pub struct Args {
-    /// A flight log, or two (A, then B) for an A/B report.
+    /// A flight log, or two (A, then B) for an A/B report; or a batch run with --a and --b.
     #[arg(required = true, num_args = 1..=2, value_name = "FLIGHT")]
     flights: Vec<PathBuf>,
+    /// A batch run's variant A.
+    #[arg(long, value_name = "NAME", requires = "b")]
+    a: Option<String>,
+    /// A batch run's variant B.
+    #[arg(long, value_name = "NAME", requires = "a")]
+    b: Option<String>,
     #[command(flatten)]
     thresholds: ThresholdArgs,
     /// The HTML file to write (as NAME.part until complete).
@@ -79,6 +90,12 @@ pub fn run(args: Args) -> Result<Outcome> {
             "{}: the report is HTML; name it *.html",
             args.output.display()
         );
+    }
+    if let (Some(a), Some(b), [run]) = (&args.a, &args.b, args.flights.as_slice()) {
+        return run_report(run, a, b, &args.output);
+    }
+    if args.a.is_some() {
+        bail!("--a and --b name the variants of a batch run: give the run's directory alone");
     }
     let mut runs = Vec::new();
     for path in &args.flights {
@@ -196,6 +213,112 @@ fn page(title: &str, ab: Option<Markup>, flights: &[Markup]) -> Markup {
             }
         }
         "\n"
+    }
+}
+
+/// `cbl report RUN --a A --b B`: the batch run's A/B page.
+fn run_report(run: &Path, a: &str, b: &str, output: &Path) -> Result<Outcome> {
+    let manifest = batch::Manifest::read(run)?;
+    let status = batch::status(run)?;
+    let Some(rows) = batch::read_rows(run)? else {
+        bail!("{}: no rows yet (run its shards with `cbl batch run`)", run.display());
+    };
+    let report = batch::ab(&rows, a, b, &batch::AbOptions::default())?;
+    let title = format!("Batch A/B report — {b} against {a}");
+    let html = page(&title, Some(run_section(run, &manifest, &status, &report)), &[]);
+    let (part, mut file) = flightlog::PartFile::create(output)
+        .with_context(|| format!("{}: cannot create", output.display()))?;
+    std::io::Write::write_all(&mut file, html.into_string().as_bytes())
+        .with_context(|| format!("{}: cannot write", part.part_path().display()))?;
+    let written = part.commit(file)?;
+    outln!("{}", written.display());
+    Ok(Outcome::Clean)
+}
+
+/// The run's section: the paired answer, where the run stands, what failed, the variants.
+fn run_section(
+    run: &Path,
+    manifest: &batch::Manifest,
+    status: &batch::StatusReport,
+    report: &batch::AbReport,
+) -> Markup {
+    let head = [
+        "metric", "group", "n", "mean A", "mean B", "mean Δ", "95 % CI of the mean Δ",
+        "median Δ", "B>/B</=", "sign p",
+    ];
+    let headline = batch::ab_table(report, &batch::ab::HEADLINE_METRICS);
+    let every = batch::ab_table(report, &[]);
+    let states: Vec<Vec<String>> = status
+        .by_variant
+        .iter()
+        .map(|(v, (d, f, p))| vec![v.clone(), d.to_string(), f.to_string(), p.to_string()])
+        .collect();
+    let failed: Vec<Vec<String>> = status
+        .failed
+        .iter()
+        .take(100)
+        .map(|(f, v, why)| vec![f.clone(), v.clone(), why.clone()])
+        .collect();
+    let file = |r: &Option<batch::FileRef>| match r {
+        Some(r) => format!(
+            "{} ({})",
+            r.path.file_name().unwrap_or_default().to_string_lossy(),
+            r.sha256.get(..12).unwrap_or_default()
+        ),
+        None => "the flight's own".into(),
+    };
+    let variants: Vec<Vec<String>> = manifest
+        .variants
+        .iter()
+        .map(|v| {
+            vec![
+                v.name.clone(),
+                v.mode.name().to_string(),
+                file(&v.angle_model),
+                file(&v.distance_model),
+                file(&v.config),
+                v.set.join(" "),
+            ]
+        })
+        .collect();
+    let pending: usize = status.by_variant.values().map(|t| t.2).sum();
+    html! {
+        section.ab {
+            h2 { "Run " (run.display()) }
+            p {
+                (manifest.flights.len()) " flights × " (manifest.variants.len()) " variants in "
+                (manifest.shards) " shards. B = " b { (report.b) } ", A = " b { (report.a) }
+                "; Δ = B − A per flight, paired by flight."
+            }
+            div.cards {
+                (card("paired flights", &report.paired_flights.to_string(), ""))
+                (card("left out (failed or missing)", &report.unpaired_flights.to_string(),
+                      if report.unpaired_flights > 0 { "warn" } else { "" }))
+                (card("pending items", &pending.to_string(), if pending > 0 { "warn" } else { "ok" }))
+                (card("failed items", &status.failed.len().to_string(),
+                      if status.failed.is_empty() { "ok" } else { "bad" }))
+            }
+            h3 { "Paired differences" }
+            (table(&head, &headline, 2))
+            p.sub {
+                "Bootstrap " (report.resamples) " resamples (percentile method, seed "
+                (report.seed) "); sign test exact and two-sided, ties left out."
+            }
+            details {
+                summary { "every metric of " code { "cbl analyze --json" } }
+                (table(&head, &every, 2))
+            }
+            h3 { "Where the run stands" }
+            (table(&["variant", "done", "failed", "pending"], &states, 1))
+            @if !failed.is_empty() {
+                h3 { "Failed flights" }
+                (table(&["flight", "variant", "reason"], &failed, 3))
+            }
+            h3 { "Variants" }
+            (table(&["name", "mode", "angle model", "distance model", "config", "set"], &variants, 6))
+            h3 { "Reproduce" }
+            pre { "cbl ab " (run.display()) " --a " (report.a) " --b " (report.b) }
+        }
     }
 }
 

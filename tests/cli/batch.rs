@@ -382,6 +382,30 @@ fn a_sharded_run_in_any_order_killed_and_resumed_equals_a_one_process_run() {
         ],
         "{f}"
     );
+    // The run's A/B page: self-contained, the paired table, the failed flights, the variants.
+    let html = dir.path().join("run.html");
+    let report = cbl([
+        "report",
+        run.to_str().unwrap(),
+        "--a",
+        "v1",
+        "--b",
+        "v2",
+        "-o",
+        html.to_str().unwrap(),
+    ]);
+    assert!(report.status.success(), "{}", stderr(&report));
+    let page = std::fs::read_to_string(&html).unwrap();
+    for part in [
+        "Batch A/B report — v2 against v1",
+        "Paired differences",
+        "time_near_cbl_share",
+        "Failed flights",
+        "angle_v2.onnx",
+    ] {
+        assert!(page.contains(part), "{part}");
+    }
+    assert!(!page.contains("<script") && !page.contains("http://") && !page.contains("https://"));
     assert_eq!(gate("frames_received.delta != 0"), Some(0));
     assert_eq!(gate("frames_received.delta == 0"), Some(4));
     assert_eq!(gate("nonsense.delta > 0"), Some(1));
