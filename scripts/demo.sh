@@ -111,7 +111,9 @@ if [[ $(id -u) -eq 0 ]] && command -v ip > /dev/null; then
   wait "$served"
   ip netns del "$ns"; trap - EXIT
   cat "$out/live-shadow-v2.txt"
-  "$cbl" analyze "$out/live.mcap" | head -n 12
+  # Through a file: `head` on a pipe would cut cbl off with SIGPIPE.
+  "$cbl" analyze "$out/live.mcap" > "$out/live-analysis.txt"
+  head -n 12 "$out/live-analysis.txt"
   "$cbl" compare "$out/live-shadow-v2.mcap" | grep -E "^  (commands|divergence|shadow) "
 else
   echo "skipped: a network namespace for DDS needs root and iproute2 (ip)"
