@@ -1,8 +1,10 @@
 #!/usr/bin/env bash
 # Batch shards on two cores against one, side by side in one run: a run of FLIGHTS recorded
 # flights × the v2 models (replay), 2 shards, run one after the other and then at once (two
-# processes, as two array tasks on one node), each from a clean run directory; medians of
-# ROUNDS. Both give the same rows (tests/cli/batch.rs checks that sharding changes nothing).
+# processes, as two array tasks on one node), each from a clean run directory, with index-mod-N
+# shards and with size-balanced ones (--balance size); medians of ROUNDS. The flights differ in
+# length (some crash early): index mod N leaves one shard with more frames. Every mode gives
+# the same rows (tests/cli/batch.rs checks that sharding changes nothing).
 #   scripts/bench-batch-cores.sh [FLIGHTS] [ROUNDS]
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
@@ -21,7 +23,8 @@ angle_model = "$root/samples/models/angle_v2.onnx"
 distance_model = "$root/samples/models/distance_v2.onnx"
 TOML
 now() { date +%s.%N; }
-fresh() { rm -rf "$work/run"; "$cbl" batch plan "$work/flights" --variants "$work/v.toml" --shards 2 -o "$work/run" > /dev/null; }
+balance=index
+fresh() { rm -rf "$work/run"; "$cbl" batch plan "$work/flights" --variants "$work/v.toml" --shards 2 --balance "$balance" -o "$work/run" > /dev/null; }
 one_core() {
   fresh; local t0; t0=$(now)
   taskset -c 0 "$cbl" batch run "$work/run" --shard 0 > /dev/null
@@ -35,10 +38,12 @@ two_cores() {
   wait
   echo "$(now) - $t0" | bc -l
 }
-one=(); two=()
-for _ in $(seq "$rounds"); do one+=("$(one_core)"); two+=("$(two_cores)"); done
 median() { printf '%s\n' "$@" | sort -g | awk '{a[NR]=$1} END {print a[int((NR+1)/2)]}'; }
-o=$(median "${one[@]}"); t=$(median "${two[@]}")
-frames=$(( flights * 600 ))
-printf '%s flights (~%s frames) x v2 replay, 2 shards: one core %.2f s, two cores %.2f s: %.2fx (medians of %s)\n' \
-  "$flights" "$frames" "$o" "$t" "$(echo "$o / $t" | bc -l)" "$rounds"
+frames=$(for f in "$work"/flights/*.mcap; do "$cbl" info "$f" --json | python3 -c 'import json,sys; d=json.load(sys.stdin)[0]; print(d["frames"]["count"])'; done | paste -sd+ | bc)
+for balance in index size; do
+  one=(); two=()
+  for _ in $(seq "$rounds"); do one+=("$(one_core)"); two+=("$(two_cores)"); done
+  o=$(median "${one[@]}"); t=$(median "${two[@]}")
+  printf '%s flights (%s frames) x v2 replay, 2 shards by %s: one core %.2f s, two cores %.2f s: %.2fx (medians of %s)\n' \
+    "$flights" "$frames" "$balance" "$o" "$t" "$(echo "$o / $t" | bc -l)" "$rounds"
+done

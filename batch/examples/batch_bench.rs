@@ -71,6 +71,7 @@ fn measure(dir: &Path, n: usize) -> Figures {
         &flights,
         &[variant("a"), variant("b")],
         100,
+        false,
         &[],
         "bench",
         &run,

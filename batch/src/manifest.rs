@@ -12,6 +12,11 @@ use crate::{Error, Result, io_error, write_atomic};
 /// The manifest's format version.
 pub const FORMAT: u32 = 1;
 
+/// How work is spread when shards are balanced by size, as the manifest says it.
+pub const SHARDING_BY_SIZE: &str = "size-balanced: each flight (with all its variants) goes to \
+the shard with the fewest bytes so far, largest flights first (ties to the lower shard); \
+`shard` of each flight";
+
 /// How work is spread over shards, as the manifest says it.
 pub const SHARDING: &str = "index mod N: item k = flight_index × variant_count + variant_index \
 (flights in path order, variants in file order) belongs to shard k mod shards";
@@ -39,6 +44,9 @@ pub struct PlannedFlight {
     /// The name of its outputs: the flight id made safe for a file name, unique in the run
     /// (a collision gets the first 8 hex digits of the sha256).
     pub name: String,
+    /// Its shard when the run is size-balanced (every variant of it there); absent: index mod N.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub shard: Option<u32>,
 }
 
 /// A variant of the run, resolved.
@@ -136,8 +144,50 @@ impl Manifest {
 
     /// The shard of item (`flight`, `variant`).
     pub fn shard_of(&self, flight: usize, variant: usize) -> u32 {
+        if let Some(s) = self.flights.get(flight).and_then(|f| f.shard) {
+            return s;
+        }
         let k = flight * self.variants.len() + variant;
         (k % self.shards as usize) as u32
+    }
+}
+
+fn planned_sizes(flights: &[PlannedFlight]) -> Vec<u64> {
+    flights.iter().map(|f| f.size).collect()
+}
+
+/// Longest-processing-time-first: each size, largest first (ties in input order), to the shard
+/// with the least total so far (ties to the lower shard); the shard of each size, in input order.
+pub fn balance_by_size(sizes: &[u64], shards: u32) -> Vec<u32> {
+    let mut order: Vec<usize> = (0..sizes.len()).collect();
+    order.sort_by_key(|&i| (std::cmp::Reverse(sizes.get(i).copied().unwrap_or(0)), i));
+    let mut load = vec![0u64; shards.max(1) as usize];
+    let mut out = vec![0u32; sizes.len()];
+    for i in order {
+        let (s, _) = load
+            .iter()
+            .enumerate()
+            .min_by_key(|(s, l)| (**l, *s))
+            .unwrap_or((0, &0));
+        if let (Some(l), Some(o)) = (load.get_mut(s), out.get_mut(i)) {
+            *l += sizes.get(i).copied().unwrap_or(0);
+            *o = s as u32;
+        }
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn sizes_are_balanced_largest_first() {
+        // 8, 7 | 6 … : loads end at 8+3+3 = 14 and 7+6 = 13 (index mod 2 would give 17 / 10).
+        let shards = balance_by_size(&[8, 3, 7, 3, 6], 2);
+        assert_eq!(shards, [0, 0, 1, 0, 1]);
+        assert_eq!(balance_by_size(&[5, 5, 5], 3), [0, 1, 2]);
+        assert_eq!(balance_by_size(&[], 4), Vec::<u32>::new());
     }
 }
 
@@ -215,6 +265,7 @@ pub fn plan(
     flights: &[PathBuf],
     variants: &[VariantSpec],
     shards: u32,
+    by_size: bool,
     model_dirs: &[PathBuf],
     toolkit: &str,
     run: &Path,
@@ -275,13 +326,24 @@ pub fn plan(
             size,
             flight_id,
             name,
+            shard: None,
         });
         progress(i + 1);
+    }
+    if by_size {
+        let assigned = balance_by_size(&planned_sizes(&planned), shards);
+        for (flight, shard) in planned.iter_mut().zip(assigned) {
+            flight.shard = Some(shard);
+        }
     }
     let manifest = Manifest {
         format: FORMAT,
         toolkit: toolkit.to_string(),
-        sharding: SHARDING.into(),
+        sharding: if by_size {
+            SHARDING_BY_SIZE.into()
+        } else {
+            SHARDING.into()
+        },
         shards,
         flights: planned,
         variants,

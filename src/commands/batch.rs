@@ -41,8 +41,10 @@ distance_model (or models = DIR with one angle*.onnx and one distance*.onnx), co
 (samples/variants.toml). Absent models or config: the flight's own. Relative paths are taken \
 from the current directory; the manifest holds them absolute, each file with its sha256.
 
-Sharding: item k = flight_index × variant_count + variant_index (flights sorted by path) \
-belongs to shard k mod N. Outputs are keyed by flight × variant: a run re-planned with another \
+Sharding: by default item k = flight_index × variant_count + variant_index (flights sorted by \
+path) belongs to shard k mod N; --balance size puts each flight, with all its variants, on the \
+shard with the fewest bytes so far, largest flights first, so shards of flights of different \
+lengths finish together. Outputs are keyed by flight × variant: a run re-planned with another \
 N in a new directory can reuse nothing, but a retried or reordered shard keeps finished work.")]
 struct PlanArgs {
     /// Flight logs, or directories of them (*.mcap; earlier replays beside them left out).
@@ -54,6 +56,10 @@ struct PlanArgs {
     /// Shard count (array size).
     #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=1_000_000))]
     shards: u32,
+    /// How items go to shards: `index` (index mod N) or `size` (balanced by flight size, all
+    /// variants of a flight together: shards finish together when flights differ in length).
+    #[arg(long, value_enum, default_value_t = Balance::Index)]
+    balance: Balance,
     /// Where the flights' own models are found by sha256 (repeatable; samples/models is always
     /// searched).
     #[arg(long, value_name = "DIR")]
@@ -64,6 +70,12 @@ struct PlanArgs {
     /// Print the plan as JSON.
     #[arg(long)]
     json: bool,
+}
+
+#[derive(Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+enum Balance {
+    Index,
+    Size,
 }
 
 /// `cbl batch run`.
@@ -142,6 +154,7 @@ fn plan(args: PlanArgs) -> Result<Outcome> {
         &flights,
         &variants,
         args.shards,
+        args.balance == Balance::Size,
         &model_dirs,
         &format!("cbl {}", toolkit().toolkit_version),
         &args.output,
