@@ -177,20 +177,6 @@ pub fn balance_by_size(sizes: &[u64], shards: u32) -> Vec<u32> {
     out
 }
 
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn sizes_are_balanced_largest_first() {
-        // 8, 7 | 6 … : loads end at 8+3+3 = 14 and 7+6 = 13 (index mod 2 would give 17 / 10).
-        let shards = balance_by_size(&[8, 3, 7, 3, 6], 2);
-        assert_eq!(shards, [0, 0, 1, 0, 1]);
-        assert_eq!(balance_by_size(&[5, 5, 5], 3), [0, 1, 2]);
-        assert_eq!(balance_by_size(&[], 4), Vec::<u32>::new());
-    }
-}
-
 fn absolute(path: &Path) -> Result<PathBuf> {
     std::fs::canonicalize(path).map_err(|e| Error::Input(format!("{}: {e}", path.display())))
 }
@@ -364,4 +350,18 @@ pub fn plan(
     }
     write_atomic(&path, text.as_bytes())?;
     Ok(manifest)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn sizes_are_balanced_largest_first() {
+        // 8, 7 | 6 … : loads end at 8+3+3 = 14 and 7+6 = 13 (index mod 2 would give 17 / 10).
+        let shards = balance_by_size(&[8, 3, 7, 3, 6], 2);
+        assert_eq!(shards, [0, 0, 1, 0, 1]);
+        assert_eq!(balance_by_size(&[5, 5, 5], 3), [0, 1, 2]);
+        assert_eq!(balance_by_size(&[], 4), Vec::<u32>::new());
+    }
 }
