@@ -70,10 +70,12 @@ fn measure(dir: &Path, n: usize) -> Figures {
     let manifest = batch::plan(
         &flights,
         &[variant("a"), variant("b")],
-        100,
-        false,
-        &[],
-        "bench",
+        &batch::PlanOptions {
+            shards: 100,
+            balance_by_size: false,
+            model_dirs: &[],
+            toolkit: "bench",
+        },
         &run,
         &mut |_| {},
     )

@@ -27,7 +27,7 @@ mod run;
 mod variants;
 
 pub use ab::{AbOptions, AbReport, MetricAb, ab, ab_table};
-pub use manifest::{FileRef, Manifest, PlannedFlight, PlannedVariant, plan};
+pub use manifest::{FileRef, Manifest, PlanOptions, PlannedFlight, PlannedVariant, plan};
 pub use rows::{Row, fleet_rows, merge, read_rows, row_columns, rows_frame, write_row};
 pub use run::{
     ItemOutcome, ShardReport, Status, StatusReport, output_path, row_path, rows_of_flights,

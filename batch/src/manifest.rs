@@ -244,19 +244,35 @@ fn resolve_variant(v: &VariantSpec, model_dirs: &[PathBuf]) -> Result<PlannedVar
     })
 }
 
+/// How a run is planned.
+#[derive(Debug, Clone, Copy)]
+pub struct PlanOptions<'a> {
+    /// Shard count.
+    pub shards: u32,
+    /// Balance shards by flight size ([`SHARDING_BY_SIZE`]) instead of index mod N.
+    pub balance_by_size: bool,
+    /// Where flights' own models are looked for by sha256.
+    pub model_dirs: &'a [PathBuf],
+    /// The toolkit planning it (recorded in the manifest).
+    pub toolkit: &'a str,
+}
+
 /// Plans a run of `flights` × `variants` in `shards` shards into `run` (made if absent) and
 /// writes `RUN/manifest.json`. A run directory that already has a different manifest is
 /// refused: a plan is frozen. `progress` sees each flight hashed.
 pub fn plan(
     flights: &[PathBuf],
     variants: &[VariantSpec],
-    shards: u32,
-    by_size: bool,
-    model_dirs: &[PathBuf],
-    toolkit: &str,
+    options: &PlanOptions,
     run: &Path,
     progress: &mut dyn FnMut(usize),
 ) -> Result<Manifest> {
+    let PlanOptions {
+        shards,
+        balance_by_size: by_size,
+        model_dirs,
+        toolkit,
+    } = *options;
     if shards == 0 {
         return Err(Error::Input("--shards must be at least 1".into()));
     }

@@ -153,10 +153,12 @@ fn plan(args: PlanArgs) -> Result<Outcome> {
     let manifest = batch::plan(
         &flights,
         &variants,
-        args.shards,
-        args.balance == Balance::Size,
-        &model_dirs,
-        &format!("cbl {}", toolkit().toolkit_version),
+        &batch::PlanOptions {
+            shards: args.shards,
+            balance_by_size: args.balance == Balance::Size,
+            model_dirs: &model_dirs,
+            toolkit: &format!("cbl {}", toolkit().toolkit_version),
+        },
         &args.output,
         &mut |n| bar.set_position(n as u64),
     )?;

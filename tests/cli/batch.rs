@@ -249,6 +249,47 @@ fn a_sharded_run_in_any_order_killed_and_resumed_equals_a_one_process_run() {
     for (name, bytes) in &a {
         assert!(bytes == &b[name], "{name} differs from the one-process run");
     }
+    // Balanced by size: the flights spread differently, the rows are the same.
+    let balanced = dir.path().join("balanced");
+    let out = cbl([
+        "batch",
+        "plan",
+        flights.to_str().unwrap(),
+        "--variants",
+        variants.to_str().unwrap(),
+        "--shards",
+        "2",
+        "--balance",
+        "size",
+        "-o",
+        balanced.to_str().unwrap(),
+    ]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let manifest: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(balanced.join("manifest.json")).unwrap())
+            .unwrap();
+    assert!(
+        manifest["sharding"]
+            .as_str()
+            .unwrap()
+            .starts_with("size-balanced")
+    );
+    assert!(
+        manifest["flights"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .all(|f| f["shard"].is_u64())
+    );
+    for shard in ["0", "1"] {
+        let out = cbl(["batch", "run", balanced.to_str().unwrap(), "--shard", shard]);
+        assert!(
+            matches!(out.status.code(), Some(0) | Some(3)),
+            "{}",
+            stderr(&out)
+        );
+    }
+    assert_eq!(merged(&balanced), merged(&whole));
     // No leftovers of the killed task.
     for entry in walk(&run) {
         assert!(
