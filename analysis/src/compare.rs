@@ -234,16 +234,18 @@ impl Condition {
                 )));
             }
         };
-        let Some(v) = value else {
-            return Ok(false);
-        };
-        Ok(match self.op.as_str() {
+        Ok(value.is_some_and(|v| self.test(v)))
+    }
+
+    /// Whether `v OP VALUE` holds.
+    pub fn test(&self, v: f64) -> bool {
+        match self.op.as_str() {
             "<" => v < self.value,
             "<=" => v <= self.value,
             ">" => v > self.value,
             ">=" => v >= self.value,
             "==" => v == self.value,
             _ => v != self.value,
-        })
+        }
     }
 }

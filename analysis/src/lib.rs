@@ -40,6 +40,8 @@ pub use metrics::{
     Accuracy, Corrections, Counts, DEFINITIONS, Episode, Episodes, FlightMetrics, Near, Outcome,
     Quantiles, Thresholds, analyze, analyze_file, analyze_table, episodes, reversals, scalar_names,
 };
+/// The table type of every table here (polars).
+pub use polars::prelude::DataFrame;
 pub use read::{
     Command, Estimate, Event, Flight, Flown, Frame, Timing, Truth, read_flight,
     read_flight_with_images,

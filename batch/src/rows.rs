@@ -30,6 +30,23 @@ pub struct Row {
     pub metrics: std::collections::BTreeMap<String, f64>,
 }
 
+impl Row {
+    /// A `failed` row of a flight with no reason, conditions or metrics yet.
+    pub fn failed(flight: String, flight_id: String, source_sha256: String) -> Self {
+        Self {
+            flight,
+            flight_id,
+            source_sha256,
+            status: "failed",
+            reason: String::new(),
+            conditions: "-".into(),
+            wind_mps: None,
+            corridor_width_m: None,
+            metrics: std::collections::BTreeMap::new(),
+        }
+    }
+}
+
 /// The text columns of a row, then the numeric ones, in file order (the hive column
 /// `variant` comes from the directory).
 pub fn row_columns() -> Vec<String> {

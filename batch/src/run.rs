@@ -98,6 +98,17 @@ fn overrides(v: &PlannedVariant) -> Result<Overrides> {
     })
 }
 
+/// Whether the flight's bytes are still the plan's (the reason when not).
+fn check_flight(flight: &PlannedFlight) -> std::result::Result<(), String> {
+    match flightlog::sha256_file(&flight.path) {
+        Ok(now) if now == flight.sha256 => Ok(()),
+        Ok(now) => Err(format!(
+            "the flight changed since the plan (sha256 now {now})"
+        )),
+        Err(e) => Err(format!("cannot read the flight: {e}")),
+    }
+}
+
 /// Whether a replay error is the flight's (bad input, a failed row) or the machine's.
 fn is_bad_input(e: &replay::Error) -> bool {
     matches!(
@@ -124,35 +135,23 @@ fn run_item(
     flight: &PlannedFlight,
     variant: &PlannedVariant,
     overrides: &Overrides,
+    unchanged: &std::result::Result<(), String>,
     runtime: Option<&Runtime>,
     recorder: &RecorderInfo,
 ) -> Result<ItemOutcome> {
     let row_file = row_path(run, &variant.name, &flight.name);
-    let mut row = Row {
-        flight: flight.name.clone(),
-        flight_id: flight.flight_id.clone(),
-        source_sha256: flight.sha256.clone(),
-        status: "failed",
-        reason: String::new(),
-        conditions: "-".into(),
-        wind_mps: None,
-        corridor_width_m: None,
-        metrics: BTreeMap::new(),
-    };
+    let mut row = Row::failed(
+        flight.name.clone(),
+        flight.flight_id.clone(),
+        flight.sha256.clone(),
+    );
     let fail = |mut row: Row, reason: String| -> Result<ItemOutcome> {
         row.reason = reason.clone();
         write_row(&row_file, &row)?;
         Ok(ItemOutcome::Failed(reason))
     };
-    match flightlog::sha256_file(&flight.path) {
-        Ok(now) if now == flight.sha256 => {}
-        Ok(now) => {
-            return fail(
-                row,
-                format!("the flight changed since the plan (sha256 now {now})"),
-            );
-        }
-        Err(e) => return fail(row, format!("cannot read the flight: {e}")),
+    if let Err(why) = unchanged {
+        return fail(row, why.clone());
     }
     let out = output_path(run, &variant.name, &flight.name);
     if let Some(dir) = out.parent() {
@@ -253,17 +252,7 @@ pub fn rows_of_flights(a: &[PathBuf], b: &[PathBuf]) -> Result<polars::prelude::
                     path.display()
                 )));
             }
-            let mut row = Row {
-                flight: key.clone(),
-                flight_id: meta.flight.id.clone(),
-                source_sha256: key,
-                status: "failed",
-                reason: String::new(),
-                conditions: "-".into(),
-                wind_mps: None,
-                corridor_width_m: None,
-                metrics: BTreeMap::new(),
-            };
+            let mut row = Row::failed(key.clone(), meta.flight.id.clone(), key);
             if let Err(reason) = analyse_into(&mut row, path) {
                 row.reason = reason;
             }
@@ -305,6 +294,8 @@ pub fn run_shard(
         ..ShardReport::default()
     };
     let mut resolved: BTreeMap<usize, Overrides> = BTreeMap::new();
+    // Each flight hashed once per process, whatever number of its variants the shard holds.
+    let mut checked: BTreeMap<usize, std::result::Result<(), String>> = BTreeMap::new();
     for (n, (fi, vi)) in items.into_iter().enumerate() {
         let (Some(flight), Some(variant)) = (manifest.flights.get(fi), manifest.variants.get(vi))
         else {
@@ -323,7 +314,10 @@ pub fn run_shard(
                 o
             }
         };
-        match run_item(run, flight, variant, &overrides, runtime, recorder)? {
+        let unchanged = checked.entry(fi).or_insert_with(|| check_flight(flight));
+        match run_item(
+            run, flight, variant, &overrides, unchanged, runtime, recorder,
+        )? {
             ItemOutcome::Done => report.done += 1,
             ItemOutcome::Skipped => report.skipped += 1,
             ItemOutcome::Failed(why) => {

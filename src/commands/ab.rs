@@ -62,41 +62,28 @@ pub struct Args {
     json: bool,
 }
 
-/// A `--fail-if` gate: `METRIC.STAT OP VALUE`.
+/// A `--fail-if` gate: `METRIC.STAT OP VALUE`, parsed as `cbl compare`'s conditions.
 struct Gate {
-    text: String,
+    condition: analysis::Condition,
     metric: String,
     stat: String,
-    op: String,
-    value: f64,
 }
 
 fn parse_gate(text: &str) -> Result<Gate> {
-    let parts: Vec<&str> = text.split_whitespace().collect();
-    let [lhs, op, value] = parts.as_slice() else {
-        bail!("--fail-if {text:?}: expected \"METRIC.STAT OP VALUE\"");
-    };
-    let Some((metric, stat)) = lhs.rsplit_once('.') else {
+    let condition = analysis::Condition::parse(text)?;
+    let Some((metric, stat)) = condition.metric.rsplit_once('.') else {
         bail!("--fail-if {text:?}: expected METRIC.STAT (delta, ci_low, ci_high, median, p)");
     };
     if !["delta", "ci_low", "ci_high", "median", "p"].contains(&stat) {
         bail!("--fail-if {text:?}: STAT is delta, ci_low, ci_high, median or p");
     }
-    if !["<", "<=", ">", ">=", "==", "!="].contains(op) {
-        bail!("--fail-if {text:?}: OP is <, <=, >, >=, == or !=");
-    }
     if !analysis::scalar_names().iter().any(|m| m == metric) {
         bail!("--fail-if {text:?}: no metric {metric:?}");
     }
-    let value: f64 = value
-        .parse()
-        .map_err(|_| anyhow::anyhow!("--fail-if {text:?}: {value:?} is not a number"))?;
     Ok(Gate {
-        text: text.to_string(),
         metric: metric.to_string(),
         stat: stat.to_string(),
-        op: op.to_string(),
-        value,
+        condition,
     })
 }
 
@@ -104,7 +91,7 @@ fn holds(g: &Gate, r: &batch::AbReport) -> Result<bool> {
     let Some(m) = r.get(&g.metric) else {
         bail!(
             "--fail-if {:?}: no flight has {} in both variants",
-            g.text,
+            g.condition.text,
             g.metric
         );
     };
@@ -115,14 +102,7 @@ fn holds(g: &Gate, r: &batch::AbReport) -> Result<bool> {
         "median" => m.median_delta,
         _ => m.sign_test_p,
     };
-    Ok(match g.op.as_str() {
-        "<" => x < g.value,
-        "<=" => x <= g.value,
-        ">" => x > g.value,
-        ">=" => x >= g.value,
-        "==" => x == g.value,
-        _ => x != g.value,
-    })
+    Ok(g.condition.test(x))
 }
 
 /// Runs `cbl ab`.
@@ -141,7 +121,7 @@ pub fn run(args: Args) -> Result<Outcome> {
         seed: args.seed,
         by: args.by.clone(),
     };
-    let mut report = match args.inputs.as_slice() {
+    let report = match args.inputs.as_slice() {
         [run] => {
             let (Some(a), Some(b)) = (&args.a, &args.b) else {
                 bail!("a run's A/B names its variants: --a NAME --b NAME");
@@ -168,11 +148,10 @@ pub fn run(args: Args) -> Result<Outcome> {
         }
         _ => bail!("give a batch run, or two directories of flights"),
     };
-    report.metrics.retain(|m| m.n > 0);
     let mut failed = Vec::new();
     for g in &gates {
         if holds(g, &report)? {
-            failed.push(g.text.clone());
+            failed.push(g.condition.text.clone());
         }
     }
     if args.json {

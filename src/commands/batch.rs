@@ -291,8 +291,7 @@ fn status(args: StatusArgs) -> Result<Outcome> {
         }
     }
     outln!(
-        "  shards     {} of {}: {complete} complete, {partial} partly done, {untouched} not started",
-        s.shards,
+        "  shards     {}: {complete} complete, {partial} partly done, {untouched} not started",
         s.shards
     );
     for (flight, variant, why) in s.failed.iter().take(10) {

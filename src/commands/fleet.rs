@@ -109,21 +109,33 @@ pub fn run(args: Args) -> Result<Outcome> {
     }
     let mut flights =
         analysis::fleet::flights_table_with(&rows, &[("conditions".to_string(), labels)])?;
-    let mut groups = analysis::fleet::group_table(&flights)?;
+    let heading = format!("{} flights", rows.len());
+    write_and_print(&mut flights, &args, &heading, &known_configs())?;
+    Ok(outcome)
+}
+
+/// Groups `flights`, writes the tables `-o` and `--groups` ask for, prints the groups.
+fn write_and_print(
+    flights: &mut analysis::DataFrame,
+    args: &Args,
+    heading: &str,
+    known_configs: &BTreeMap<String, String>,
+) -> Result<()> {
+    let mut groups = analysis::fleet::group_table(flights)?;
     if let Some(out) = &args.output {
-        analysis::write_table(&mut flights, out)?;
+        analysis::write_table(flights, out)?;
     }
     if let Some(out) = &args.groups {
         analysis::write_table(&mut groups, out)?;
     }
     let records = analysis::fleet::records(&groups);
     if args.json {
-        print_json(&json!({"flights": rows.len(), "groups": records}))?;
+        print_json(&json!({"flights": flights.height(), "groups": records}))?;
     } else {
-        outln!("{} flights", rows.len());
-        print_groups(&records, &known_configs());
+        outln!("{heading}");
+        print_groups(&records, known_configs);
     }
-    Ok(outcome)
+    Ok(())
 }
 
 /// `cbl fleet RUN`: a batch run's rows, read as they are (no flight is analysed again), one
@@ -133,20 +145,12 @@ fn run_of_batch(run: &std::path::Path, args: &Args) -> Result<Outcome> {
     let Some(mut flights) = batch::fleet_rows(run, &manifest)? else {
         bail!("{}: no rows yet (run its shards with `cbl batch run`)", run.display());
     };
-    let mut groups = analysis::fleet::group_table(&flights)?;
-    if let Some(out) = &args.output {
-        analysis::write_table(&mut flights, out)?;
-    }
-    if let Some(out) = &args.groups {
-        analysis::write_table(&mut groups, out)?;
-    }
-    let records = analysis::fleet::records(&groups);
-    if args.json {
-        print_json(&json!({"flights": flights.height(), "groups": records}))?;
-    } else {
-        outln!("{} rows of the run {} (ok rows only)", flights.height(), run.display());
-        print_groups(&records, &BTreeMap::new());
-    }
+    let heading = format!(
+        "{} rows of the run {} (ok rows only)",
+        flights.height(),
+        run.display()
+    );
+    write_and_print(&mut flights, args, &heading, &BTreeMap::new())?;
     Ok(Outcome::Clean)
 }
 
