@@ -1,5 +1,6 @@
 #!/usr/bin/env bash
-# Sets up what cbl's tests and demo need beyond cargo, inside the clone:
+# Sets up what cbl's tests and demo need beyond cargo: cmake and nasm (Debian packages, to build
+# libjpeg-turbo), and inside the clone:
 #   .venv/   Python tools we did not write (mcap, mcap-ros2-support, rerun-sdk, onnx), for
 #            interop checks and test fixtures
 #   .ort/    the ONNX Runtime library (libonnxruntime.so) from the onnxruntime wheel on PyPI,
@@ -8,6 +9,22 @@
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 venv="$root/.venv"
+
+# Build tools of the simulator's JPEG encoder: libjpeg-turbo is compiled from the sources the
+# turbojpeg crate bundles, with cmake, and nasm for its SIMD code (without nasm it builds its
+# portable code: the same bytes, about 5x slower). Debian packages; root installs them.
+missing=()
+for tool in cmake nasm; do command -v "$tool" > /dev/null || missing+=("$tool"); done
+if ((${#missing[@]})); then
+  if [[ $(id -u) -eq 0 ]] && command -v apt-get > /dev/null; then
+    echo "setup: installing ${missing[*]} (Debian) to build libjpeg-turbo" >&2
+    apt-get install -y --no-install-recommends "${missing[@]}" > /dev/null \
+      || { apt-get update > /dev/null && apt-get install -y --no-install-recommends "${missing[@]}" > /dev/null; }
+  else
+    echo "setup: ${missing[*]} missing: install them (the build compiles libjpeg-turbo with cmake, and nasm for its SIMD code)" >&2
+    command -v cmake > /dev/null || exit 1
+  fi
+fi
 requirements="$root/tests/interop/requirements.txt"
 stamp="$venv/.requirements.sha256"
 

@@ -124,34 +124,68 @@ pub fn write_row(path: &Path, row: &Row) -> Result<()> {
 /// `None` when no row is written yet.
 pub fn read_rows(run: &Path) -> Result<Option<DataFrame>> {
     let rows = run.join("rows");
-    let any = std::fs::read_dir(&rows)
-        .map(|dirs| dirs.filter_map(|d| d.ok()).any(|d| has_parquet(&d.path())))
-        .unwrap_or(false);
-    if !any {
-        return Ok(None);
+    // rows/variant=NAME/*.parquet, read in name order. The variant comes from the folder and
+    // is text whatever it looks like (a variant named `7` or `2026-12-15` is not a number or a
+    // date). Read file by file: polars' `scan_parquet` needs its streaming engine, whose
+    // build cost (and cloud stack) the toolkit does not carry.
+    let mut files: Vec<(String, PathBuf)> = Vec::new();
+    for dir in sorted_entries(&rows)? {
+        let Some(variant) = dir
+            .file_name()
+            .and_then(|n| n.to_str())
+            .and_then(|n| n.strip_prefix("variant="))
+            .map(str::to_string)
+        else {
+            continue;
+        };
+        if !dir.is_dir() {
+            continue;
+        }
+        for file in sorted_entries(&dir)? {
+            if file.extension().is_some_and(|x| x == "parquet") {
+                files.push((variant.clone(), file));
+            }
+        }
     }
-    let glob = rows.join("variant=*").join("*.parquet");
-    let glob = glob
-        .to_str()
-        .ok_or_else(|| Error::Input(format!("{}: not a UTF-8 path", rows.display())))?;
-    let args = ScanArgsParquet {
-        hive_options: polars::io::HiveOptions::new_enabled(),
-        ..ScanArgsParquet::default()
+    let mut all: Option<DataFrame> = None;
+    for (variant, file) in &files {
+        let reader = std::fs::File::open(file).map_err(|e| io_error(file, "cannot read", e))?;
+        let mut df = ParquetReader::new(reader)
+            .set_rechunk(false)
+            .finish()
+            .map_err(|e| Error::Input(format!("{}: {e}", file.display())))?;
+        let name = Column::new("variant".into(), vec![variant.as_str(); df.height()]);
+        df.insert_column(0, name)?;
+        match &mut all {
+            None => all = Some(df),
+            Some(all) => {
+                all.vstack_mut(&df).map_err(|e| {
+                    Error::Input(format!(
+                        "{}: its columns are not those of the other rows ({e})",
+                        file.display()
+                    ))
+                })?;
+            }
+        }
+    }
+    let Some(mut df) = all else {
+        return Ok(None);
     };
-    let df = LazyFrame::scan_parquet(PlRefPath::new(glob), args)?
-        .sort(["variant", "flight"], SortMultipleOptions::default())
-        .collect()?;
+    df.rechunk_mut();
+    let df = df.sort(["variant", "flight"], SortMultipleOptions::default())?;
     Ok(Some(df))
 }
 
-fn has_parquet(dir: &Path) -> bool {
-    std::fs::read_dir(dir)
-        .map(|files| {
-            files
-                .filter_map(|f| f.ok())
-                .any(|f| f.path().extension().is_some_and(|x| x == "parquet"))
-        })
-        .unwrap_or(false)
+/// The entries of `dir` in name order (none when it does not exist).
+fn sorted_entries(dir: &Path) -> Result<Vec<PathBuf>> {
+    let entries = match std::fs::read_dir(dir) {
+        Ok(entries) => entries,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(Vec::new()),
+        Err(e) => return Err(io_error(dir, "cannot list", e)),
+    };
+    let mut paths: Vec<PathBuf> = entries.filter_map(|e| e.ok().map(|e| e.path())).collect();
+    paths.sort();
+    Ok(paths)
 }
 
 /// Writes every row of `run` as one table, `RUN/merged.parquet` (and `.csv` beside it when
@@ -227,4 +261,39 @@ pub fn fleet_rows(run: &Path, manifest: &crate::Manifest) -> Result<Option<DataF
 
 fn concat_variant() -> Expr {
     col("variant").cast(DataType::String)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Variants named like a number or a date read back as the text they are.
+    #[test]
+    fn variant_names_are_text_whatever_they_look_like() {
+        let run = tempfile::tempdir().unwrap();
+        let names = ["7", "2026-12-15", "v2"];
+        for (k, name) in names.iter().enumerate() {
+            let mut row = Row::failed(format!("f{k}"), format!("id{k}"), "00".repeat(32));
+            row.status = "ok";
+            let path = run
+                .path()
+                .join("rows")
+                .join(format!("variant={name}"))
+                .join(format!("f{k}.parquet"));
+            write_row(&path, &row).unwrap();
+        }
+        let df = read_rows(run.path()).unwrap().unwrap();
+        let variant = df.column("variant").unwrap();
+        assert_eq!(variant.dtype(), &DataType::String);
+        let mut got: Vec<String> = variant
+            .str()
+            .unwrap()
+            .iter()
+            .map(|v| v.unwrap().to_string())
+            .collect();
+        got.sort();
+        let mut want = names.map(String::from).to_vec();
+        want.sort();
+        assert_eq!(got, want);
+    }
 }

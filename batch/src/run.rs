@@ -167,6 +167,9 @@ fn run_item(
                 reuse_estimates: variant.mode == Mode::Controller,
                 include_frames: false,
                 recorder: recorder.clone(),
+                // A shard replays one item at a time: a second core, when the scheduler gave
+                // it one, decodes ahead.
+                pipeline: replay::pipeline_pays(1),
             };
             let runtime = if variant.mode == Mode::Controller {
                 None

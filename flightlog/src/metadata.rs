@@ -309,6 +309,9 @@ pub struct SimInfo {
     pub fps: String,
     /// JPEG quality of the recorded frames.
     pub jpeg_quality: String,
+    /// The JPEG encoder of the frames (`image`, `jpeg-encoder`); empty in flights recorded before
+    /// the key existed, whose frames the `image` crate encoded.
+    pub jpeg_encoder: String,
     /// The simulation parameters (camera, vehicle, link, start, clock, seeds) as TOML: what a
     /// re-fly rebuilds the simulation from, with the corridor regenerated from its family and
     /// index.
@@ -318,7 +321,7 @@ pub struct SimInfo {
 }
 
 impl SimInfo {
-    const KEYS: [&'static str; 10] = [
+    const KEYS: [&'static str; 11] = [
         "corridor_family",
         "corridor_index",
         "seed",
@@ -328,10 +331,11 @@ impl SimInfo {
         "start_yaw_rad",
         "fps",
         "jpeg_quality",
+        "jpeg_encoder",
         "config_toml",
     ];
 
-    fn fields(&self) -> [&String; 10] {
+    fn fields(&self) -> [&String; 11] {
         [
             &self.corridor_family,
             &self.corridor_index,
@@ -342,6 +346,7 @@ impl SimInfo {
             &self.start_yaw_rad,
             &self.fps,
             &self.jpeg_quality,
+            &self.jpeg_encoder,
             &self.config_toml,
         ]
     }
@@ -351,6 +356,10 @@ impl SimInfo {
         let mut map = self.extra.clone();
         for (key, value) in Self::KEYS.iter().zip(self.fields()) {
             map.insert(key.to_string(), value.clone());
+        }
+        // A record from before the key existed is written back as it was.
+        if self.jpeg_encoder.is_empty() {
+            map.remove("jpeg_encoder");
         }
         map
     }
@@ -368,6 +377,7 @@ impl SimInfo {
             start_yaw_rad: take(&mut map, "start_yaw_rad"),
             fps: take(&mut map, "fps"),
             jpeg_quality: take(&mut map, "jpeg_quality"),
+            jpeg_encoder: take(&mut map, "jpeg_encoder"),
             config_toml: take(&mut map, "config_toml"),
             extra: map,
         }

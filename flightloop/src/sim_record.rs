@@ -3,7 +3,7 @@
 
 use flightlog::metadata::SimInfo;
 use serde::{Deserialize, Serialize};
-use sim::{Camera, CorridorFamily, LinkModel, Pose, SimConfig, VehicleParams};
+use sim::{Camera, CorridorFamily, JpegEncoder, LinkModel, Pose, SimConfig, VehicleParams};
 
 /// A simulated flight's set-up: which corridor, and everything else the simulation needs.
 #[derive(Debug, Clone, PartialEq)]
@@ -16,6 +16,8 @@ pub struct SimSetup {
     pub config: SimConfig,
     /// JPEG quality of the frames.
     pub jpeg_quality: u8,
+    /// The JPEG encoder of the frames.
+    pub jpeg_encoder: JpegEncoder,
 }
 
 /// Everything of a [`SimConfig`] but the corridor, which is regenerated from family and index.
@@ -42,6 +44,7 @@ impl SimSetup {
             corridor_index: index,
             config: SimConfig::new(corridor),
             jpeg_quality,
+            jpeg_encoder: JpegEncoder::default(),
         }
     }
 
@@ -78,6 +81,7 @@ impl SimSetup {
             start_yaw_rad: c.start.yaw_rad.to_string(),
             fps: c.fps.to_string(),
             jpeg_quality: self.jpeg_quality.to_string(),
+            jpeg_encoder: self.jpeg_encoder.name().to_string(),
             config_toml: toml::to_string(&params).unwrap_or_default(),
             extra: Default::default(),
         }
@@ -108,6 +112,16 @@ impl SimSetup {
                     info.jpeg_quality
                 )
             })?;
+        // Flights recorded before the record named the encoder were made with the `image` crate's.
+        let jpeg_encoder = match info.jpeg_encoder.as_str() {
+            "" => JpegEncoder::Image,
+            name => JpegEncoder::from_name(name).ok_or_else(|| {
+                format!(
+                    "cbl.sim: jpeg_encoder {name:?} is not an encoder of this toolkit ({})",
+                    JpegEncoder::ALL.map(JpegEncoder::name).join(", ")
+                )
+            })?,
+        };
         let params: Params = toml::from_str(&info.config_toml)
             .map_err(|e| format!("cbl.sim: config_toml: {}", e.to_string().replace('\n', " ")))?;
         let corridor = CorridorFamily { seed: family }.corridor(index);
@@ -132,6 +146,7 @@ impl SimSetup {
                 end_region_m: params.end_region_m,
             },
             jpeg_quality,
+            jpeg_encoder,
         })
     }
 }
@@ -156,6 +171,37 @@ mod tests {
         assert_eq!(
             back.config.start.yaw_rad.to_bits(),
             setup.config.start.yaw_rad.to_bits()
+        );
+    }
+
+    #[test]
+    fn the_jpeg_encoder_is_recorded_and_a_record_without_one_means_the_image_crate() {
+        let mut setup = SimSetup::new(0, 3, 90);
+        assert_eq!(setup.jpeg_encoder, JpegEncoder::LibjpegTurbo);
+        for encoder in JpegEncoder::ALL {
+            setup.jpeg_encoder = encoder;
+            let record = setup.to_record();
+            assert_eq!(record.jpeg_encoder, encoder.name());
+            assert_eq!(
+                SimSetup::from_record(&record).unwrap().jpeg_encoder,
+                encoder
+            );
+        }
+        let mut old = setup.to_record();
+        old.jpeg_encoder.clear();
+        assert!(
+            !old.to_map().contains_key("jpeg_encoder"),
+            "written back as it was"
+        );
+        assert_eq!(
+            SimSetup::from_record(&old).unwrap().jpeg_encoder,
+            JpegEncoder::Image
+        );
+        old.jpeg_encoder = "libjpeg\u{1b}[31m".into();
+        let error = SimSetup::from_record(&old).unwrap_err();
+        assert!(
+            error.contains("jpeg_encoder") && error.contains("image, libjpeg-turbo"),
+            "{error}"
         );
     }
 

@@ -8,7 +8,7 @@ use flightlog::messages::{self, CompressedImage, Header, TruthState};
 use flightlog::metadata::FlightInfo;
 use image::RgbImage;
 use pilot::Decision;
-use sim::{Contact, Setpoint, SimConfig, Simulation};
+use sim::{Contact, JpegEncoder, Setpoint, SimConfig, Simulation};
 
 use crate::sim_record::SimSetup;
 use crate::{Error, Result};
@@ -120,10 +120,16 @@ pub trait Source {
     }
 }
 
-/// JPEG bytes of an RGB frame.
+/// JPEG bytes of an RGB frame, with the default encoder.
 pub fn encode_jpeg(image: &RgbImage, quality: u8) -> Result<Vec<u8>> {
-    sim::encode_jpeg(image, quality)
-        .map_err(|e| Error::Source(format!("JPEG encoding failed: {e}")))
+    encode_jpeg_with(JpegEncoder::default(), image, quality)
+}
+
+/// JPEG bytes of an RGB frame, with `encoder`.
+fn encode_jpeg_with(encoder: JpegEncoder, image: &RgbImage, quality: u8) -> Result<Vec<u8>> {
+    encoder
+        .encode(image, quality)
+        .map_err(|e| Error::Source(format!("JPEG encoding ({encoder}) failed: {e}")))
 }
 
 /// The simulator, closed loop.
@@ -131,19 +137,22 @@ pub struct SimSource {
     sim: Simulation,
     corridor_name: String,
     jpeg_quality: u8,
+    jpeg_encoder: JpegEncoder,
     start_x_m: f64,
     last_x_m: f64,
     on_demand: bool,
 }
 
 impl SimSource {
-    /// A simulated flight; `corridor_name` describes the corridor in the metadata.
+    /// A simulated flight (frames made with the default JPEG encoder); `corridor_name`
+    /// describes the corridor in the metadata.
     pub fn new(config: SimConfig, corridor_name: String, jpeg_quality: u8) -> Self {
         let start_x_m = config.start.x_m;
         Self {
             sim: Simulation::new(config),
             corridor_name,
             jpeg_quality,
+            jpeg_encoder: JpegEncoder::default(),
             start_x_m,
             last_x_m: start_x_m,
             on_demand: false,
@@ -152,11 +161,14 @@ impl SimSource {
 
     /// The simulation of a [`SimSetup`] (what `cbl.sim` records).
     pub fn from_setup(setup: &SimSetup) -> Self {
-        Self::new(
-            setup.config.clone(),
-            setup.corridor_name(),
-            setup.jpeg_quality,
-        )
+        Self {
+            jpeg_encoder: setup.jpeg_encoder,
+            ..Self::new(
+                setup.config.clone(),
+                setup.corridor_name(),
+                setup.jpeg_quality,
+            )
+        }
     }
 
     /// The simulation.
@@ -184,7 +196,7 @@ impl Source for SimSource {
             Vec::new()
         } else {
             let image = self.sim.render(&sim_truth.state.pose, seq);
-            encode_jpeg(&image, self.jpeg_quality)?
+            encode_jpeg_with(self.jpeg_encoder, &image, self.jpeg_quality)?
         };
         let config = self.sim.config();
         let state = sim_truth.state;
@@ -233,7 +245,8 @@ impl Source for SimSource {
             y_m: truth.y_m,
             yaw_rad: truth.yaw_rad,
         };
-        frame.data = encode_jpeg(&self.sim.render(&pose, frame.seq), self.jpeg_quality)?;
+        let image = self.sim.render(&pose, frame.seq);
+        frame.data = encode_jpeg_with(self.jpeg_encoder, &image, self.jpeg_quality)?;
         Ok(())
     }
 

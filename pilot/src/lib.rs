@@ -140,6 +140,64 @@ pub struct Step {
     pub measured: MeasuredStages,
 }
 
+/// Where the distance model's input comes from.
+enum DistanceInput<'a> {
+    /// Made from the decoded frame when the distance model runs (its preprocessing differs).
+    From(&'a RgbImage),
+    /// Made in advance.
+    Ready(&'a [f32]),
+    /// The angle model's (the same preprocessing).
+    SameAsAngle,
+}
+
+/// Decoding and preprocessing for one pilot's models, without the models: `Send`, cheap to
+/// clone, so frames can be made ready on another thread while the pilot runs its models
+/// ([`Pilot::preparer`]).
+#[derive(Debug, Clone)]
+pub struct Preparer {
+    angle: Preprocessing,
+    /// The distance model's preprocessing, when it differs from the angle model's.
+    distance: Option<Preprocessing>,
+    clock: Arc<dyn Clock>,
+}
+
+impl Preparer {
+    /// Decodes `frame` and makes the models' input tensors (the distance model's too, when its
+    /// preprocessing differs). An error is the one [`Pilot::step`] would give for the frame.
+    pub fn prepare(&self, frame: FrameData<'_>) -> Result<PreparedFrame> {
+        let start = self.clock.now();
+        let decoded;
+        let rgb = match frame {
+            FrameData::Encoded(bytes, name) => {
+                decoded = decode_image(bytes, name)?;
+                &decoded
+            }
+            FrameData::Rgb(rgb) => rgb,
+        };
+        let decode_ns = flightlog::clock::elapsed_ns(&*self.clock, start);
+        let start = self.clock.now();
+        let angle_input = self.angle.tensor(rgb);
+        let distance_input = self.distance.as_ref().map(|p| p.tensor(rgb));
+        Ok(PreparedFrame {
+            angle_input,
+            distance_input,
+            decode_ns,
+            preprocess_ns: flightlog::clock::elapsed_ns(&*self.clock, start),
+        })
+    }
+}
+
+/// A frame decoded and made into the models' input tensors by a [`Preparer`], ready for
+/// [`Pilot::step_prepared`].
+#[derive(Debug, Clone)]
+pub struct PreparedFrame {
+    angle_input: Vec<f32>,
+    /// The distance model's input, when its preprocessing differs from the angle model's.
+    distance_input: Option<Vec<f32>>,
+    decode_ns: u64,
+    preprocess_ns: u64,
+}
+
 /// Preprocessing, models and controller behind one call.
 #[derive(Debug)]
 pub struct Pilot {
@@ -147,7 +205,10 @@ pub struct Pilot {
     /// `None` when the angle model also predicts the distance.
     distance: Option<Model>,
     controller: Controller,
+    /// The angle model's input tensor, reused frame after frame.
     scratch: Vec<f32>,
+    /// The distance model's, when its preprocessing differs.
+    distance_scratch: Vec<f32>,
     /// What the measured stage durations are read from.
     clock: Arc<dyn Clock>,
 }
@@ -174,6 +235,7 @@ impl Pilot {
             distance,
             controller: Controller::new(config),
             scratch: Vec::new(),
+            distance_scratch: Vec::new(),
             clock: flightlog::clock::wall(),
         })
     }
@@ -238,17 +300,62 @@ impl Pilot {
         measured.decode_ns = flightlog::clock::elapsed_ns(&*self.clock, start);
 
         let start = self.clock.now();
-        self.scratch.clear();
+        let mut angle_input = std::mem::take(&mut self.scratch);
+        angle_input.clear();
         self.angle
             .info()
             .preprocessing
-            .append_tensor(rgb, &mut self.scratch);
+            .append_tensor(rgb, &mut angle_input);
         measured.preprocess_ns = flightlog::clock::elapsed_ns(&*self.clock, start);
+        let step = self.infer(&angle_input, DistanceInput::From(rgb), measured, t_ns);
+        self.scratch = angle_input;
+        step
+    }
 
+    /// The decoding and preprocessing half of [`Pilot::step`], apart from the models: run it
+    /// on another thread ahead of the pilot and hand its frames to [`Pilot::step_prepared`].
+    pub fn preparer(&self) -> Preparer {
+        let angle = self.angle.info().preprocessing.clone();
+        let distance = self
+            .distance
+            .as_ref()
+            .map(|m| m.info().preprocessing.clone())
+            .filter(|p| *p != angle);
+        Preparer {
+            angle,
+            distance,
+            clock: self.clock.clone(),
+        }
+    }
+
+    /// [`Pilot::step`] of a frame its [`Preparer`] made ready: the same estimate and decision
+    /// as `step` of the same frame, bit for bit. The measured decode and preprocessing times
+    /// are the preparer's.
+    pub fn step_prepared(&mut self, frame: &PreparedFrame, t_ns: u64) -> Result<Step> {
+        let measured = MeasuredStages {
+            decode_ns: frame.decode_ns,
+            preprocess_ns: frame.preprocess_ns,
+            ..MeasuredStages::default()
+        };
+        let distance = match &frame.distance_input {
+            Some(input) => DistanceInput::Ready(input),
+            None => DistanceInput::SameAsAngle,
+        };
+        self.infer(&frame.angle_input, distance, measured, t_ns)
+    }
+
+    /// The models and the controller on a frame's angle-model input.
+    fn infer(
+        &mut self,
+        angle_input: &[f32],
+        distance_input: DistanceInput<'_>,
+        mut measured: MeasuredStages,
+        t_ns: u64,
+    ) -> Result<Step> {
         let start = self.clock.now();
         let prediction = self
             .angle
-            .run(&self.scratch, 1)?
+            .run(angle_input, 1)?
             .first()
             .copied()
             .unwrap_or_default();
@@ -261,17 +368,20 @@ impl Pilot {
             Some(model) if wants => {
                 let start = self.clock.now();
                 let same_input = model.info().preprocessing == self.angle.info().preprocessing;
-                if !same_input {
-                    self.scratch.clear();
-                    model
-                        .info()
-                        .preprocessing
-                        .append_tensor(rgb, &mut self.scratch);
-                }
-                let d = model
-                    .run(&self.scratch, 1)?
-                    .first()
-                    .and_then(|p| p.distance);
+                let input = match distance_input {
+                    _ if same_input => angle_input,
+                    DistanceInput::Ready(input) => input,
+                    DistanceInput::SameAsAngle => angle_input,
+                    DistanceInput::From(rgb) => {
+                        self.distance_scratch.clear();
+                        model
+                            .info()
+                            .preprocessing
+                            .append_tensor(rgb, &mut self.distance_scratch);
+                        &self.distance_scratch
+                    }
+                };
+                let d = model.run(input, 1)?.first().and_then(|p| p.distance);
                 measured.distance_ns = Some(flightlog::clock::elapsed_ns(&*self.clock, start));
                 d.map(f64::from)
             }

@@ -245,3 +245,72 @@ fn pilot_step_gates_the_distance_model_and_decides() {
         .unwrap_err();
     assert!(garbage.to_string().starts_with("frame 9:"), "{garbage}");
 }
+
+/// `step` of a frame and `step_prepared` of the same frame prepared on another thread agree
+/// bit for bit, with the distance model's input shared with the angle model's and with a
+/// distance model of its own preprocessing (a copy of the fixture whose mean differs: the
+/// metadata value is edited in place, same length, so the protobuf stays valid).
+#[test]
+fn a_frame_prepared_ahead_gives_the_step_bit_for_bit() {
+    let dir = tempfile::tempdir().unwrap();
+    let bytes = std::fs::read(fixture("distance_tiny.onnx")).unwrap();
+    // The blue mean: the tiny distance model weighs blue and green, not red.
+    let mean = b"0.406,0.456,0.485";
+    let at = bytes
+        .windows(mean.len())
+        .position(|w| w == mean)
+        .expect("the fixture's mean");
+    let mut own = bytes.clone();
+    own[at..at + mean.len()].copy_from_slice(b"0.206,0.456,0.485");
+    let own_distance = dir.path().join("distance_own_mean.onnx");
+    std::fs::write(&own_distance, own).unwrap();
+    let always = ControllerConfig {
+        always_run_distance: true,
+        ..ControllerConfig::default()
+    };
+    let angle = fixture("angle_tiny.onnx");
+    let mut per_model = Vec::new();
+    for distance in [fixture("distance_tiny.onnx"), own_distance] {
+        let mut inline = Pilot::load(runtime(), &angle, Some(&distance), always.clone()).unwrap();
+        let mut ahead = Pilot::load(runtime(), &angle, Some(&distance), always.clone()).unwrap();
+        let preparer = ahead.preparer();
+        let jpegs: Vec<Vec<u8>> = frames(6)
+            .iter()
+            .map(|f| {
+                let mut out = std::io::Cursor::new(Vec::new());
+                f.write_to(&mut out, image::ImageFormat::Jpeg).unwrap();
+                out.into_inner()
+            })
+            .collect();
+        let prepared = std::thread::scope(|s| {
+            s.spawn(|| {
+                jpegs
+                    .iter()
+                    .map(|j| preparer.prepare(FrameData::Encoded(j, "f")).unwrap())
+                    .collect::<Vec<_>>()
+            })
+            .join()
+            .unwrap()
+        });
+        let mut distances = Vec::new();
+        for (k, (jpeg, frame)) in jpegs.iter().zip(&prepared).enumerate() {
+            let t = k as u64 * 33_333_333;
+            let a = inline.step(FrameData::Encoded(jpeg, "f"), t).unwrap();
+            let b = ahead.step_prepared(frame, t).unwrap();
+            assert_eq!(a.angle_rad.to_bits(), b.angle_rad.to_bits());
+            assert_eq!(a.distance.map(f64::to_bits), b.distance.map(f64::to_bits));
+            assert_eq!(a.decision, b.decision);
+            distances.push(a.distance.unwrap());
+        }
+        per_model.push(distances);
+    }
+    assert_ne!(
+        per_model[0], per_model[1],
+        "the edited mean reaches the distance model"
+    );
+    let garbage = tiny_pilot(ControllerConfig::default())
+        .preparer()
+        .prepare(FrameData::Encoded(b"GIF89a not really", "frame 9"))
+        .unwrap_err();
+    assert!(garbage.to_string().starts_with("frame 9:"), "{garbage}");
+}

@@ -10,7 +10,10 @@
 //! * bare ort + decode + preprocess: the same loop starting from the JPEG bytes in memory;
 //! * replay: `replay::replay` of the flight with its own models (reading the file, decoding,
 //!   the pilot, writing the output without images), one flight on one thread;
-//! * replay ×2: two flights at once on two threads (`--jobs 2`);
+//! * replay with the pipeline: the same with the frames decoded and preprocessed ahead on a
+//!   second thread (`ReplayOptions::pipeline`), and whether the output bytes are the same;
+//! * replay ×2: the flight twice at once on two threads (`--jobs 2`), without and with the
+//!   pipeline: how two cores scale on equal work;
 //! * controller-only: Algorithm 1 on the recorded estimates (`replay::decide_all`), repeated
 //!   over a million decisions.
 //!
@@ -117,7 +120,7 @@ fn main() {
         .unwrap_or_else(|| models.join("distance_v1.onnx"));
     let runtime = Runtime::get().expect("ONNX Runtime (scripts/setup.sh)");
     let dir = tempfile::tempdir().unwrap();
-    let flights: Vec<PathBuf> = (0..2)
+    let flights: Vec<PathBuf> = (0..1)
         .map(|i| {
             let p = dir.path().join(format!("flight-{i}.mcap"));
             fly(&p, &angle, &distance, seconds, i);
@@ -164,8 +167,13 @@ fn main() {
         ..ReplayOptions::default()
     };
 
+    let pipelined = ReplayOptions {
+        pipeline: true,
+        ..options.clone()
+    };
     let (mut bare, mut bare_full, mut single, mut double, mut controller) =
         (vec![], vec![], vec![], vec![], vec![]);
+    let (mut piped, mut double_piped, mut same_output) = (vec![], vec![], true);
     let triples: Vec<(u64, f64, Option<f64>)> = estimates
         .iter()
         .map(|e| {
@@ -208,16 +216,32 @@ fn main() {
         single.push(t.elapsed().as_secs_f64());
 
         let t = Instant::now();
-        std::thread::scope(|s| {
-            for (i, f) in flights.iter().enumerate() {
-                let out = dir.path().join(format!("replay-{round}-{i}.mcap"));
-                let options = &options;
-                s.spawn(move || {
-                    replay::replay(f, &out, options, Some(runtime), &mut |_| {}).unwrap();
-                });
-            }
-        });
-        double.push(t.elapsed().as_secs_f64());
+        let piped_out = dir.path().join(format!("replay-{round}-pipeline.mcap"));
+        replay::replay(
+            &flights[0],
+            &piped_out,
+            &pipelined,
+            Some(runtime),
+            &mut |_| {},
+        )
+        .unwrap();
+        piped.push(t.elapsed().as_secs_f64());
+        same_output &= std::fs::read(&out).unwrap() == std::fs::read(&piped_out).unwrap();
+
+        // The same flight twice at once: how two cores scale on equal work.
+        let twice = [&flights[0], &flights[0]];
+        for (times, options) in [(&mut double, &options), (&mut double_piped, &pipelined)] {
+            let t = Instant::now();
+            std::thread::scope(|s| {
+                for (i, f) in twice.into_iter().enumerate() {
+                    let out = dir.path().join(format!("replay-{round}-{i}.mcap"));
+                    s.spawn(move || {
+                        replay::replay(f, &out, options, Some(runtime), &mut |_| {}).unwrap();
+                    });
+                }
+            });
+            times.push(t.elapsed().as_secs_f64());
+        }
 
         let t = Instant::now();
         let mut n = 0;
@@ -273,6 +297,7 @@ fn main() {
         median(single),
         median(double),
     );
+    let (piped, double_piped) = (median(piped), median(double_piped));
     let (singles, batched) = (median(singles), median(batched));
     println!(
         "flight: {seconds} s simulated, {received} frames received, {processed} processed, distance model on {distance_runs}"
@@ -295,16 +320,41 @@ fn main() {
         processed,
     );
     row("replay, 1 flight, 1 thread", single, processed);
-    row("replay, 2 flights, 2 threads", double, 2 * processed);
+    row(
+        "replay, 1 flight, pipeline (decode ahead on the 2nd core)",
+        piped,
+        processed,
+    );
+    row(
+        "replay, the flight twice at once, 2 threads",
+        double,
+        2 * processed,
+    );
+    row(
+        "replay, the flight twice at once, each with the pipeline",
+        double_piped,
+        2 * processed,
+    );
     println!();
     println!(
-        "replay vs bare ort + decode + preprocessing: {:+.1} %",
+        "two replays at once on two cores vs one alone: {:.2}× the throughput ({:.2}× with pipelines; goal ≥ 1.85×)",
+        2.0 * single / double,
+        2.0 * single / double_piped
+    );
+    println!(
+        "replay vs bare ort + decode + preprocessing: {:+.1} % (1 thread)",
         (single / bare_full - 1.0) * 100.0
     );
     println!(
-        "real-time factor: 1 thread {:.1}×, 2 threads {:.1}× ({} s of flight each)",
+        "replay with the pipeline vs bare ort over frames decoded in advance: {:.2}× (goal ≤ 1.10×); same output bytes as without: {same_output}",
+        piped / bare
+    );
+    println!(
+        "real-time factor, one flight: 1 core {:.1}×, 2 cores (pipeline) {:.1}×; two at once: {:.1}× ({:.1}× with pipelines) ({} s of flight each)",
         seconds as f64 / single,
+        seconds as f64 / piped,
         2.0 * seconds as f64 / double,
+        2.0 * seconds as f64 / double_piped,
         seconds
     );
     println!(

@@ -26,6 +26,7 @@
     deny(clippy::unwrap_used, clippy::expect_used, clippy::indexing_slicing)
 )]
 
+mod ahead;
 mod recorded;
 mod run;
 pub mod settings;
@@ -33,8 +34,8 @@ pub mod sweep;
 
 pub use recorded::{RecordedFlight, RecordedSource};
 pub use run::{
-    FrameSelection, ReflyOptions, ReplayOptions, ReplayOutcome, decide_all, refly, replay,
-    replay_flight, sim_setup,
+    FrameSelection, ReflyOptions, ReplayOptions, ReplayOutcome, decide_all, pipeline_pays, refly,
+    replay, replay_flight, sim_setup,
 };
 pub use settings::{Overrides, Resolved};
 

@@ -117,6 +117,11 @@ impl RecordedFlight {
         })
     }
 
+    /// The flight's log, for a second reader of its messages.
+    pub(crate) fn log(&self) -> &FlightLog {
+        &self.log
+    }
+
     /// Whether the file has camera images to run models on.
     pub fn has_images(&self) -> bool {
         self.image_count > 0

@@ -14,6 +14,7 @@ use flightloop::{
 use pilot::{Controller, ControllerConfig, MeasuredStages, Pilot, Runtime, Step};
 use recorder::{DirectRecorder, RecorderOptions};
 
+use crate::ahead::{self, Wanted};
 use crate::recorded::RecordedFlight;
 use crate::settings::{Overrides, Resolved, resolve};
 use crate::{Error, Result};
@@ -56,6 +57,16 @@ pub struct ReplayOptions {
     pub include_frames: bool,
     /// The toolkit writing the output (`cbl.recorder`).
     pub recorder: RecorderInfo,
+    /// Read, decode and preprocess the frames to process on a second thread while the models
+    /// run on this one (the output is the same either way; worth it when a core is free).
+    pub pipeline: bool,
+}
+
+/// Whether [`ReplayOptions::pipeline`] pays with `concurrent` replays running at once in this
+/// process: only when that leaves a core free (the cores this process may use, as the
+/// scheduler's affinity and cgroup quota say).
+pub fn pipeline_pays(concurrent: usize) -> bool {
+    std::thread::available_parallelism().map_or(1, usize::from) > concurrent.max(1)
 }
 
 /// What a replay or re-fly did.
@@ -322,18 +333,29 @@ pub fn replay_flight(
         sink = sink.without_images();
     }
     let mut source = flight.source(needs_models)?;
-    let processor: &mut dyn FrameProcessor = match &mut pilot {
-        Some(p) => p,
-        None => &mut reuse,
+    let wanted = match options.selection {
+        FrameSelection::Recorded => Wanted::Only(starts.keys().copied().collect()),
+        FrameSelection::Schedule | FrameSelection::EveryFrame => Wanted::Every,
     };
-    let report = flightloop::fly(
-        &mut source,
-        processor,
-        &mut sink,
-        &fly_options,
-        &AtomicBool::new(false),
-        progress,
-    );
+    let report = std::thread::scope(|scope| {
+        let mut ahead;
+        let processor: &mut dyn FrameProcessor = match (&mut pilot, options.pipeline) {
+            (Some(p), true) => {
+                ahead = ahead::pipelined(scope, flight, p, wanted);
+                &mut ahead
+            }
+            (Some(p), false) => p,
+            (None, _) => &mut reuse,
+        };
+        flightloop::fly(
+            &mut source,
+            processor,
+            &mut sink,
+            &fly_options,
+            &AtomicBool::new(false),
+            progress,
+        )
+    });
     let (report, summary) = finish(sink, output, report)?;
     let mut source_problems = flight.problems.clone();
     source_problems.extend(source.problems.iter().cloned());
@@ -430,13 +452,14 @@ pub fn sim_setup(
         ))
     })?;
     let mut setup = SimSetup::new(family, index, 90);
+    setup.jpeg_encoder = sim::JpegEncoder::Image;
     setup.config.seed = flight.seed.parse().unwrap_or(0);
     // The only vehicle model before cbl.sim existed.
     setup.config.vehicle.model = sim::VehicleModel::Velocity;
     if flight.start_time_ns != 0 {
         setup.config.start_ns = flight.start_time_ns;
     }
-    assumed.push("simulation: no cbl.sim record; corridor and seed from cbl.flight, wind 0.1 m/s, start pose x=1 y=0 yaw=0, JPEG quality 90, the velocity vehicle model (the only one then) and the default link and camera assumed".into());
+    assumed.push("simulation: no cbl.sim record; corridor and seed from cbl.flight, wind 0.1 m/s, start pose x=1 y=0 yaw=0, JPEG quality 90 (the image crate's encoder), the velocity vehicle model (the only one then) and the default link and camera assumed".into());
     Ok(setup)
 }
 

@@ -222,6 +222,45 @@ fn the_same_inputs_give_the_same_bytes() {
     assert_eq!(sha256_file(&a).unwrap(), sha256_file(&b).unwrap());
 }
 
+#[test]
+fn the_pipeline_changes_no_byte_in_any_selection() {
+    let dir = tempfile::tempdir().unwrap();
+    let original = dir.path().join("flight.mcap");
+    fly_sim(&original, 4, 4, 0.2);
+    for selection in [
+        FrameSelection::Recorded,
+        FrameSelection::Schedule,
+        FrameSelection::EveryFrame,
+    ] {
+        for include_frames in [false, true] {
+            let options = ReplayOptions {
+                overrides: Overrides {
+                    sets: vec![("delta_theta_deg".into(), "3".into())],
+                    ..options_with_fixture_models()
+                },
+                selection,
+                include_frames,
+                ..ReplayOptions::default()
+            };
+            let plain = dir.path().join("plain.mcap");
+            let piped = dir.path().join("piped.mcap");
+            let a = replay_with(&original, &plain, &options);
+            let pipelined = ReplayOptions {
+                pipeline: true,
+                ..options
+            };
+            let b = replay_with(&original, &piped, &pipelined);
+            assert!(a.report.processed > 20, "{:?}", a.report);
+            assert_eq!(a.report.processed, b.report.processed);
+            assert_eq!(
+                sha256_file(&plain).unwrap(),
+                sha256_file(&piped).unwrap(),
+                "{selection:?}, frames {include_frames}"
+            );
+        }
+    }
+}
+
 /// A JPEG frame of the simulated corridor (for flights crafted by hand).
 fn jpeg(seq: u64) -> Vec<u8> {
     let corridor = sim::CorridorFamily { seed: 0 }.corridor(1);

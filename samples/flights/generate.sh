@@ -11,7 +11,9 @@
 #                   the tilt vehicle model): 6 s of `cbl fly` with the v1 models; tests use it
 #                   as a flight of the older format, so it is not regenerated
 # All three simulated flights fly in virtual time on corridors of family 7, JPEG quality 50 to
-# stay small. tests/cli/samples.rs regenerates them and checks every message and every metadata
+# stay small. clean and windy have frames encoded by libjpeg-turbo (the default since issue 23);
+# crash keeps the `image` crate's encoder of the earlier toolkits (`--jpeg-encoder image`): its
+# crash is the one docs/flight-quality.md describes, and other frames fly it elsewhere. tests/cli/samples.rs regenerates them and checks every message and every metadata
 # record but `cbl.recorder` (which names the toolkit revision that wrote the file) against the
 # committed files.
 set -euo pipefail
@@ -31,9 +33,8 @@ mkdir -p "$out"
   --corridor 3 --seed 3 --wind 0.1 --duration 8 -o "$out/clean.mcap" > /dev/null
 "$CBL" fly "${sim[@]}" "${v2[@]}" --config "$root/samples/configs/tuned.toml" \
   --corridor 3 --seed 3 --wind 0.4 --duration 8 -o "$out/windy.mcap" > /dev/null
-"$CBL" fly "${sim[@]}" "${v1[@]}" --config "$root/samples/configs/paper.toml" \
+"$CBL" fly "${sim[@]}" "${v1[@]}" --config "$root/samples/configs/paper.toml" --jpeg-encoder image \
   --corridor 14 --seed 14 --wind 0.2 --duration 12 -o "$out/crash.mcap" > /dev/null
 if [[ "$out" == "$root/samples/flights" ]]; then
-  (cd "$root" && cargo run --release -q -p flightlog --example synthetic_flight -- \
-    samples/flights/synthetic.mcap 150)
+  "$target/release/examples/synthetic_flight" "$root/samples/flights/synthetic.mcap" 150
 fi

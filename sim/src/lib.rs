@@ -71,15 +71,95 @@ pub enum Error {
 /// Result with this crate's [`Error`].
 pub type Result<T, E = Error> = std::result::Result<T, E>;
 
-/// JPEG bytes of a frame at `quality` (1–100), as a camera would send it.
-pub fn encode_jpeg(image: &image::RgbImage, quality: u8) -> Result<Vec<u8>, image::ImageError> {
-    use image::ImageEncoder;
-    let mut out = Vec::with_capacity(32 * 1024);
-    image::codecs::jpeg::JpegEncoder::new_with_quality(&mut out, quality).write_image(
-        image.as_raw(),
-        image.width(),
-        image.height(),
-        image::ExtendedColorType::Rgb8,
-    )?;
-    Ok(out)
+/// The JPEG encoder a simulated camera's frames are made with. Two encoders give different
+/// bytes for the same frame, so a flight records its encoder (`cbl.sim` key `jpeg_encoder`) and a
+/// re-fly encodes with it again. Both write baseline JPEG, 4:4:4 (no chroma subsampling), the
+/// standard (Annex K) tables scaled to the quality as libjpeg does.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
+pub enum JpegEncoder {
+    /// The `image` crate's encoder: every flight recorded before `cbl.sim` named its encoder.
+    Image,
+    /// libjpeg-turbo 3.1 (built from the sources bundled with the `turbojpeg` crate), ≈ 5× the
+    /// `image` crate's speed (BENCHMARKS.md): the default for new flights. Its SIMD code gives
+    /// the bytes of its portable code (checked by tests/jpeg.rs), so frames are the same on
+    /// every CPU.
+    #[default]
+    LibjpegTurbo,
+}
+
+impl JpegEncoder {
+    /// Every encoder, the default last.
+    pub const ALL: [JpegEncoder; 2] = [JpegEncoder::Image, JpegEncoder::LibjpegTurbo];
+
+    /// The name in `cbl.sim` and on the command line.
+    pub fn name(self) -> &'static str {
+        match self {
+            JpegEncoder::Image => "image",
+            JpegEncoder::LibjpegTurbo => "libjpeg-turbo",
+        }
+    }
+
+    /// The encoder of a name; `None` for one this version does not have.
+    pub fn from_name(name: &str) -> Option<Self> {
+        Self::ALL.into_iter().find(|e| e.name() == name)
+    }
+
+    /// JPEG bytes of a frame at `quality` (1–100), as a camera would send it.
+    pub fn encode(self, image: &image::RgbImage, quality: u8) -> Result<Vec<u8>, String> {
+        let quality = quality.clamp(1, 100);
+        match self {
+            JpegEncoder::Image => {
+                use image::ImageEncoder;
+                let mut out = Vec::with_capacity(32 * 1024);
+                image::codecs::jpeg::JpegEncoder::new_with_quality(&mut out, quality)
+                    .write_image(
+                        image.as_raw(),
+                        image.width(),
+                        image.height(),
+                        image::ExtendedColorType::Rgb8,
+                    )
+                    .map_err(|e| e.to_string())?;
+                Ok(out)
+            }
+            JpegEncoder::LibjpegTurbo => {
+                thread_local! {
+                    static COMPRESSOR: std::cell::RefCell<Option<turbojpeg::Compressor>> =
+                        const { std::cell::RefCell::new(None) };
+                }
+                let frame = turbojpeg::Image {
+                    pixels: image.as_raw().as_slice(),
+                    width: image.width() as usize,
+                    pitch: image.width() as usize * 3,
+                    height: image.height() as usize,
+                    format: turbojpeg::PixelFormat::RGB,
+                };
+                COMPRESSOR.with(|cell| {
+                    let mut slot = cell.borrow_mut();
+                    let compressor = match &mut *slot {
+                        Some(c) => c,
+                        empty => {
+                            empty.insert(turbojpeg::Compressor::new().map_err(|e| e.to_string())?)
+                        }
+                    };
+                    compressor
+                        .set_quality(i32::from(quality))
+                        .and_then(|()| compressor.set_subsamp(turbojpeg::Subsamp::None))
+                        .and_then(|()| compressor.compress_to_vec(frame))
+                        .map_err(|e| e.to_string())
+                })
+            }
+        }
+    }
+}
+
+impl std::fmt::Display for JpegEncoder {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+/// JPEG bytes of a frame at `quality` (1–100) with the default encoder, as a camera would send
+/// it.
+pub fn encode_jpeg(image: &image::RgbImage, quality: u8) -> Result<Vec<u8>, String> {
+    JpegEncoder::default().encode(image, quality)
 }

@@ -25,8 +25,14 @@ pub struct Renderer {
     light_profile: Vec<f32>,
 }
 
-/// What one image column sees on the walls.
+/// What one image column sees on the walls, and its ray (the floor and ceiling pixels of the
+/// column share it).
 struct Column<'a> {
+    /// The ray's direction on the floor plan (per metre of x-y travel of the optical axis) and
+    /// its length.
+    dx: f64,
+    dy: f64,
+    norm: f64,
     t_wall: f64,
     wall: Wall,
     hit_y: f32,
@@ -43,12 +49,14 @@ enum Wall {
     Back,
 }
 
+#[inline(always)]
 fn hash(mut x: u64) -> u64 {
     x = (x ^ (x >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
     x = (x ^ (x >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
     x ^ (x >> 31)
 }
 
+#[inline(always)]
 fn scale(c: Color, k: f32) -> Color {
     [c[0] * k, c[1] * k, c[2] * k]
 }
@@ -83,6 +91,7 @@ impl Renderer {
         &self.corridor
     }
 
+    #[inline(always)]
     fn light_at(&self, x: f32) -> f32 {
         let i = ((x + 2.0) / LIGHT_STEP_M) as isize;
         let last = self.light_profile.len().saturating_sub(1) as isize;
@@ -90,16 +99,17 @@ impl Renderer {
         self.light_profile.get(i).copied().unwrap_or(1.0)
     }
 
+    #[inline(always)]
     fn fog(&self, distance: f32) -> f32 {
         1.0 / (1.0 + distance / self.corridor.falloff_m)
     }
 
+    #[inline(always)]
     fn floor_color(&self, x: f32, y: f32) -> Color {
         let c = &self.corridor;
         match &c.floor {
             FloorPattern::Checker { a, b, tile_m } => {
-                let parity =
-                    (libm::floorf(x / tile_m) as i64 + libm::floorf(y / tile_m) as i64) & 1;
+                let parity = ((x / tile_m).floor() as i64 + (y / tile_m).floor() as i64) & 1;
                 if parity == 0 { *a } else { *b }
             }
             FloorPattern::Tiles {
@@ -107,8 +117,8 @@ impl Renderer {
                 grout,
                 tile_m,
             } => {
-                let fx = x / tile_m - libm::floorf(x / tile_m);
-                let fy = y / tile_m - libm::floorf(y / tile_m);
+                let fx = x / tile_m - (x / tile_m).floor();
+                let fy = y / tile_m - (y / tile_m).floor();
                 let line = 0.03 / tile_m;
                 if fx < line || fy < line {
                     *grout
@@ -117,7 +127,7 @@ impl Renderer {
                 }
             }
             FloorPattern::Planks { a, b, width_m } => {
-                if (libm::floorf(y / width_m) as i64) & 1 == 0 {
+                if ((y / width_m).floor() as i64) & 1 == 0 {
                     *a
                 } else {
                     *b
@@ -126,9 +136,10 @@ impl Renderer {
         }
     }
 
+    #[inline(always)]
     fn ceiling_color(&self, x: f32, y: f32) -> (Color, bool) {
         let c = &self.corridor;
-        let along = x - libm::floorf(x / c.light_spacing_m) * c.light_spacing_m;
+        let along = x - (x / c.light_spacing_m).floor() * c.light_spacing_m;
         if along < c.light_length_m && y.abs() < c.light_width_m / 2.0 {
             (c.light, true)
         } else {
@@ -186,13 +197,17 @@ impl Renderer {
         let on_frame = feature.is_some_and(|f| {
             f.kind == FeatureKind::Door && (hit_x - f.x0_m < 0.05 || f.x1_m - hit_x < 0.05)
         });
-        let distance = (t_wall * (dx * dx + dy * dy).sqrt()) as f32;
+        let norm = (dx * dx + dy * dy).sqrt();
+        let distance = (t_wall * norm) as f32;
         let shade = match wall {
             Wall::Left => 0.92,
             Wall::Right => 0.82,
             Wall::Front | Wall::Back => 1.0,
         };
         Column {
+            dx,
+            dy,
+            norm,
             t_wall,
             wall,
             hit_y,
@@ -202,6 +217,7 @@ impl Renderer {
         }
     }
 
+    #[inline(always)]
     fn wall_color(&self, column: &Column<'_>, z: f32) -> Color {
         let c = &self.corridor;
         if column.wall == Wall::Front || column.wall == Wall::Back {
@@ -235,8 +251,35 @@ impl Renderer {
     }
 
     /// Renders the corridor seen from `pose`. `noise_seed` drives the sensor noise (use the
-    /// frame number): the same arguments give the same bytes.
+    /// frame number): the same arguments give the same bytes, on any x86-64 or other CPU.
     pub fn render(&self, camera: &Camera, pose: &Pose, noise_seed: u64) -> RgbImage {
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU has AVX2 (and so SSE4.1), checked just above.
+            return unsafe { self.render_avx2(camera, pose, noise_seed) };
+        }
+        self.render_portable(camera, pose, noise_seed)
+    }
+
+    /// [`Renderer::render`] compiled for the baseline instruction set: what runs on a CPU
+    /// without AVX2 (tests hold both to the same bytes; benchmarks compare them).
+    pub fn render_portable(&self, camera: &Camera, pose: &Pose, noise_seed: u64) -> RgbImage {
+        self.render_any_cpu(camera, pose, noise_seed)
+    }
+
+    /// [`Renderer::render`] compiled for AVX2: `floor` becomes one instruction and the
+    /// arithmetic may use wider registers. IEEE arithmetic is exact whatever the instruction
+    /// set (Rust never fuses a multiply and an add on its own), so the bytes are those of
+    /// [`Renderer::render_portable`]: tests/render_golden.rs holds both to the same hashes.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    unsafe fn render_avx2(&self, camera: &Camera, pose: &Pose, noise_seed: u64) -> RgbImage {
+        self.render_any_cpu(camera, pose, noise_seed)
+    }
+
+    /// The renderer, inlined into each instruction-set variant.
+    #[inline(always)]
+    fn render_any_cpu(&self, camera: &Camera, pose: &Pose, noise_seed: u64) -> RgbImage {
         let (w, h) = (camera.width, camera.height);
         let mut image = RgbImage::new(w, h);
         let (sin, cos) = libm::sincos(pose.yaw_rad);
@@ -260,12 +303,9 @@ impl Renderer {
             };
             for (u, (column, px)) in columns.iter().zip(row.chunks_exact_mut(3)).enumerate() {
                 let color = if t_plane < column.t_wall {
-                    let a = -(u as f64 + 0.5 - camera.cu()) / f;
-                    let dx = cos - a * sin;
-                    let dy = sin + a * cos;
-                    let x = (pose.x_m + t_plane * dx) as f32;
-                    let y = (pose.y_m + t_plane * dy) as f32;
-                    let distance = (t_plane * (dx * dx + dy * dy).sqrt()) as f32;
+                    let x = (pose.x_m + t_plane * column.dx) as f32;
+                    let y = (pose.y_m + t_plane * column.dy) as f32;
+                    let distance = (t_plane * column.norm) as f32;
                     if is_floor {
                         scale(
                             self.floor_color(x, y),

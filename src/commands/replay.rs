@@ -80,6 +80,7 @@ pub fn run(args: Args) -> Result<Outcome> {
         reuse_estimates: args.reuse_estimates,
         include_frames: !args.no_frames,
         recorder: toolkit(),
+        pipeline: replay::pipeline_pays((args.jobs as usize).min(inputs.len())),
     };
     let suffix = if args.reuse_estimates {
         "controller"

@@ -113,6 +113,7 @@ pub fn run(args: Args) -> Result<Outcome> {
                 reuse_estimates: !with_models,
                 include_frames: false,
                 recorder: toolkit(),
+                pipeline: replay::pipeline_pays((args.jobs as usize).min(runs.len())),
             };
             let out = scratch.path().join(format!("run-{f}-{c}.mcap"));
             let r = (|| -> Result<(FlightMetrics, String)> {

@@ -29,6 +29,18 @@ pub struct SimArgs {
     /// Start yaw, degrees, > 0 turned left (sim).
     #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
     pub start_yaw_deg: f64,
+    /// JPEG encoder of the camera frames (sim; recorded in `cbl.sim`, which a re-fly follows).
+    #[arg(long, value_enum, default_value_t = JpegEncoderArg::LibjpegTurbo)]
+    pub jpeg_encoder: JpegEncoderArg,
+}
+
+/// The JPEG encoder of simulated frames (sim).
+#[derive(Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum JpegEncoderArg {
+    /// libjpeg-turbo, ≈ 5× faster (the default).
+    LibjpegTurbo,
+    /// The `image` crate's: every flight recorded before `cbl.sim` named its encoder.
+    Image,
 }
 
 /// The vehicle response model (sim).
@@ -58,6 +70,10 @@ impl SimArgs {
                 corridor.length_m
             );
         }
+        setup.jpeg_encoder = match self.jpeg_encoder {
+            JpegEncoderArg::LibjpegTurbo => sim::JpegEncoder::LibjpegTurbo,
+            JpegEncoderArg::Image => sim::JpegEncoder::Image,
+        };
         setup.config.seed = self.seed;
         setup.config.vehicle.gust_sigma_mps = self.wind.max(0.0);
         setup.config.vehicle.model = match vehicle {

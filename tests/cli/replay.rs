@@ -356,3 +356,104 @@ fn replaying_a_directory_twice_does_not_replay_the_replays() {
     names.sort();
     assert_eq!(names, ["a.controller.mcap", "a.mcap"]);
 }
+
+/// A flight recorded before `cbl.sim` named its JPEG encoder (tests/fixtures: 3 s of
+/// `cbl fly`, v2 models, made by the toolkit of 59e3d1e, whose only encoder was the `image`
+/// crate's) re-flies bit for bit: every frame, estimate, command and truth the same bytes,
+/// although new flights are encoded by another encoder. The re-fly records the encoder it
+/// used.
+#[test]
+fn a_flight_recorded_before_the_encoder_was_recorded_reflies_bit_for_bit() {
+    let dir = tempfile::tempdir().unwrap();
+    let before =
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/before-jpeg-encoder-key.mcap");
+    let sim = FlightLog::open(&before).unwrap().metadata().sim.unwrap();
+    assert_eq!(sim.jpeg_encoder, "", "the fixture predates the key");
+    let reflown = dir.path().join("refly.mcap");
+    let models = Path::new(env!("CARGO_MANIFEST_DIR")).join("samples/models");
+    let output = cbl([
+        "refly",
+        s(&before),
+        "--models",
+        s(&models),
+        "-o",
+        s(&reflown),
+    ]);
+    assert!(output.status.success(), "{}", stderr(&output));
+    for topic in [
+        TOPIC_IMAGE,
+        TOPIC_ESTIMATE,
+        TOPIC_COMMAND,
+        TOPIC_TIMING,
+        TOPIC_EVENT,
+        TOPIC_TRUTH,
+    ] {
+        let (a, b) = (raw(&before, topic), raw(&reflown, topic));
+        assert!(!a.is_empty(), "{topic}");
+        assert!(a == b, "{topic}: differs from the flight as recorded");
+    }
+    let again = FlightLog::open(&reflown).unwrap().metadata().sim.unwrap();
+    assert_eq!(again.jpeg_encoder, "image");
+}
+
+/// New flights name their encoder; the two encoders make different bytes of the same frames
+/// (same size class, both decode), `--jpeg-encoder image` flies today's frames as before, and a
+/// re-fly of either follows its record.
+#[test]
+fn the_jpeg_encoder_is_chosen_recorded_and_followed_by_a_refly() {
+    let dir = tempfile::tempdir().unwrap();
+    let fly_with = |encoder: Option<&str>, name: &str| -> PathBuf {
+        let out = dir.path().join(name);
+        let mut args = vec![
+            "fly".to_string(),
+            "--angle-model".into(),
+            fixture("angle_tiny.onnx"),
+            "--distance-model".into(),
+            fixture("distance_tiny.onnx"),
+            "--duration".into(),
+            "2".into(),
+            "-o".into(),
+            s(&out).into(),
+        ];
+        if let Some(e) = encoder {
+            args.extend(["--jpeg-encoder".into(), e.into()]);
+        }
+        let output = cbl(&args);
+        assert!(output.status.success(), "{}", stderr(&output));
+        out
+    };
+    let default = fly_with(None, "default.mcap");
+    let image = fly_with(Some("image"), "image.mcap");
+    let named = |p: &Path| {
+        FlightLog::open(p)
+            .unwrap()
+            .metadata()
+            .sim
+            .unwrap()
+            .jpeg_encoder
+    };
+    assert_eq!(named(&default), "libjpeg-turbo");
+    assert_eq!(named(&image), "image");
+    let (a, b) = (raw(&default, TOPIC_IMAGE), raw(&image, TOPIC_IMAGE));
+    assert_eq!(a.len(), b.len());
+    assert!(
+        a.iter().zip(&b).all(|(x, y)| x.1 != y.1),
+        "different encoders, different bytes"
+    );
+    for flight in [&default, &image] {
+        let reflown = dir.path().join("again.mcap");
+        let output = cbl([
+            "refly",
+            s(flight),
+            "--models",
+            &models_dir(),
+            "-o",
+            s(&reflown),
+        ]);
+        assert!(output.status.success(), "{}", stderr(&output));
+        assert!(raw(flight, TOPIC_IMAGE) == raw(&reflown, TOPIC_IMAGE));
+        assert_eq!(named(flight), named(&reflown));
+    }
+    let bad = cbl(["fly", "--jpeg-encoder", "libjpeg", "--duration", "1"]);
+    assert_eq!(bad.status.code(), Some(2), "{}", stderr(&bad));
+}
