@@ -174,6 +174,7 @@ fn main() {
     let (mut bare, mut bare_full, mut single, mut double, mut controller) =
         (vec![], vec![], vec![], vec![], vec![]);
     let (mut piped, mut double_piped, mut same_output) = (vec![], vec![], true);
+    let mut bare_busy = vec![];
     let triples: Vec<(u64, f64, Option<f64>)> = estimates
         .iter()
         .map(|e| {
@@ -209,6 +210,33 @@ fn main() {
         }
         bare_full.push(t.elapsed().as_secs_f64());
         std::hint::black_box(sink);
+
+        // The bare loop again while the other core decodes and preprocesses the same frames
+        // (what the pipeline's worker does): the limit a pipelined replay can reach here.
+        let stop = std::sync::atomic::AtomicBool::new(false);
+        let t = std::thread::scope(|s| {
+            s.spawn(|| {
+                let mut k = 0;
+                while !stop.load(std::sync::atomic::Ordering::Relaxed) {
+                    let (jpeg, _) = jpegs[k % jpegs.len()];
+                    std::hint::black_box(pre.tensor(&decode_image(jpeg, "bench").unwrap()));
+                    k += 1;
+                }
+            });
+            let t = Instant::now();
+            let mut sink = 0f32;
+            for (tensor, d) in &tensors {
+                sink += bare_run(&mut sa, tensor);
+                if *d {
+                    sink += bare_run(&mut sd, tensor);
+                }
+            }
+            let elapsed = t.elapsed().as_secs_f64();
+            stop.store(true, std::sync::atomic::Ordering::Relaxed);
+            std::hint::black_box(sink);
+            elapsed
+        });
+        bare_busy.push(t);
 
         let t = Instant::now();
         let out = dir.path().join(format!("replay-{round}.mcap"));
@@ -297,7 +325,7 @@ fn main() {
         median(single),
         median(double),
     );
-    let (piped, double_piped) = (median(piped), median(double_piped));
+    let (piped, double_piped, bare_busy) = (median(piped), median(double_piped), median(bare_busy));
     let (singles, batched) = (median(singles), median(batched));
     println!(
         "flight: {seconds} s simulated, {received} frames received, {processed} processed, distance model on {distance_runs}"
@@ -317,6 +345,11 @@ fn main() {
     row(
         "bare ort + JPEG decode + preprocessing",
         bare_full,
+        processed,
+    );
+    row(
+        "bare ort while the other core decodes and preprocesses",
+        bare_busy,
         processed,
     );
     row("replay, 1 flight, 1 thread", single, processed);
@@ -346,8 +379,9 @@ fn main() {
         (single / bare_full - 1.0) * 100.0
     );
     println!(
-        "replay with the pipeline vs bare ort over frames decoded in advance: {:.2}× (goal ≤ 1.10×); same output bytes as without: {same_output}",
-        piped / bare
+        "replay with the pipeline vs bare ort over frames decoded in advance: {:.2}× (goal ≤ 1.10×); vs the same bare loop with the other core decoding: {:.2}×; same output bytes as without: {same_output}",
+        piped / bare,
+        piped / bare_busy
     );
     println!(
         "real-time factor, one flight: 1 core {:.1}×, 2 cores (pipeline) {:.1}×; two at once: {:.1}× ({:.1}× with pipelines) ({} s of flight each)",
