@@ -56,6 +56,18 @@ fn hash(mut x: u64) -> u64 {
     x ^ (x >> 31)
 }
 
+/// The sensor noise of a 16-bit draw `i`, `i / 65535 - 0.5`, for every `i`: the same `f32`
+/// operations as computing it per pixel (so the same bits), done once instead of three
+/// divisions per pixel.
+fn noise_levels() -> &'static [f32] {
+    static LEVELS: std::sync::OnceLock<Vec<f32>> = std::sync::OnceLock::new();
+    LEVELS.get_or_init(|| {
+        (0..=u16::MAX)
+            .map(|i| f32::from(i) / 65535.0 - 0.5)
+            .collect()
+    })
+}
+
 #[inline(always)]
 fn scale(c: Color, k: f32) -> Color {
     [c[0] * k, c[1] * k, c[2] * k]
@@ -290,6 +302,7 @@ impl Renderer {
         let cam_h = camera.height_m;
         let ceiling_above = self.corridor.height_m - cam_h;
         let noise_amp = self.corridor.noise * 3f32.sqrt() * 2.0;
+        let noise_levels = noise_levels();
         let seed = hash(noise_seed ^ self.corridor.seed.rotate_left(17));
         let row_bytes = (w as usize * 3).max(1);
         for (v, row) in (0..h).zip(image.chunks_exact_mut(row_bytes)) {
@@ -325,7 +338,10 @@ impl Renderer {
                 };
                 let noise = hash(seed ^ (u64::from(v) << 20 | u as u64));
                 for (k, (out, c)) in px.iter_mut().zip(color).enumerate() {
-                    let n = ((noise >> (k * 16)) & 0xffff) as f32 / 65535.0 - 0.5;
+                    let n = noise_levels
+                        .get(((noise >> (k * 16)) & 0xffff) as usize)
+                        .copied()
+                        .unwrap_or(0.0);
                     let value = (c + n * noise_amp) * 255.0 + 0.5;
                     *out = value.clamp(0.0, 255.0) as u8;
                 }
