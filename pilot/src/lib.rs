@@ -111,6 +111,16 @@ pub enum FrameData<'a> {
     Rgb(&'a RgbImage),
 }
 
+impl<'a> FrameData<'a> {
+    /// The frame as RGB: decoded, or borrowed when it already is.
+    fn decoded(self) -> Result<std::borrow::Cow<'a, RgbImage>> {
+        Ok(match self {
+            FrameData::Encoded(bytes, name) => std::borrow::Cow::Owned(decode_image(bytes, name)?),
+            FrameData::Rgb(rgb) => std::borrow::Cow::Borrowed(rgb),
+        })
+    }
+}
+
 /// Host compute time of each stage of one step, ns (measured with a monotonic clock; they are
 /// never used to decide anything).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -166,14 +176,8 @@ impl Preparer {
     /// preprocessing differs). An error is the one [`Pilot::step`] would give for the frame.
     pub fn prepare(&self, frame: FrameData<'_>) -> Result<PreparedFrame> {
         let start = self.clock.now();
-        let decoded;
-        let rgb = match frame {
-            FrameData::Encoded(bytes, name) => {
-                decoded = decode_image(bytes, name)?;
-                &decoded
-            }
-            FrameData::Rgb(rgb) => rgb,
-        };
+        let rgb = frame.decoded()?;
+        let rgb = &*rgb;
         let decode_ns = flightlog::clock::elapsed_ns(&*self.clock, start);
         let start = self.clock.now();
         let angle_input = self.angle.tensor(rgb);
@@ -289,14 +293,8 @@ impl Pilot {
     pub fn step(&mut self, frame: FrameData<'_>, t_ns: u64) -> Result<Step> {
         let mut measured = MeasuredStages::default();
         let start = self.clock.now();
-        let decoded;
-        let rgb = match frame {
-            FrameData::Encoded(bytes, name) => {
-                decoded = decode_image(bytes, name)?;
-                &decoded
-            }
-            FrameData::Rgb(rgb) => rgb,
-        };
+        let rgb = frame.decoded()?;
+        let rgb = &*rgb;
         measured.decode_ns = flightlog::clock::elapsed_ns(&*self.clock, start);
 
         let start = self.clock.now();

@@ -187,16 +187,22 @@ fn main() {
         .collect();
     let decisions_per_round = 1_000_000usize;
     let config = ControllerConfig::default();
-    for round in 0..rounds {
+    // Both networks over the tensors decoded in advance; the seconds it took.
+    let bare_pass = |sa: &mut Session, sd: &mut Session| {
         let t = Instant::now();
         let mut sink = 0f32;
         for (tensor, d) in &tensors {
-            sink += bare_run(&mut sa, tensor);
+            sink += bare_run(sa, tensor);
             if *d {
-                sink += bare_run(&mut sd, tensor);
+                sink += bare_run(sd, tensor);
             }
         }
-        bare.push(t.elapsed().as_secs_f64());
+        std::hint::black_box(sink);
+        t.elapsed().as_secs_f64()
+    };
+    for round in 0..rounds {
+        bare.push(bare_pass(&mut sa, &mut sd));
+        let mut sink = 0f32;
         let t = Instant::now();
         let mut buf = Vec::new();
         for (jpeg, d) in &jpegs {
@@ -223,17 +229,8 @@ fn main() {
                     k += 1;
                 }
             });
-            let t = Instant::now();
-            let mut sink = 0f32;
-            for (tensor, d) in &tensors {
-                sink += bare_run(&mut sa, tensor);
-                if *d {
-                    sink += bare_run(&mut sd, tensor);
-                }
-            }
-            let elapsed = t.elapsed().as_secs_f64();
+            let elapsed = bare_pass(&mut sa, &mut sd);
             stop.store(true, std::sync::atomic::Ordering::Relaxed);
-            std::hint::black_box(sink);
             elapsed
         });
         bare_busy.push(t);

@@ -49,6 +49,16 @@ fn fly(dir: &Path, name: &str, seed: &str) -> PathBuf {
     out
 }
 
+/// Every topic a re-fly writes again.
+const EVERY_TOPIC: [&str; 6] = [
+    TOPIC_IMAGE,
+    TOPIC_ESTIMATE,
+    TOPIC_COMMAND,
+    TOPIC_TIMING,
+    TOPIC_EVENT,
+    TOPIC_TRUTH,
+];
+
 fn models_dir() -> String {
     fixture("")
 }
@@ -110,14 +120,7 @@ fn a_fresh_flight_replays_and_reflies_bit_for_bit() {
         s(&reflown),
     ]);
     assert!(output.status.success(), "{}", stderr(&output));
-    for topic in [
-        TOPIC_IMAGE,
-        TOPIC_ESTIMATE,
-        TOPIC_COMMAND,
-        TOPIC_TIMING,
-        TOPIC_EVENT,
-        TOPIC_TRUTH,
-    ] {
+    for topic in EVERY_TOPIC {
         assert_eq!(raw(&flight, topic), raw(&reflown, topic), "{topic}");
     }
     let replay = FlightLog::open(&reflown)
@@ -380,14 +383,7 @@ fn a_flight_recorded_before_the_encoder_was_recorded_reflies_bit_for_bit() {
         s(&reflown),
     ]);
     assert!(output.status.success(), "{}", stderr(&output));
-    for topic in [
-        TOPIC_IMAGE,
-        TOPIC_ESTIMATE,
-        TOPIC_COMMAND,
-        TOPIC_TIMING,
-        TOPIC_EVENT,
-        TOPIC_TRUTH,
-    ] {
+    for topic in EVERY_TOPIC {
         let (a, b) = (raw(&before, topic), raw(&reflown, topic));
         assert!(!a.is_empty(), "{topic}");
         assert!(a == b, "{topic}: differs from the flight as recorded");
