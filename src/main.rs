@@ -59,6 +59,7 @@ commands! {
     Report => report,
     Batch => batch,
     Ab => ab,
+    Mine => mine,
 }
 
 #[derive(Parser)]

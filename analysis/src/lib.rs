@@ -10,6 +10,7 @@
 //! * [`tables`]: the metrics as rows of text, as `cbl analyze` and `cbl report` show them;
 //! * [`compare()`]: two runs frame for frame; [`Condition`] for CI gates;
 //! * [`fleet`]: a table of many flights and their aggregates by models and configuration;
+//! * [`select`]: frames chosen by an expression over the frame table (`cbl mine`);
 //! * [`shadow`]: what really flew in a shadow flight, as a run to compare the shadow with.
 //!
 //! ```no_run
@@ -30,6 +31,7 @@ pub mod fleet;
 mod metrics;
 pub mod plot;
 mod read;
+pub mod select;
 pub mod shadow;
 mod table;
 pub mod tables;

@@ -7,6 +7,7 @@ mod eval;
 mod fly;
 mod hostile;
 mod info;
+mod mine;
 mod predict;
 mod recover;
 mod replay;
