@@ -23,6 +23,8 @@
 //!          | ("abs" | "min" | "max") "(" expr ("," expr)* ")" | "(" expr ")"
 //! ```
 //!
+//! `min(a, b)` and `max(a, b)` take the values present (one missing: the other).
+//!
 //! Keywords are case-insensitive; column names are the table's, as written.
 
 use polars::prelude::*;
@@ -108,9 +110,7 @@ fn window_at(failures: &[FailureWindow], t_s: f64) -> Option<String> {
         .filter(|w| w.start_s <= t_s && t_s <= w.end_s)
         .min_by(|a, b| {
             let rank = |w: &FailureWindow| u8::from(w.severity != Severity::Error);
-            rank(a)
-                .cmp(&rank(b))
-                .then(a.start_s.total_cmp(&b.start_s))
+            rank(a).cmp(&rank(b)).then(a.start_s.total_cmp(&b.start_s))
         })
         .map(|w| w.kind.clone())
 }
@@ -242,9 +242,14 @@ fn tokenize(text: &str) -> std::result::Result<Vec<Token>, String> {
     while let Some(&c) = chars.get(i) {
         if c.is_whitespace() {
             i += 1;
-        } else if c.is_ascii_digit() || (c == '.' && chars.get(i + 1).is_some_and(char::is_ascii_digit)) {
+        } else if c.is_ascii_digit()
+            || (c == '.' && chars.get(i + 1).is_some_and(char::is_ascii_digit))
+        {
             let start = i;
-            while chars.get(i).is_some_and(|c| c.is_ascii_digit() || *c == '.') {
+            while chars
+                .get(i)
+                .is_some_and(|c| c.is_ascii_digit() || *c == '.')
+            {
                 i += 1;
             }
             if chars.get(i).is_some_and(|c| *c == 'e' || *c == 'E') {
@@ -266,7 +271,10 @@ fn tokenize(text: &str) -> std::result::Result<Vec<Token>, String> {
             tokens.push(Token::Number(value));
         } else if c.is_alphabetic() || c == '_' {
             let start = i;
-            while chars.get(i).is_some_and(|c| c.is_alphanumeric() || *c == '_') {
+            while chars
+                .get(i)
+                .is_some_and(|c| c.is_alphanumeric() || *c == '_')
+            {
                 i += 1;
             }
             tokens.push(Token::Word(
@@ -279,7 +287,9 @@ fn tokenize(text: &str) -> std::result::Result<Vec<Token>, String> {
                 i += 1;
             }
             if i >= chars.len() {
-                return Err(format!("text starting at character {start} is not closed with {c}"));
+                return Err(format!(
+                    "text starting at character {start} is not closed with {c}"
+                ));
             }
             tokens.push(Token::Text(
                 chars.get(start..i).unwrap_or_default().iter().collect(),
@@ -289,7 +299,11 @@ fn tokenize(text: &str) -> std::result::Result<Vec<Token>, String> {
             tokens.push(Token::Op("/"));
             i += 1;
         } else {
-            let rest: String = chars.get(i..(i + 2).min(chars.len())).unwrap_or_default().iter().collect();
+            let rest: String = chars
+                .get(i..(i + 2).min(chars.len()))
+                .unwrap_or_default()
+                .iter()
+                .collect();
             let Some(op) = OPERATORS.iter().find(|op| rest.starts_with(**op)) else {
                 return Err(format!("unexpected character {c:?} at {}", i + 1));
             };
@@ -392,7 +406,11 @@ impl Parser {
         let mut left = self.product()?;
         while let Some(op) = self.eat_op(&["+", "-"]) {
             let right = self.product()?;
-            left = if op == "+" { left + right } else { left - right };
+            left = if op == "+" {
+                left + right
+            } else {
+                left - right
+            };
         }
         Ok(left)
     }
@@ -401,7 +419,11 @@ impl Parser {
         let mut left = self.unary()?;
         while let Some(op) = self.eat_op(&["*", "/"]) {
             let right = self.unary()?;
-            left = if op == "*" { left * right } else { left / right };
+            left = if op == "*" {
+                left * right
+            } else {
+                left / right
+            };
         }
         Ok(left)
     }
@@ -466,13 +488,13 @@ impl Parser {
             }
             "min" | "max" => {
                 arity(2)?;
-                let (a, b) = (args.remove(0), args.remove(0));
-                let first = if name.eq_ignore_ascii_case("min") {
-                    a.clone().lt_eq(b.clone())
+                let both = [args.remove(0), args.remove(0)];
+                let horizontal = if name.eq_ignore_ascii_case("min") {
+                    polars::lazy::dsl::min_horizontal(both)
                 } else {
-                    a.clone().gt_eq(b.clone())
+                    polars::lazy::dsl::max_horizontal(both)
                 };
-                Ok(when(first).then(a).otherwise(b))
+                horizontal.map_err(|e| e.to_string())
             }
             _ => Err(format!("unknown function {name:?} (known: abs, min, max)")),
         }
@@ -494,7 +516,10 @@ mod tests {
     }
 
     fn chosen(text: &str) -> Vec<bool> {
-        FrameFilter::parse(text).unwrap().evaluate(&table()).unwrap()
+        FrameFilter::parse(text)
+            .unwrap()
+            .evaluate(&table())
+            .unwrap()
     }
 
     #[test]
@@ -516,15 +541,41 @@ mod tests {
             chosen("(theta_err_deg > 1 or theta_err_deg < -3) and d > 0.45"),
             vec![false, false, false, true]
         );
-        assert_eq!(chosen("not theta_wrong_side"), vec![true, true, false, false]);
-        assert_eq!(chosen("-theta_err_deg * 2 >= 8"), vec![false, true, false, false]);
-        assert_eq!(chosen("theta_err_deg / 2 + 1 = 2"), vec![false, false, false, true]);
+        assert_eq!(
+            chosen("not theta_wrong_side"),
+            vec![true, true, false, false]
+        );
+        assert_eq!(
+            chosen("-theta_err_deg * 2 >= 8"),
+            vec![false, true, false, false]
+        );
+        assert_eq!(
+            chosen("theta_err_deg / 2 + 1 = 2"),
+            vec![false, false, false, true]
+        );
         assert_eq!(chosen("d is null"), vec![false, true, false, false]);
-        assert_eq!(chosen("d IS NOT NULL and action != 'land'"), vec![true, false, false, false]);
+        assert_eq!(
+            chosen("d IS NOT NULL and action != 'land'"),
+            vec![true, false, false, false]
+        );
         assert_eq!(chosen("action = \"roll\""), vec![false, true, false, false]);
-        assert_eq!(chosen("max(theta_err_deg, d) > 0.55"), vec![false, false, false, true]);
-        assert_eq!(chosen("min(abs(theta_err_deg), 1) = 1"), vec![false, true, false, true]);
-        assert_eq!(chosen("1e1 > theta_err_deg * 1E+1"), vec![true, true, false, false]);
+        assert_eq!(
+            chosen("max(theta_err_deg, d) > 0.55"),
+            vec![false, false, false, true]
+        );
+        assert_eq!(
+            chosen("max(theta_err_deg, d) < 0"),
+            vec![false, true, false, false]
+        );
+        // min and max take the values present: row 3 has no error, so min(…, 1) is 1.
+        assert_eq!(
+            chosen("min(abs(theta_err_deg), 1) = 1"),
+            vec![false, true, true, true]
+        );
+        assert_eq!(
+            chosen("1e1 > theta_err_deg * 1E+1"),
+            vec![true, true, false, false]
+        );
         assert_eq!(chosen("d < .45"), vec![true, false, false, false]);
     }
 
@@ -534,7 +585,11 @@ mod tests {
             Err(e) => e.to_string(),
             Ok(f) => f.evaluate(&table()).unwrap_err().to_string(),
         };
-        assert!(err("thta_err_deg > 3").contains("no column \"thta_err_deg\""), "{}", err("thta_err_deg > 3"));
+        assert!(
+            err("thta_err_deg > 3").contains("no column \"thta_err_deg\""),
+            "{}",
+            err("thta_err_deg > 3")
+        );
         assert!(err("abs(theta_err_deg) > ").contains("ends too early"));
         assert!(err("abs(theta_err_deg > 3").contains("not closed"));
         assert!(err("theta_err_deg > 3 3").contains("unexpected number 3"));
@@ -544,7 +599,11 @@ mod tests {
         assert!(err("action = 'land").contains("not closed"));
         assert!(err("theta_err_deg # 3").contains("unexpected character '#'"));
         assert!(err("3 > 2").contains("names no column"));
-        assert!(err("theta_err_deg + 1").contains("not true or false"), "{}", err("theta_err_deg + 1"));
+        assert!(
+            err("theta_err_deg + 1").contains("not true or false"),
+            "{}",
+            err("theta_err_deg + 1")
+        );
         assert!(err("and d").contains("unexpected \"and\""));
         assert!(err("").contains("ends too early"));
     }

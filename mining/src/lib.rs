@@ -119,9 +119,10 @@ pub fn choose(flight: &Flight, options: &ChooseOptions) -> Result<Vec<Chosen>> {
         Vec::new()
     };
     let table = mining_table(flight, &thresholds, &failures)?;
-    let hits = options.filter.evaluate(&table).map_err(|e| {
-        Error::Input(format!("{}: {e}", flight.path.display()))
-    })?;
+    let hits = options
+        .filter
+        .evaluate(&table)
+        .map_err(|e| Error::Input(format!("{}: {e}", flight.path.display())))?;
     let t_s = table.column("t_s")?.f64()?;
     let t_s: Vec<Option<f64>> = (0..t_s.len()).map(|i| t_s.get(i)).collect();
     let failure = table.column("failure")?.str()?;
@@ -203,7 +204,11 @@ pub fn images_file(flight: &Flight, search: &[PathBuf]) -> Result<PathBuf> {
             flight.path.display()
         )));
     }
-    let beside = flight.path.parent().map(|d| d.to_path_buf()).unwrap_or_default();
+    let beside = flight
+        .path
+        .parent()
+        .map(|d| d.to_path_buf())
+        .unwrap_or_default();
     let mut candidates = Vec::new();
     for place in std::iter::once(&beside).chain(search) {
         if place.is_dir() {
@@ -222,7 +227,10 @@ pub fn images_file(flight: &Flight, search: &[PathBuf]) -> Result<PathBuf> {
          nor among the places given (--images-from)",
         flight.path.display(),
         replay.source_file,
-        replay.source_sha256.get(..12).unwrap_or(&replay.source_sha256)
+        replay
+            .source_sha256
+            .get(..12)
+            .unwrap_or(&replay.source_sha256)
     )))
 }
 
@@ -393,7 +401,7 @@ fn mine_one(index: usize, path: &Path, options: &MineOptions) -> Mined {
                     chosen: c,
                     bytes: data,
                     ext,
-                    corridor: corridor.clone(),
+                    corridor,
                 }),
                 None => report.without_image += 1,
             }
@@ -620,16 +628,20 @@ fn csv_field(text: &str) -> String {
     }
 }
 
-fn write_manifest(path: &Path, written: &[Written], reports: &[SourceReport], split: &str) -> Result<()> {
+fn write_manifest(
+    path: &Path,
+    written: &[Written],
+    reports: &[SourceReport],
+    split: &str,
+) -> Result<()> {
     let source = |w: &Written| reports.get(w.source);
     let reason = |w: &Written| match w.chosen.reason {
         Reason::Hit => "hit".to_string(),
         Reason::Context(seq) => format!("context of frame {seq}"),
     };
     let truth = |w: &Written, f: fn(&analysis::Truth) -> f64| w.chosen.truth.as_ref().map(f);
-    let theta_err = |w: &Written| {
-        Some(w.chosen.theta_deg? - w.chosen.truth.as_ref()?.angle_rad.to_degrees())
-    };
+    let theta_err =
+        |w: &Written| Some(w.chosen.theta_deg? - w.chosen.truth.as_ref()?.angle_rad.to_degrees());
     macro_rules! col {
         ($name:expr, $f:expr) => {
             Column::new($name.into(), written.iter().map($f).collect::<Vec<_>>())
@@ -643,7 +655,9 @@ fn write_manifest(path: &Path, written: &[Written], reports: &[SourceReport], sp
             "to-label".to_string()
         }),
         col!("sha256", |w| w.sha256.clone()),
-        col!("source", |w| source(w).map(|r| r.path.clone()).unwrap_or_default()),
+        col!("source", |w| source(w)
+            .map(|r| r.path.clone())
+            .unwrap_or_default()),
         col!("images_from", |w| source(w)
             .map(|r| r.images_from.clone())
             .unwrap_or_default()),

@@ -110,12 +110,20 @@ fn mined_frames_carry_their_recorded_bytes_exact_labels_and_reasons() {
         assert_eq!(row["corridor_family"], "5");
         assert_eq!(label["corridor"], row["corridor_index"]);
         let source = PathBuf::from(&row["source"]);
-        let frames = recorded.entry(source.clone()).or_insert_with(|| images(&source));
+        let frames = recorded
+            .entry(source.clone())
+            .or_insert_with(|| images(&source));
         let seq: u64 = row["frame_seq"].parse().unwrap();
         // The recorded bytes, in both subsets.
         for subset in ["translation", "rotation"] {
-            let bytes = std::fs::read(out.join(subset).join("train/images").join(&label["file"])).unwrap();
-            assert_eq!(&bytes, frames.get(&seq).unwrap(), "{} frame {seq}", source.display());
+            let bytes =
+                std::fs::read(out.join(subset).join("train/images").join(&label["file"])).unwrap();
+            assert_eq!(
+                &bytes,
+                frames.get(&seq).unwrap(),
+                "{} frame {seq}",
+                source.display()
+            );
         }
         // The label is the flight's truth, the error the estimate minus it.
         let truth: f64 = row["theta_true_deg"].parse().unwrap();
@@ -133,7 +141,15 @@ fn mined_frames_carry_their_recorded_bytes_exact_labels_and_reasons() {
             assert!(row["reason"].starts_with("context of frame "), "{row:?}");
         }
     }
-    assert_eq!(hits, summary["sources"].as_array().unwrap().iter().map(|s| s["hits"].as_u64().unwrap()).sum::<u64>());
+    assert_eq!(
+        hits,
+        summary["sources"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|s| s["hits"].as_u64().unwrap())
+            .sum::<u64>()
+    );
 
     // Our own reader of datasets takes it: the models evaluated on the mined frames.
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
@@ -149,11 +165,22 @@ fn mined_frames_carry_their_recorded_bytes_exact_labels_and_reasons() {
     ]);
     assert!(eval.status.success(), "{}", stderr(&eval));
     let report: serde_json::Value = serde_json::from_slice(&eval.stdout).unwrap();
-    assert!(report.to_string().contains(&format!("\"n\":{labelled}")), "{report}");
+    assert!(
+        report.to_string().contains(&format!("\"n\":{labelled}")),
+        "{report}"
+    );
 
     // Mining again gives the same bytes.
     let again = dir.path().join("again");
-    let run = mine(&[flights.to_str().unwrap(), "--where", expr, "--context", "0.1", "-o", again.to_str().unwrap()]);
+    let run = mine(&[
+        flights.to_str().unwrap(),
+        "--where",
+        expr,
+        "--context",
+        "0.1",
+        "-o",
+        again.to_str().unwrap(),
+    ]);
     assert!(run.status.success(), "{}", stderr(&run));
     for file in ["translation/train/labels.csv", "manifest.csv", "mine.json"] {
         assert_eq!(
@@ -186,7 +213,10 @@ fn the_same_frame_twice_is_written_once_and_a_test_split_can_be_held_out() {
     let sources = summary["sources"].as_array().unwrap();
     assert_eq!(sources.len(), 3);
     // c2 given first, then again through its directory: every frame of the second is a duplicate.
-    assert_eq!(sources[1]["path"].as_str().unwrap(), flights.join("c2.mcap").to_str().unwrap());
+    assert_eq!(
+        sources[1]["path"].as_str().unwrap(),
+        flights.join("c2.mcap").to_str().unwrap()
+    );
     assert_eq!(sources[1]["duplicates"], sources[0]["chosen"]);
     assert_eq!(sources[1]["labelled"], 0);
     let manifest = csv(&out.join("manifest.csv"));
@@ -225,9 +255,19 @@ fn a_flight_without_truth_gives_a_set_to_label_with_no_labels_invented() {
     let fly = cbl(["fly", "--source", &source, "-o", flight.to_str().unwrap()]);
     assert!(fly.status.success(), "{}", stderr(&fly));
     let out = dir.path().join("mined");
-    let run = mine(&[flight.to_str().unwrap(), "--where", "frame_seq >= 0", "-o", out.to_str().unwrap()]);
+    let run = mine(&[
+        flight.to_str().unwrap(),
+        "--where",
+        "frame_seq >= 0",
+        "-o",
+        out.to_str().unwrap(),
+    ]);
     assert!(run.status.success(), "{}", stderr(&run));
-    assert!(stdout(&run).contains("0 labelled frames"), "{}", stdout(&run));
+    assert!(
+        stdout(&run).contains("0 labelled frames"),
+        "{}",
+        stdout(&run)
+    );
     assert!(stdout(&run).contains("6 to label"), "{}", stdout(&run));
     let rows = csv(&out.join("to-label/frames.csv"));
     assert_eq!(rows.len(), 6);
@@ -236,13 +276,23 @@ fn a_flight_without_truth_gives_a_set_to_label_with_no_labels_invented() {
         assert_eq!(row["angle_deg"], "");
         assert_eq!(row["distance"], "");
         let bytes = std::fs::read(out.join("to-label/images").join(&row["file"])).unwrap();
-        assert_eq!(&bytes, recorded.get(&row["frame_seq"].parse().unwrap()).unwrap());
+        assert_eq!(
+            &bytes,
+            recorded.get(&row["frame_seq"].parse().unwrap()).unwrap()
+        );
     }
     assert!(rows.iter().any(|r| !r["estimated_angle_deg"].is_empty()));
     assert_eq!(csv(&out.join("translation/train/labels.csv")).len(), 0);
     // An expression over the truth chooses nothing in such a flight (missing is not true).
     let none = dir.path().join("none");
-    let run = mine(&[flight.to_str().unwrap(), "--where", "abs(theta_err_deg) >= 0", "-o", none.to_str().unwrap(), "--json"]);
+    let run = mine(&[
+        flight.to_str().unwrap(),
+        "--where",
+        "abs(theta_err_deg) >= 0",
+        "-o",
+        none.to_str().unwrap(),
+        "--json",
+    ]);
     assert!(run.status.success(), "{}", stderr(&run));
     let summary: serde_json::Value = serde_json::from_slice(&run.stdout).unwrap();
     assert_eq!(summary["sources"][0]["chosen"], 0);
@@ -267,8 +317,13 @@ fn a_batch_run_is_mined_with_the_images_of_the_flights_it_planned() {
     .unwrap();
     let run = dir.path().join("run");
     let plan = cbl([
-        "batch", "plan", flights.to_str().unwrap(), "--variants", variants.to_str().unwrap(),
-        "-o", run.to_str().unwrap(),
+        "batch",
+        "plan",
+        flights.to_str().unwrap(),
+        "--variants",
+        variants.to_str().unwrap(),
+        "-o",
+        run.to_str().unwrap(),
     ]);
     assert!(plan.status.success(), "{}", stderr(&plan));
     let go = cbl(["batch", "run", run.to_str().unwrap(), "--all"]);
@@ -276,7 +331,14 @@ fn a_batch_run_is_mined_with_the_images_of_the_flights_it_planned() {
 
     let out = dir.path().join("mined");
     let expr = "t_s < 1.5 and processed";
-    let mined = mine(&[run.to_str().unwrap(), "--where", expr, "-o", out.to_str().unwrap(), "--json"]);
+    let mined = mine(&[
+        run.to_str().unwrap(),
+        "--where",
+        expr,
+        "-o",
+        out.to_str().unwrap(),
+        "--json",
+    ]);
     assert!(mined.status.success(), "{}", stderr(&mined));
     let summary: serde_json::Value = serde_json::from_slice(&mined.stdout).unwrap();
     let sources = summary["sources"].as_array().unwrap();
@@ -292,39 +354,86 @@ fn a_batch_run_is_mined_with_the_images_of_the_flights_it_planned() {
     for row in &manifest {
         let source = PathBuf::from(&row["images_from"]);
         let bytes = std::fs::read(out.join("translation/train/images").join(&row["file"])).unwrap();
-        assert_eq!(&bytes, images(&source).get(&row["frame_seq"].parse().unwrap()).unwrap());
+        assert_eq!(
+            &bytes,
+            images(&source)
+                .get(&row["frame_seq"].parse().unwrap())
+                .unwrap()
+        );
     }
 
     let one = dir.path().join("one");
-    let mined = mine(&[run.to_str().unwrap(), "--variant", "dt3", "--where", expr, "-o", one.to_str().unwrap(), "--json"]);
+    let mined = mine(&[
+        run.to_str().unwrap(),
+        "--variant",
+        "dt3",
+        "--where",
+        expr,
+        "-o",
+        one.to_str().unwrap(),
+        "--json",
+    ]);
     assert!(mined.status.success(), "{}", stderr(&mined));
     let summary: serde_json::Value = serde_json::from_slice(&mined.stdout).unwrap();
     assert_eq!(summary["sources"].as_array().unwrap().len(), 2);
     assert_eq!(summary["duplicates"], 0);
 
-    let bad = mine(&[run.to_str().unwrap(), "--variant", "v9", "--where", expr, "-o", dir.path().join("x").to_str().unwrap()]);
+    let bad = mine(&[
+        run.to_str().unwrap(),
+        "--variant",
+        "v9",
+        "--where",
+        expr,
+        "-o",
+        dir.path().join("x").to_str().unwrap(),
+    ]);
     assert_eq!(bad.status.code(), Some(1));
-    assert!(stderr(&bad).contains("no variant \"v9\" (variants: v2, dt3)"), "{}", stderr(&bad));
+    assert!(
+        stderr(&bad).contains("no variant \"v9\" (variants: v2, dt3)"),
+        "{}",
+        stderr(&bad)
+    );
 
     // A replay whose source flight is gone: named, and nothing written.
     let replay = dir.path().join("lonely.mcap");
     let output = batch_output(&run, "v2", "sim-f5-c2-s0-v");
     std::fs::copy(&output, &replay).unwrap_or_else(|e| panic!("{}: {e}", output.display()));
     let gone = dir.path().join("gone");
-    let lonely = mine(&[replay.to_str().unwrap(), "--where", expr, "-o", gone.to_str().unwrap()]);
+    let lonely = mine(&[
+        replay.to_str().unwrap(),
+        "--where",
+        expr,
+        "-o",
+        gone.to_str().unwrap(),
+    ]);
     assert_eq!(lonely.status.code(), Some(1));
-    assert!(stderr(&lonely).contains("its source flight \"c2.mcap\""), "{}", stderr(&lonely));
-    assert!(stderr(&lonely).contains("--images-from"), "{}", stderr(&lonely));
+    assert!(
+        stderr(&lonely).contains("its source flight \"c2.mcap\""),
+        "{}",
+        stderr(&lonely)
+    );
+    assert!(
+        stderr(&lonely).contains("--images-from"),
+        "{}",
+        stderr(&lonely)
+    );
     assert!(!gone.exists() && !dir.path().join("gone.part").exists());
     let found = mine(&[
-        replay.to_str().unwrap(), "--where", expr, "--images-from", flights.to_str().unwrap(),
-        "-o", gone.to_str().unwrap(),
+        replay.to_str().unwrap(),
+        "--where",
+        expr,
+        "--images-from",
+        flights.to_str().unwrap(),
+        "-o",
+        gone.to_str().unwrap(),
     ]);
     assert!(found.status.success(), "{}", stderr(&found));
 }
 
 fn batch_output(run: &Path, variant: &str, flight: &str) -> PathBuf {
-    run.join("out").join(format!("variant={variant}")).join(format!("{flight}.mcap"))
+    run.join("out")
+        .join(format!("variant={variant}"))
+        .join(format!("{flight}.mcap"))
 }
 
 #[test]
@@ -339,23 +448,65 @@ fn mistakes_get_one_clear_message_and_nothing_is_written() {
     let empty = dir.path().join("empty.mcap");
     std::fs::write(&empty, b"").unwrap();
     let cases: Vec<(Vec<&str>, &str)> = vec![
-        (vec![s, "--where", "thta_err_deg > 3", "-o", o], "no column \"thta_err_deg\" in the frame table (columns: frame_seq"),
-        (vec![s, "--where", "abs(theta_err_deg) >", "-o", o], "ends too early"),
-        (vec![s, "--where", "theta_deg + 1", "-o", o], "not true or false"),
-        (vec![s, "--where", "theta_deg > 1", "--context=-1", "-o", o], "--context -1"),
-        (vec![s, "--where", "theta_deg > 1", "--split", "val", "-o", o], "--split \"val\": train or test"),
-        (vec![s, "--where", "theta_deg > 1", "--variant", "v2", "-o", o], "--variant is for a batch run"),
-        (vec![foreign.to_str().unwrap(), "--where", "theta_deg > 1", "-o", o], "foreign.mcap"),
-        (vec![empty.to_str().unwrap(), "--where", "theta_deg > 1", "-o", o], "empty.mcap"),
-        (vec![dir.path().to_str().unwrap(), "--where", "theta_deg > 1", "-o", o], "none of the 2 sources could be mined"),
+        (
+            vec![s, "--where", "thta_err_deg > 3", "-o", o],
+            "no column \"thta_err_deg\" in the frame table (columns: frame_seq",
+        ),
+        (
+            vec![s, "--where", "abs(theta_err_deg) >", "-o", o],
+            "ends too early",
+        ),
+        (
+            vec![s, "--where", "theta_deg + 1", "-o", o],
+            "not true or false",
+        ),
+        (
+            vec![s, "--where", "theta_deg > 1", "--context=-1", "-o", o],
+            "--context -1",
+        ),
+        (
+            vec![s, "--where", "theta_deg > 1", "--split", "val", "-o", o],
+            "--split \"val\": train or test",
+        ),
+        (
+            vec![s, "--where", "theta_deg > 1", "--variant", "v2", "-o", o],
+            "--variant is for a batch run",
+        ),
+        (
+            vec![
+                foreign.to_str().unwrap(),
+                "--where",
+                "theta_deg > 1",
+                "-o",
+                o,
+            ],
+            "foreign.mcap",
+        ),
+        (
+            vec![empty.to_str().unwrap(), "--where", "theta_deg > 1", "-o", o],
+            "empty.mcap",
+        ),
+        (
+            vec![
+                dir.path().to_str().unwrap(),
+                "--where",
+                "theta_deg > 1",
+                "-o",
+                o,
+            ],
+            "none of the 2 sources could be mined",
+        ),
     ];
     for (args, want) in cases {
         let run = mine(&args);
         let err = stderr(&run);
         assert_eq!(run.status.code(), Some(1), "{args:?}: {err}");
         assert!(err.contains(want), "{args:?}: {err}");
-        assert_eq!(err.lines().filter(|l| l.starts_with("cbl: error") || l.starts_with("cbl: ")).count() >= 1, true);
-        assert!(!err.contains("panicked") && !err.contains("RUST_BACKTRACE"), "{err}");
+        assert_eq!(err.trim_end().lines().count(), 1, "one message: {err}");
+        assert!(
+            !err.contains("panicked") && !err.contains("RUST_BACKTRACE"),
+            "{err}"
+        );
         assert!(!out.exists(), "{args:?} wrote {}", out.display());
     }
     // An existing output is not touched.
@@ -365,7 +516,14 @@ fn mistakes_get_one_clear_message_and_nothing_is_written() {
     assert!(stderr(&run).contains("already exists"), "{}", stderr(&run));
     // One bad source among good ones: the rest is written, exit 3, the bad one named.
     let mixed = dir.path().join("mixed");
-    let run = mine(&[s, foreign.to_str().unwrap(), "--where", "theta_deg > 1", "-o", mixed.to_str().unwrap()]);
+    let run = mine(&[
+        s,
+        foreign.to_str().unwrap(),
+        "--where",
+        "theta_deg > 1",
+        "-o",
+        mixed.to_str().unwrap(),
+    ]);
     assert_eq!(run.status.code(), Some(3), "{}", stderr(&run));
     assert!(stderr(&run).contains("foreign.mcap"), "{}", stderr(&run));
     assert!(mixed.join("manifest.csv").is_file());
@@ -375,7 +533,14 @@ fn mistakes_get_one_clear_message_and_nothing_is_written() {
 fn the_columns_are_listed() {
     let run = mine(&["--columns"]);
     assert!(run.status.success(), "{}", stderr(&run));
-    for c in ["theta_err_deg", "theta_wrong_side", "d_wrong_side", "failure", "theta_true_deg", "t_s"] {
+    for c in [
+        "theta_err_deg",
+        "theta_wrong_side",
+        "d_wrong_side",
+        "failure",
+        "theta_true_deg",
+        "t_s",
+    ] {
         assert!(stdout(&run).contains(c), "{c}");
     }
 }
