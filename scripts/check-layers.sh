@@ -2,7 +2,7 @@
 # Checks the layer rules of ARCHITECTURE.md with `cargo tree` (no build needed):
 #   flightlog depends on no workspace crate; recorder on flightlog alone (embeddable without
 #   ONNX Runtime or the simulator); replay never on analysis or timeline; analysis and timeline
-#   never on sim, pilot or flightloop; polars only in analysis and batch (tables), rerun only in timeline; ort only
+#   never on sim, pilot or flightloop; polars only in analysis, batch and mining (tables), rerun only in timeline; ort only
 #   in pilot; ros2-client (DDS) only in ros2link, which nothing but the cbl binary depends on.
 # And the rules of the command line (src/): a command module (src/commands/*.rs) never imports
 # another (no `crate::commands`, no top-level `use super::`); what they share is src/shared/; and
@@ -26,7 +26,7 @@ for dep in analysis timeline polars rerun; do forbid replay "$dep" "replay does 
 for crate in analysis timeline; do
   for dep in sim pilot flightloop replay ort; do forbid "$crate" "$dep" "analysis reads flight logs, it does not fly" all; done
 done
-for crate in flightlog pilot sim recorder flightloop replay timeline cbl; do forbid "$crate" polars "polars only in analysis and batch"; done
+for crate in flightlog pilot sim recorder flightloop replay timeline cbl; do forbid "$crate" polars "polars only in analysis, batch and mining"; done
 for crate in flightlog pilot sim recorder flightloop replay analysis cbl; do forbid "$crate" rerun "rerun only in timeline"; done
 for crate in flightlog sim recorder flightloop replay analysis timeline; do forbid "$crate" ort "ort only in pilot"; done
 for crate in flightlog pilot sim recorder flightloop replay analysis timeline cbl; do

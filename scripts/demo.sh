@@ -10,7 +10,8 @@
 #      threshold sweep on the recorded estimates (cbl sweep); the frame table as Parquet
 #      and many flights: the paper's controller against samples/configs/tuned.toml on 8
 #      corridors the models never saw (scripts/study.sh, cbl fleet)
-#   5. cbl info; model accuracy of v1 and v2 on the test corridors (cbl eval)
+#   5. cbl info; model accuracy of v1 and v2 on the test corridors (cbl eval); the frames where
+#      v1 erred mined into a labelled set (cbl mine), v1 and v2 evaluated on them
 #   6. a crash: the v1 log cut at 60 %, read anyway, and cbl recover'ed into a complete file
 #   7. the Rerun timeline of the v1 flight and its v2 replay (cbl rerun), plots (cbl analyze
 #      --plot) and the HTML report of the v1 flight against its v2 re-fly (cbl report)
@@ -72,6 +73,16 @@ step "5. what was recorded, and how accurate each model is on the 21 test corrid
 "$cbl" info "$out/flight-v1.mcap"
 "$cbl" eval --dataset "$out/dataset" \
   --angle-model "$models/angle_v1.onnx" --distance-model "$models/distance_v1.onnx" "${v2[@]}"
+
+step "5b. the data flywheel: the frames where v1 erred, mined into a labelled set, and v1 and v2 on them"
+rm -rf "$out/mined"
+"$cbl" mine "$out/flight-v1.mcap" --where "abs(theta_err_deg) > 3 or theta_wrong_side" --context 0.2 \
+  -o "$out/mined"
+if (($(wc -l < "$out/mined/translation/train/labels.csv") > 1)); then
+  "$cbl" eval --dataset "$out/mined" --split train --angle-model "$models/angle_v1.onnx" \
+    --angle-model "$models/angle_v2.onnx"
+fi
+echo "(retraining on such a set, and proving it by batch A/B: scripts/flywheel.sh, docs/flywheel.md)"
 
 step "6. a crash: keep the first 60 % of the v1 log, read it, recover it"
 size=$(stat -c %s "$out/flight-v1.mcap")

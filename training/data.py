@@ -100,3 +100,43 @@ class CorridorSet:
                 labels = torch.where(flip, mirrored, labels)
                 gain = 0.7 + 0.6 * torch.rand(len(idx), generator=generator)
             yield normalise(images, gain), labels
+
+
+class Mixture:
+    """Several sets as one training set, each repeated a whole number of times per epoch
+    (oversampling: a set repeated k times is seen k times an epoch, each time with its own
+    augmentation draw). Batches are gathered from the sets' own tensors: nothing is copied
+    beyond one batch."""
+
+    def __init__(self, parts: list[tuple["CorridorSet", int]]):
+        self.parts = [(s, k) for s, k in parts if k > 0 and len(s) > 0]
+        self.target = self.parts[0][0].target
+        which, index = [], []
+        for i, (s, k) in enumerate(self.parts):
+            which += [i] * (len(s) * k)
+            index += list(range(len(s))) * k
+        self.which = torch.tensor(which)
+        self.index = torch.tensor(index)
+
+    def __len__(self):
+        return len(self.which)
+
+    def batches(self, batch_size: int, shuffle: bool, generator: torch.Generator | None = None, augment: bool = False):
+        """As CorridorSet.batches, over every part."""
+        order = torch.randperm(len(self), generator=generator) if shuffle else torch.arange(len(self))
+        for start in range(0, len(self), batch_size):
+            pick = order[start : start + batch_size]
+            images, labels = [], []
+            for i, (s, _) in enumerate(self.parts):
+                idx = self.index[pick[self.which[pick] == i]]
+                images.append(s.images[idx])
+                labels.append(s.labels[idx])
+            images, labels = torch.cat(images), torch.cat(labels)
+            gain = None
+            if augment:
+                flip = torch.rand(len(labels), generator=generator) < 0.5
+                images[flip] = images[flip].flip(dims=[2])
+                mirrored = math.pi - labels if self.target == "angle" else 1.0 - labels
+                labels = torch.where(flip, mirrored, labels)
+                gain = 0.7 + 0.6 * torch.rand(len(labels), generator=generator)
+            yield normalise(images, gain), labels
