@@ -307,6 +307,9 @@ pub struct SourceReport {
     pub duplicates: usize,
     /// Chosen frames whose image is not in the file (dropped, not recorded, not JPEG/PNG).
     pub without_image: usize,
+    /// The first damage found in the flight (it was mined as far as it goes), if any.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub damage: Option<String>,
     /// Why the flight gave nothing, when it could not be mined.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub error: Option<String>,
@@ -340,6 +343,8 @@ pub struct MineSummary {
     pub without_image: usize,
     /// Sources that could not be mined.
     pub failed_sources: usize,
+    /// Sources mined as far as their damage allowed.
+    pub damaged_sources: usize,
 }
 
 /// One frame of one source, ready to be written.
@@ -368,11 +373,24 @@ fn mine_one(index: usize, path: &Path, options: &MineOptions) -> Mined {
         to_label: 0,
         duplicates: 0,
         without_image: 0,
+        damage: None,
         error: None,
     };
     let result = (|| -> Result<Vec<Found>> {
         let flight = analysis::read_flight(path)?;
         report.flight_id = flight.metadata.flight.id.clone();
+        report.damage = flight.damage.first().cloned();
+        if flight.frames.is_empty() {
+            return Err(Error::Input(format!(
+                "{}: the flight has no frames to mine{}",
+                path.display(),
+                report
+                    .damage
+                    .as_ref()
+                    .map(|d| format!(" (damaged: {d})"))
+                    .unwrap_or_default()
+            )));
+        }
         report.frames = flight.frames.len();
         let chosen = choose(&flight, &options.choose)?;
         report.hits = chosen.iter().filter(|c| c.reason == Reason::Hit).count();
@@ -601,6 +619,7 @@ pub fn mine(
         duplicates: reports.iter().map(|r| r.duplicates).sum(),
         without_image: reports.iter().map(|r| r.without_image).sum(),
         failed_sources: reports.iter().filter(|r| r.error.is_some()).count(),
+        damaged_sources: reports.iter().filter(|r| r.damage.is_some()).count(),
         sources: reports,
     };
     let path = part.join("mine.json");

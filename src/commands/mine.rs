@@ -41,7 +41,7 @@ replay without its frames reads the images of its source flight, beside it or am
 --images-from, checked by sha256.
 
 Exit codes: 0 success, 1 error (nothing could be mined), 2 bad usage, 3 written but some \
-sources could not be mined."
+sources could not be mined or were damaged (mined as far as they go)."
 )]
 pub struct Args {
     /// Flight logs, directories of them, or one batch run directory.
@@ -167,6 +167,13 @@ pub fn run(args: Args) -> Result<Outcome> {
         if let Some(e) = &s.error {
             errln!("cbl: warning: {}", escape(e));
         }
+        if let Some(damage) = &s.damage {
+            errln!(
+                "cbl: warning: {}: damaged ({}); mined as far as it goes",
+                escape(&s.path),
+                escape(damage)
+            );
+        }
     }
     if args.json {
         print_json(&summary)?;
@@ -207,7 +214,7 @@ pub fn run(args: Args) -> Result<Outcome> {
             split = summary.split,
         );
     }
-    Ok(if summary.failed_sources > 0 {
+    Ok(if summary.failed_sources + summary.damaged_sources > 0 {
         Outcome::DataLost
     } else {
         Outcome::Clean

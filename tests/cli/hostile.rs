@@ -161,6 +161,20 @@ fn cases() -> Vec<Case> {
             args: |f, _, o| os(&["report", f, "-o", &out(o, "report.html")]),
             output: Some("report.html"),
         },
+        Case {
+            name: "mine",
+            args: |f, _, o| {
+                os(&[
+                    "mine",
+                    f,
+                    "--where",
+                    "frame_seq >= 0",
+                    "-o",
+                    &out(o, "mined"),
+                ])
+            },
+            output: Some("mined"),
+        },
     ]
 }
 
