@@ -185,6 +185,7 @@ fn run_item(
                 overrides: overrides.clone(),
                 recorder: recorder.clone(),
                 no_images: true,
+                pipeline: replay::pipeline_pays(1),
             };
             replay::refly(&flight.path, &out, &options, runtime, &mut quiet)
         }

@@ -62,6 +62,12 @@ pub trait FrameProcessor {
 
 impl FrameProcessor for Pilot {
     fn process(&mut self, frame: &SourceFrame) -> std::result::Result<Step, String> {
+        // Made ahead from these bytes by this pilot's preprocessing: the same step, bit for bit.
+        if let Some(prepared) = &frame.prepared {
+            return self
+                .step_prepared(prepared, frame.capture_ns)
+                .map_err(|e| e.to_string());
+        }
         let name = format!("frame {}", frame.seq);
         self.step(FrameData::Encoded(&frame.data, &name), frame.capture_ns)
             .map_err(|e| e.to_string())
@@ -310,6 +316,15 @@ pub fn fly(
         }
     };
 
+    // In virtual time the loop knows, before the pilot starts, the two times it can be done
+    // at (with or without the distance network): a source making images on demand may make
+    // the next frame meanwhile ([`Source::busy_until`]). The likelier time first: as the
+    // frame before.
+    let busy_times = match (&options.time_mode, &options.selection) {
+        (TimeMode::Virtual(v), Selection::Newest) if on_demand => Some(*v),
+        _ => None,
+    };
+    let last_ran_distance = std::cell::Cell::new(true);
     let start_processing = |mut frame: SourceFrame,
                             at_ns: u64,
                             source: &mut dyn Source,
@@ -317,11 +332,29 @@ pub fn fly(
      -> Busy {
         let step = match on_demand {
             true => match source.materialize(&mut frame) {
-                Ok(()) => processor.process(&frame),
+                Ok(()) => {
+                    if let Some(v) = &busy_times {
+                        let angle_only = MeasuredStages::default();
+                        let with_distance = MeasuredStages {
+                            distance_ns: Some(0),
+                            ..MeasuredStages::default()
+                        };
+                        let mut done = [with_distance, angle_only]
+                            .map(|m| at_ns + stages(&TimeMode::Virtual(*v), &m).decided);
+                        if !last_ran_distance.get() {
+                            done.reverse();
+                        }
+                        source.busy_until(frame.seq, at_ns, &done);
+                    }
+                    processor.process(&frame)
+                }
                 Err(e) => Err(e.to_string()),
             },
             false => processor.process(&frame),
         };
+        if let Ok(step) = &step {
+            last_ran_distance.set(step.measured.distance_ns.is_some());
+        }
         let measured = step.as_ref().map(|s| s.measured).unwrap_or_default();
         Busy {
             stages: stages(&options.time_mode, &measured),

@@ -19,6 +19,7 @@
 mod flight;
 pub mod sim_record;
 mod sources;
+mod speculate;
 
 use std::sync::Arc;
 use std::sync::atomic::AtomicBool;

@@ -1,6 +1,7 @@
 //! Where frames come from: the simulator (closed loop), a ROS 2 bag or a folder of images
 //! (open loop: commands are recorded, not applied).
 
+use std::collections::VecDeque;
 use std::path::{Path, PathBuf};
 
 use flightlog::FlightLog;
@@ -11,6 +12,7 @@ use pilot::Decision;
 use sim::{Contact, JpegEncoder, Setpoint, SimConfig, Simulation};
 
 use crate::sim_record::SimSetup;
+use crate::speculate::{Making, Speculator};
 use crate::{Error, Result};
 
 /// A frame as the ground station receives it.
@@ -28,6 +30,9 @@ pub struct SourceFrame {
     pub format: String,
     /// Ground truth, when the source knows it.
     pub truth: Option<TruthState>,
+    /// The models' inputs made from `data` ahead of time by the pilot's own preprocessing
+    /// ([`SimSource::speculate`]); `None`: the pilot decodes `data` itself.
+    pub prepared: Option<pilot::PreparedFrame>,
 }
 
 /// What the vehicle is doing, for closed-loop sources.
@@ -79,6 +84,11 @@ pub trait Source {
     fn materialize(&mut self, _frame: &mut SourceFrame) -> Result<()> {
         Ok(())
     }
+    /// The pilot starts on frame `seq` at `start_ns` and will be done at one of `done_ns`
+    /// (the likelier first; the loop knows only after the angle network whether the distance
+    /// network runs). A source that makes images on demand may make the frame the pilot will
+    /// take next meanwhile, on another thread. Nothing the loop sees may change by it.
+    fn busy_until(&mut self, _seq: u64, _start_ns: u64, _done_ns: &[u64]) {}
     /// Damage the source met and read past since the last call (a corrupt chunk of a bag, a
     /// frame that does not decode), one line each naming the place; the loop logs each as a
     /// WARNING event and the flight goes on.
@@ -141,6 +151,16 @@ pub struct SimSource {
     start_x_m: f64,
     last_x_m: f64,
     on_demand: bool,
+    /// Wall contact at the last frame delivered (the simulation may have captured further).
+    contact: Contact,
+    /// Frames captured ahead of the loop, with their wall contact, not delivered yet.
+    ahead: VecDeque<(SourceFrame, Contact)>,
+    /// Frames captured and not yet processed or passed over: (seq, arrival, pose).
+    recent: VecDeque<(u64, u64, sim::Pose)>,
+    /// The second thread that makes the likely next frame ([`SimSource::speculate`]).
+    speculator: Option<Speculator>,
+    /// Frames made on demand: (taken from the second thread, made here).
+    made: (u64, u64),
 }
 
 impl SimSource {
@@ -156,6 +176,11 @@ impl SimSource {
             start_x_m,
             last_x_m: start_x_m,
             on_demand: false,
+            contact: Contact::Clear,
+            ahead: VecDeque::new(),
+            recent: VecDeque::new(),
+            speculator: None,
+            made: (0, 0),
         }
     }
 
@@ -175,22 +200,29 @@ impl SimSource {
     pub fn simulation(&self) -> &Simulation {
         &self.sim
     }
-}
 
-impl Source for SimSource {
-    fn describe(&self) -> FlightInfo {
-        let config = self.sim.config();
-        FlightInfo {
-            source: "sim".into(),
-            vehicle: "sim-ardrone".into(),
-            corridor: self.corridor_name.clone(),
-            seed: config.seed.to_string(),
-            start_time_ns: config.start_ns,
-            ..FlightInfo::default()
-        }
+    /// Makes the frame the pilot will likely take next on a second thread while the pilot
+    /// works (rendered, encoded and, with `preparer`, made into the models' inputs), when
+    /// images are made on demand and the loop says how long the pilot is busy (virtual time).
+    /// The flight does not change by a byte; it pays where a core is free.
+    pub fn speculate(&mut self, preparer: Option<pilot::Preparer>) {
+        self.speculator = Some(Speculator::start(Making {
+            renderer: self.sim.renderer(),
+            camera: self.sim.config().camera,
+            encoder: self.jpeg_encoder,
+            quality: self.jpeg_quality,
+            preparer,
+        }));
     }
 
-    fn next_frame(&mut self) -> Result<Option<SourceFrame>> {
+    /// Of the frames made on demand, how many came from the second thread and how many were
+    /// made on the loop's thread (a guess that was wrong, or no second thread).
+    pub fn made_ahead(&self) -> (u64, u64) {
+        self.made
+    }
+
+    /// Captures the next frame (without its bytes when they are made on demand).
+    fn capture(&mut self) -> Result<(SourceFrame, Contact)> {
         let (seq, capture_ns, arrival_ns, sim_truth) = self.sim.capture_unrendered();
         let data = if self.on_demand {
             Vec::new()
@@ -201,7 +233,6 @@ impl Source for SimSource {
         let config = self.sim.config();
         let state = sim_truth.state;
         let (vx, vy) = state.velocity_mps();
-        self.last_x_m = state.pose.x_m;
         let labels = sim_truth.labels;
         let truth = TruthState {
             header: Header::new(capture_ns, "corridor"),
@@ -218,14 +249,47 @@ impl Source for SimSource {
             angle_rad: labels.map(|l| l.angle_rad).unwrap_or(f64::NAN),
             distance: labels.map(|l| l.distance).unwrap_or(f64::NAN),
         };
-        Ok(Some(SourceFrame {
-            seq,
-            capture_ns,
-            arrival_ns,
-            data,
-            format: "jpeg".into(),
-            truth: Some(truth),
-        }))
+        if self.speculator.is_some() {
+            self.recent.push_back((seq, arrival_ns, state.pose));
+        }
+        Ok((
+            SourceFrame {
+                seq,
+                capture_ns,
+                arrival_ns,
+                data,
+                format: "jpeg".into(),
+                truth: Some(truth),
+                prepared: None,
+            },
+            sim_truth.contact,
+        ))
+    }
+}
+
+impl Source for SimSource {
+    fn describe(&self) -> FlightInfo {
+        let config = self.sim.config();
+        FlightInfo {
+            source: "sim".into(),
+            vehicle: "sim-ardrone".into(),
+            corridor: self.corridor_name.clone(),
+            seed: config.seed.to_string(),
+            start_time_ns: config.start_ns,
+            ..FlightInfo::default()
+        }
+    }
+
+    fn next_frame(&mut self) -> Result<Option<SourceFrame>> {
+        let (frame, contact) = match self.ahead.pop_front() {
+            Some(captured) => captured,
+            None => self.capture()?,
+        };
+        self.contact = contact;
+        if let Some(truth) = &frame.truth {
+            self.last_x_m = truth.x_m;
+        }
+        Ok(Some(frame))
     }
 
     fn images_on_demand(&mut self) -> bool {
@@ -245,9 +309,52 @@ impl Source for SimSource {
             y_m: truth.y_m,
             yaw_rad: truth.yaw_rad,
         };
+        self.recent.retain(|(seq, _, _)| *seq > frame.seq);
+        if let Some(made) = self.speculator.as_mut().and_then(|s| s.take(frame.seq)) {
+            frame.data = made.data.map_err(Error::Source)?;
+            frame.prepared = made.prepared;
+            self.made.0 += 1;
+            return Ok(());
+        }
+        self.made.1 += 1;
         let image = self.sim.render(&pose, frame.seq);
         frame.data = encode_jpeg_with(self.jpeg_encoder, &image, self.jpeg_quality)?;
         Ok(())
+    }
+
+    fn busy_until(&mut self, seq: u64, start_ns: u64, done_ns: &[u64]) {
+        if !self.on_demand || self.speculator.is_none() {
+            return;
+        }
+        let Some(&latest) = done_ns.iter().max() else {
+            return;
+        };
+        // Frames captured before the earliest effect of a command sent from now on cannot
+        // depend on it: capture them now (in order, as the loop would later) until a frame
+        // arriving at or after the pilot is done is known.
+        let horizon = self.sim.command_effect_ns(start_ns);
+        while self
+            .recent
+            .back()
+            .is_none_or(|(_, arrival, _)| *arrival < latest)
+            && self.sim.next_capture_ns() < horizon
+        {
+            match self.capture() {
+                Ok(captured) => self.ahead.push_back(captured),
+                Err(_) => break,
+            }
+        }
+        self.recent.retain(|(s, _, _)| *s > seq);
+        // The loop takes next the newest frame that arrived before the pilot was done, else
+        // the first that arrives after.
+        // Only for the likelier time: a second guess would cost a core that a second flight
+        // may be using.
+        let done = done_ns.first().copied().unwrap_or(latest);
+        let before = self.recent.iter().rev().find(|(_, a, _)| *a < done);
+        let next = before.or_else(|| self.recent.iter().find(|(_, a, _)| *a >= done));
+        if let (Some(&(s, _, pose)), Some(speculator)) = (next, &mut self.speculator) {
+            speculator.submit(s, pose);
+        }
     }
 
     fn closed_loop(&self) -> bool {
@@ -270,7 +377,7 @@ impl Source for SimSource {
     }
 
     fn status(&self) -> SourceStatus {
-        match self.sim.contact() {
+        match self.contact {
             Contact::Clear => SourceStatus::Flying,
             Contact::EndRegion => SourceStatus::EndOfCorridor,
             Contact::LeftWall => SourceStatus::Crashed("touched the left wall".into()),
@@ -484,6 +591,7 @@ impl Source for BagSource {
                 data,
                 format,
                 truth: None,
+                prepared: None,
             }));
         }
         Ok(None)
@@ -613,6 +721,7 @@ impl Source for FolderSource {
             data,
             format: if is_png { "png" } else { "jpeg" }.into(),
             truth: None,
+            prepared: None,
         }))
     }
 }

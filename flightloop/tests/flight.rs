@@ -185,3 +185,61 @@ fn real_time_pacing_waits_on_the_clock_it_is_given() {
     use flightlog::clock::Clock;
     assert_eq!(clock.now(), clock.slept(), "only the loop moved the clock");
 }
+
+/// A telemetry-only flight (images made on demand), with or without the next frame made on a
+/// second thread; its file, and how many frames came from that thread and how many not.
+fn lean_flight(path: &Path, seed: u64, speculate: bool) -> (String, (u64, u64)) {
+    let mut recorder = Recorder::start(
+        path,
+        &FlightMetadata::default(),
+        RecorderOptions {
+            wall_clock_flush: false,
+            ..RecorderOptions::default()
+        },
+    )
+    .unwrap();
+    let options = FlyOptions {
+        max_duration_ns: 20_000_000_000,
+        record_images: false,
+        ..FlyOptions::default()
+    };
+    let mut pilot = pilot();
+    let mut source = simulated(seed);
+    if speculate {
+        source.speculate(Some(pilot.preparer()));
+    }
+    fly(
+        &mut source,
+        &mut pilot,
+        &mut recorder,
+        &options,
+        &AtomicBool::new(false),
+        &mut |_| {},
+    )
+    .unwrap();
+    recorder.finish().unwrap();
+    (sha256_file(path).unwrap(), source.made_ahead())
+}
+
+#[test]
+fn the_next_frame_made_on_a_second_thread_changes_no_byte() {
+    let dir = tempfile::tempdir().unwrap();
+    for seed in [3, 8] {
+        let (plain, made_plain) = lean_flight(&dir.path().join("plain.mcap"), seed, false);
+        let (ahead, made_ahead) = lean_flight(&dir.path().join("ahead.mcap"), seed, true);
+        assert_eq!(plain, ahead, "seed {seed}");
+        assert_eq!(made_plain.0, 0);
+        let processed = made_plain.1;
+        assert_eq!(
+            made_ahead.0 + made_ahead.1,
+            processed,
+            "every processed frame made once"
+        );
+        // The guess (the frame that arrives last before the pilot is done, as when the
+        // distance network ran on the frame before) is right nearly always.
+        assert!(
+            made_ahead.0 * 10 >= processed * 8,
+            "seed {seed}: {made_ahead:?} of {processed}"
+        );
+    }
+}

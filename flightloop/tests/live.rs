@@ -125,6 +125,7 @@ fn frame(seq: u64, arrival_ms: u64) -> SourceFrame {
         data: vec![0xff, 0xd8],
         format: "jpeg".into(),
         truth: None,
+        prepared: None,
     }
 }
 

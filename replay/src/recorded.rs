@@ -182,6 +182,7 @@ impl RecordedFlight {
                     data: Vec::new(),
                     format: "jpeg".into(),
                     truth: None,
+                    prepared: None,
                 })
                 .collect()
         } else {
@@ -194,6 +195,7 @@ impl RecordedFlight {
                     data: Vec::new(),
                     format: "jpeg".into(),
                     truth: Some(t.message.clone()),
+                    prepared: None,
                 })
                 .collect()
         };
@@ -284,6 +286,7 @@ impl RecordedSource<'_> {
                 data: image.data,
                 format: format.into(),
                 truth: self.flight.truth.get(&seq).map(|t| t.message.clone()),
+                prepared: None,
             }));
         }
         Ok(None)

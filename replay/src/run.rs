@@ -408,6 +408,10 @@ pub struct ReflyOptions {
     /// Leave the camera frames out of the output (only the frames the pilot processes are
     /// rendered; the pilot sees the same bytes).
     pub no_images: bool,
+    /// With `no_images`: make the frame the pilot takes next on a second thread while it works
+    /// (`flightloop::SimSource::speculate`; the same output). Worth it where a core is free
+    /// ([`pipeline_pays`]).
+    pub pipeline: bool,
 }
 
 /// The simulated set-up of a flight: its `cbl.sim` record, or for flights recorded before it
@@ -526,6 +530,9 @@ pub fn refly(
         ..FlyOptions::default()
     };
     let mut source = SimSource::from_setup(&setup);
+    if options.pipeline && options.no_images {
+        source.speculate(Some(pilot.preparer()));
+    }
     let mut sink = DirectRecorder::create(output, &metadata, &writer_options())?;
     let report = flightloop::fly(
         &mut source,

@@ -497,6 +497,7 @@ impl Ros2Source {
                 data,
                 format,
                 truth,
+                prepared: None,
             }));
         }
     }

@@ -92,7 +92,7 @@ enum Order {
 /// A running simulation. It never reads the wall clock: time moves only when asked.
 pub struct Simulation {
     config: SimConfig,
-    renderer: Renderer,
+    renderer: std::sync::Arc<Renderer>,
     vehicle: Vehicle,
     link: Link,
     next_seq: u64,
@@ -103,7 +103,7 @@ pub struct Simulation {
 impl Simulation {
     /// A simulation at its start.
     pub fn new(config: SimConfig) -> Self {
-        let renderer = Renderer::new(&config.corridor);
+        let renderer = std::sync::Arc::new(Renderer::new(&config.corridor));
         let vehicle = Vehicle::new(
             config.vehicle.clone(),
             config.start,
@@ -228,6 +228,18 @@ impl Simulation {
     /// The image of frame `seq` taken at `pose` (a pure function of both).
     pub fn render(&self, pose: &Pose, seq: u64) -> RgbImage {
         self.renderer.render(&self.config.camera, pose, seq)
+    }
+
+    /// The renderer, to render frames on another thread: `renderer.render(&config.camera,
+    /// pose, seq)` is [`Simulation::render`].
+    pub fn renderer(&self) -> std::sync::Arc<Renderer> {
+        self.renderer.clone()
+    }
+
+    /// The earliest a command sent at `sent_ns` takes effect: frames captured before then
+    /// cannot depend on it, so they may be captured before it is sent.
+    pub fn command_effect_ns(&self, sent_ns: u64) -> u64 {
+        self.link.command_effect_ns(sent_ns)
     }
 }
 

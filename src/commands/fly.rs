@@ -207,7 +207,12 @@ pub fn run(args: Args) -> Result<Outcome> {
         let mode = if time_mode == Mode::Virtual { "v" } else { "m" };
         let s = &args.simulated;
         let id = format!("sim-f{}-c{}-s{}-{mode}", s.corridor_family, s.corridor, s.seed);
-        let source = SimSource::from_setup(&setup);
+        let mut source = SimSource::from_setup(&setup);
+        // --no-images in virtual time: the next frame is made on a second thread while the
+        // pilot works (the same flight, byte for byte), where a core is free.
+        if args.no_images && time_mode == Mode::Virtual && replay::pipeline_pays(1) {
+            source.speculate(Some(pilot.preparer()));
+        }
         sim_setup = Some(setup);
         (Box::new(source), id)
     } else if let Some(topic) = args.source.strip_prefix("ros2:") {

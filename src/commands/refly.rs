@@ -50,6 +50,7 @@ pub fn run(args: Args) -> Result<Outcome> {
         overrides: args.overrides.overrides()?,
         recorder: toolkit(),
         no_images: args.no_images,
+        pipeline: replay::pipeline_pays((args.jobs as usize).min(inputs.len())),
     };
     let runtime = Runtime::get()?;
     run_all(&inputs, args.jobs, args.json, "refly", &|input, bar| {
