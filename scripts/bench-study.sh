@@ -1,8 +1,10 @@
 #!/usr/bin/env bash
 # Study mode speed, side by side in one run: the same closed-loop flights flown by `cbl fly`
-# recording every frame, and by `cbl fly --no-images` (what scripts/study.sh runs: only the
-# frames the pilot processes are rendered and JPEG-encoded, none is logged), alternating,
-# medians of ROUNDS. Both fly exactly the same decisions (tests/cli/fly.rs checks it).
+# recording every frame, by `cbl fly --no-images` (what scripts/study.sh runs: only the
+# frames the pilot processes are rendered and JPEG-encoded, none is logged) on both cores (the
+# next frame made on the second while the pilot works), and the same pinned to one core
+# (taskset -c 0: nothing made ahead), alternating, medians of ROUNDS. All fly exactly the same
+# decisions (tests/cli/fly.rs, flightloop/tests/flight.rs check it).
 #   scripts/bench-study.sh [FLIGHTS] [ROUNDS]
 # Needs a release build and scripts/setup.sh.
 set -euo pipefail
@@ -18,16 +20,16 @@ now() { date +%s.%N; }
 run() { # run MODE: fly every flight once, print the wall time
   local t0; t0=$(now)
   for k in $(seq 0 $((flights - 1))); do
-    "$cbl" fly "${fly[@]}" --corridor "$k" --seed "$k" "$@" -o "$work/f$k.mcap" > "$work/f$k.json"
+    ${pin:+taskset -c 0} "$cbl" fly "${fly[@]}" --corridor "$k" --seed "$k" "$@" -o "$work/f$k.mcap" > "$work/f$k.json"
   done
   echo "$(now) - $t0" | bc -l
 }
-full=(); lean=()
+full=(); lean=(); one=()
 for _ in $(seq "$rounds"); do
-  full+=("$(run)"); lean+=("$(run --no-images)")
+  full+=("$(run)"); lean+=("$(run --no-images)"); one+=("$(pin=1 run --no-images)")
 done
 median() { printf '%s\n' "$@" | sort -g | awk '{a[NR]=$1} END {print a[int((NR+1)/2)]}'; }
-f=$(median "${full[@]}"); l=$(median "${lean[@]}")
+f=$(median "${full[@]}"); l=$(median "${lean[@]}"); o=$(median "${one[@]}")
 run --no-images > /dev/null
 stats=$(cat "$work"/f*.json | "$root/.venv/bin/python" -c '
 import json, sys
@@ -48,4 +50,6 @@ printf '| cbl fly (every frame rendered, encoded, logged) | %.2f s | %.2f ms | %
   "$f" "$(echo "$f * 1000 / $processed" | bc -l)" "$(echo "$flight_s / $f" | bc -l)"
 printf '| cbl fly --no-images | %.2f s | %.2f ms | %.1f× |\n' \
   "$l" "$(echo "$l * 1000 / $processed" | bc -l)" "$(echo "$flight_s / $l" | bc -l)"
-printf 'no-images / full: %.2f×\n' "$(echo "$l / $f" | bc -l)"
+printf '| cbl fly --no-images, one core (taskset -c 0) | %.2f s | %.2f ms | %.1f× |\n' \
+  "$o" "$(echo "$o * 1000 / $processed" | bc -l)" "$(echo "$flight_s / $o" | bc -l)"
+printf 'no-images / full: %.2f×; two cores / one core: %.2f×\n' "$(echo "$l / $f" | bc -l)" "$(echo "$o / $l" | bc -l)"

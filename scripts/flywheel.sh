@@ -9,7 +9,8 @@
 #             (training/finetune.py; needs TORCH_VENV, skipped without it or with --no-train);
 #   4. prove: `cbl eval` of v2 and v3 on the held-out test corridors of the dataset and on the
 #             held-out mined frames; a batch A/B (`cbl batch` re-flies of the A/B flights with
-#             v2 and with v3, then `cbl ab`) with paired confidence intervals.
+#             v2, with v3 and with v3's angle network beside v2's distance network, then
+#             `cbl ab`) with paired confidence intervals.
 #
 #   scripts/flywheel.sh --out out/flywheel [--mine-corridors 40] [--mine-train 30]
 #                       [--ab-corridors 40] [--jobs 2] [--no-train] [--v3 DIR]
@@ -113,13 +114,21 @@ name = "v3"
 mode = "refly"
 angle_model = "$v3/angle_v3.onnx"
 distance_model = "$v3/distance_v3.onnx"
+
+[[variant]]
+name = "v3-angle"
+mode = "refly"
+angle_model = "$v3/angle_v3.onnx"
+distance_model = "$models/distance_v2.onnx"
 EOF
 rm -rf "$out/ab-run"
 "$cbl" batch plan "$out/ab-flights" --variants "$out/variants.toml" --shards "$jobs" -o "$out/ab-run" > /dev/null
 start=$SECONDS
 seq 0 $((jobs - 1)) | xargs -P "$jobs" -I{} "$cbl" batch run "$out/ab-run" --shard {} > /dev/null
-log "batch A/B ($ab_corridors flights x 2 variants, re-flown) in $((SECONDS - start)) s"
-"$cbl" ab "$out/ab-run" --a v2 --b v3 --all > "$out/ab.txt"
-"$cbl" ab "$out/ab-run" --a v2 --b v3 --all --json > "$out/ab.json"
-"$cbl" ab "$out/ab-run" --a v2 --b v3 --json
-log "done: $out/eval-*.txt, $out/ab.txt"
+log "batch A/B ($ab_corridors flights x 3 variants, re-flown) in $((SECONDS - start)) s"
+for b in v3 v3-angle; do
+  "$cbl" ab "$out/ab-run" --a v2 --b "$b" --all > "$out/ab-$b.txt"
+  "$cbl" ab "$out/ab-run" --a v2 --b "$b" --all --json > "$out/ab-$b.json"
+done
+"$cbl" ab "$out/ab-run" --a v2 --b v3-angle
+log "done: $out/eval-*.txt, $out/ab-v3.txt, $out/ab-v3-angle.txt"

@@ -15,6 +15,13 @@ use crate::shared::terminal::{escape, outln};
 
 /// Model accuracy on a dataset's test split: the paper's MSE/MAE/MRE and more.
 #[derive(clap::Args)]
+#[command(
+    after_help = "The dataset: one written by `cbl sim dataset` or `cbl mine` (the layout is \
+the same; --split train evaluates a mined set's frames). With two or more models of a role, \
+every model after the first is also paired with the first image by image: the mean of \
+|its error| − |the first's error| with a 95 % bootstrap interval (10 000 resamples, seed 1), \
+on how many images it is better, worse or level, and the exact sign test."
+)]
 pub struct Args {
     /// Angle models to evaluate (repeatable).
     #[arg(long = "angle-model", value_name = "ONNX")]
@@ -42,6 +49,89 @@ fn metrics_json(m: &Metrics) -> serde_json::Value {
         "median_abs_error": m.median_ae, "p95_abs_error": m.p95_ae, "non_finite": m.non_finite,
         "within": m.within.iter().map(|(t, share)| json!({"tolerance": t, "share": share})).collect::<Vec<_>>(),
     })
+}
+
+/// A model against the first model of its role on the same images.
+struct Paired {
+    model: String,
+    against: String,
+    /// Mean over images of |error of model| − |error of the first|, in the label's unit.
+    mean_delta: f64,
+    ci: (f64, f64),
+    better: usize,
+    worse: usize,
+    level: usize,
+    sign_p: f64,
+}
+
+const RESAMPLES: usize = 10_000;
+const SEED: u64 = 1;
+
+impl Paired {
+    fn json(&self) -> serde_json::Value {
+        json!({
+            "model": self.model, "against": self.against,
+            "mean_delta_abs_error": self.mean_delta, "ci95": [self.ci.0, self.ci.1],
+            "better": self.better, "worse": self.worse, "level": self.level,
+            "sign_test_p": self.sign_p, "resamples": RESAMPLES, "seed": SEED,
+        })
+    }
+}
+
+/// Every model after the first, paired image by image with the first (rows: the baseline,
+/// then the models in order).
+fn paired_against_first(
+    rows: &[(String, String, Metrics)],
+    predictions: &[Vec<f64>],
+    truth: &[f64],
+) -> Vec<Paired> {
+    let (Some(first), Some((name, _, _))) = (predictions.first(), rows.get(1)) else {
+        return Vec::new();
+    };
+    predictions
+        .iter()
+        .zip(rows.iter().skip(1))
+        .skip(1)
+        .map(|(other, (model, _, _))| {
+            let delta: Vec<f64> = other
+                .iter()
+                .zip(first)
+                .zip(truth)
+                .filter(|((b, a), t)| b.is_finite() && a.is_finite() && t.is_finite())
+                .map(|((b, a), t)| (b - t).abs() - (a - t).abs())
+                .collect();
+            let better = delta.iter().filter(|d| **d < 0.0).count();
+            let worse = delta.iter().filter(|d| **d > 0.0).count();
+            Paired {
+                model: model.clone(),
+                against: name.clone(),
+                mean_delta: delta.iter().sum::<f64>() / delta.len().max(1) as f64,
+                ci: batch::ab::bootstrap_mean_ci(&delta, RESAMPLES, 0.95, SEED),
+                better,
+                worse,
+                level: delta.len() - better - worse,
+                sign_p: batch::ab::sign_test(better, worse),
+            }
+        })
+        .collect()
+}
+
+fn print_paired(paired: &[Paired], scale: f64, unit: &str, decimals: usize) {
+    for p in paired {
+        outln!(
+            "{} against {}, image by image: mean Δ|error| {:+.decimals$}{unit} (95 % CI [{:+.decimals$}, {:+.decimals$}]{unit}), better on {}, worse on {}, level on {} images, sign test p {:.3}",
+            escape(&p.model),
+            escape(&p.against),
+            p.mean_delta * scale,
+            p.ci.0 * scale,
+            p.ci.1 * scale,
+            p.better,
+            p.worse,
+            p.level,
+            p.sign_p
+        );
+    }
+    outln!("");
 }
 
 /// Runs `cbl eval`.
@@ -73,6 +163,7 @@ pub fn run(args: Args) -> Result<Outcome> {
         let samples = read_split(&args.dataset, role, &args.split)?;
         let truth: Vec<f64> = samples.iter().map(|s| s.label).collect();
         let mut rows = Vec::new();
+        let mut predictions: Vec<Vec<f64>> = Vec::new();
         rows.push((
             "constant baseline".to_string(),
             String::new(),
@@ -94,7 +185,9 @@ pub fn run(args: Args) -> Result<Outcome> {
                 model.info().sha256.clone(),
                 metrics(&predicted, &truth, &tolerances),
             ));
+            predictions.push(predicted);
         }
+        let paired = paired_against_first(&rows, &predictions, &truth);
         let corridors: std::collections::BTreeSet<u32> =
             samples.iter().map(|s| s.corridor).collect();
         if args.json {
@@ -106,6 +199,7 @@ pub fn run(args: Args) -> Result<Outcome> {
                     "corridors": corridors,
                     "baseline": baseline,
                     "models": rows.iter().map(|(name, sha, m)| json!({"model": name, "sha256": sha, "metrics": metrics_json(m)})).collect::<Vec<_>>(),
+                    "paired": paired.iter().map(Paired::json).collect::<Vec<_>>(),
                 }),
             );
             continue;
@@ -145,7 +239,8 @@ pub fn run(args: Args) -> Result<Outcome> {
                         format!("{:.1} %", m.within[1].1 * 100.0),
                     ]);
                 }
-                outln!("{t}\n");
+                outln!("{t}");
+                print_paired(&paired, 180.0 / std::f64::consts::PI, "°", 3);
             }
             _ => {
                 outln!(
@@ -170,7 +265,8 @@ pub fn run(args: Args) -> Result<Outcome> {
                         format!("{:.1} %", m.within[1].1 * 100.0),
                     ]);
                 }
-                outln!("{t}\n");
+                outln!("{t}");
+                print_paired(&paired, 1.0, "", 5);
             }
         }
     }
