@@ -208,10 +208,11 @@ pub fn run(args: Args) -> Result<Outcome> {
         match role {
             Role::Angle => {
                 outln!(
-                    "Angle θ ({} split, {} images of {} corridors). MSE in rad², MAE/RMSE in rad; errors also in degrees. Baseline: always 90°.",
+                    "Angle θ ({} split, {} images of {} corridor{}). MSE in rad², MAE/RMSE in rad; errors also in degrees. Baseline: always 90°.",
                     args.split,
                     samples.len(),
-                    corridors.len()
+                    corridors.len(),
+                    if corridors.len() == 1 { "" } else { "s" }
                 );
                 let mut t = table(&[
                     "model",
@@ -247,7 +248,8 @@ pub fn run(args: Args) -> Result<Outcome> {
                     "Distance d ({} split, {} images of {} corridors), in image widths. Baseline: always 0.5.",
                     args.split,
                     samples.len(),
-                    corridors.len()
+                    corridors.len(),
+                    if corridors.len() == 1 { "" } else { "s" }
                 );
                 let mut t = table(&[
                     "model", "MSE", "MAE", "MRE", "RMSE", "median", "p95", "≤ 0.05", "≤ 0.1",

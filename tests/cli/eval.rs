@@ -74,6 +74,33 @@ fn evaluates_models_against_the_constant_baseline() {
         models[1]["sha256"],
         flightlog::sha256_file(Path::new(&fixture("angle_tiny.onnx"))).unwrap()
     );
+    // The second model paired with the first image by image: the mean of the differences of
+    // absolute errors is the difference of the MAEs; the interval holds it; the counts add up.
+    let paired = angle["paired"].as_array().unwrap();
+    assert_eq!(paired.len(), 1);
+    let p = &paired[0];
+    assert_eq!(p["model"], "bench_cnn.onnx");
+    assert_eq!(p["against"], "angle_tiny.onnx");
+    let delta = models[2]["metrics"]["mae"].as_f64().unwrap()
+        - models[1]["metrics"]["mae"].as_f64().unwrap();
+    assert!(
+        (p["mean_delta_abs_error"].as_f64().unwrap() - delta).abs() < 1e-9,
+        "{p}"
+    );
+    let ci = p["ci95"].as_array().unwrap();
+    assert!(
+        ci[0].as_f64().unwrap() <= delta && delta <= ci[1].as_f64().unwrap(),
+        "{p}"
+    );
+    let counted = ["better", "worse", "level"]
+        .iter()
+        .map(|k| p[k].as_u64().unwrap())
+        .sum::<u64>();
+    assert_eq!(counted, 40);
+    let p_value = p["sign_test_p"].as_f64().unwrap();
+    assert!((0.0..=1.0).contains(&p_value));
+    // One model of a role: nothing to pair.
+    assert_eq!(report["distance"]["paired"].as_array().unwrap().len(), 0);
     let distance = &report["distance"];
     assert_eq!(distance["images"], 20);
     let d = labels("rotation", 8);
