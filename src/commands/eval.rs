@@ -245,7 +245,7 @@ pub fn run(args: Args) -> Result<Outcome> {
             }
             _ => {
                 outln!(
-                    "Distance d ({} split, {} images of {} corridors), in image widths. Baseline: always 0.5.",
+                    "Distance d ({} split, {} images of {} corridor{}), in image widths. Baseline: always 0.5.",
                     args.split,
                     samples.len(),
                     corridors.len(),
