@@ -159,6 +159,22 @@ impl FrameFilter {
         &self.columns
     }
 
+    /// An error naming the first column it names that is not among `known` (and listing
+    /// them), so a misspelt column is said once, before any flight is read.
+    pub fn check_columns<'a>(&self, known: impl IntoIterator<Item = &'a str>) -> Result<()> {
+        let known: Vec<&str> = known.into_iter().collect();
+        match self.columns.iter().find(|c| !known.contains(&c.as_str())) {
+            Some(missing) => Err(bad(
+                &self.text,
+                &format!(
+                    "no column {missing:?} in the frame table (columns: {})",
+                    known.join(", ")
+                ),
+            )),
+            None => Ok(()),
+        }
+    }
+
     /// Which rows of `table` it chooses (a missing value is not chosen). A column the table
     /// does not have, or an expression that is not true/false, is an error naming it.
     pub fn evaluate(&self, table: &DataFrame) -> Result<Vec<bool>> {
@@ -606,6 +622,61 @@ mod tests {
         );
         assert!(err("and d").contains("unexpected \"and\""));
         assert!(err("").contains("ends too early"));
+    }
+
+    #[test]
+    fn the_mining_table_has_the_columns_an_expression_is_checked_against() {
+        let path =
+            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../samples/flights/windy.mcap");
+        let flight = crate::read_flight(&path).unwrap();
+        let thresholds = Thresholds::for_flight(&flight);
+        let failures = crate::analyze(&flight, &thresholds).unwrap().failures;
+        let table = mining_table(&flight, &thresholds, &failures).unwrap();
+        let names: Vec<String> = table
+            .get_column_names()
+            .iter()
+            .map(|n| n.to_string())
+            .collect();
+        let known: Vec<&str> = crate::COLUMNS
+            .iter()
+            .chain(MINING_COLUMNS)
+            .map(|(c, _)| *c)
+            .collect();
+        assert_eq!(names, known);
+        // Some frame of the windy sample is estimated more than 2° off, and the error is the
+        // estimate minus the truth.
+        let chosen = FrameFilter::parse("abs(theta_err_deg) > 2")
+            .unwrap()
+            .evaluate(&table)
+            .unwrap();
+        assert!(chosen.iter().any(|c| *c));
+        let err = table
+            .column("theta_err_deg")
+            .unwrap()
+            .f64()
+            .unwrap()
+            .clone();
+        let est = table.column("theta_deg").unwrap().f64().unwrap().clone();
+        let truth = table
+            .column("theta_true_deg")
+            .unwrap()
+            .f64()
+            .unwrap()
+            .clone();
+        for i in 0..table.height() {
+            if let (Some(e), Some(t), Some(x)) = (est.get(i), truth.get(i), err.get(i)) {
+                assert!((e - t - x).abs() < 1e-12);
+            }
+        }
+        let check = FrameFilter::parse("thta > 1")
+            .unwrap()
+            .check_columns(known.iter().copied());
+        assert!(
+            check
+                .unwrap_err()
+                .to_string()
+                .contains("no column \"thta\"")
+        );
     }
 
     #[test]

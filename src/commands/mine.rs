@@ -132,6 +132,7 @@ pub fn run(args: Args) -> Result<Outcome> {
         bail!("--context {}: a number of seconds ≥ 0", args.context);
     }
     let filter = FrameFilter::parse(text)?;
+    filter.check_columns(analysis::COLUMNS.iter().chain(MINING_COLUMNS).map(|(c, _)| *c))?;
     let sets = args.thresholds.pairs()?;
     if output.exists() {
         bail!("{}: already exists; choose a new directory", output.display());
