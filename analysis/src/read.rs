@@ -232,7 +232,7 @@ fn read(path: &Path, with_images: bool) -> Result<Flight> {
     let metadata = log.metadata();
     let mut damage: Vec<String> = log.problems().iter().map(|p| p.to_string()).collect();
     if !log.integrity().is_complete() && damage.is_empty() {
-        damage.push(format!("{:?}", log.integrity()));
+        damage.push(log.integrity().to_string());
     }
     let mut frames = Frames::default();
     let per_frame = log

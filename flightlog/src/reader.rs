@@ -56,6 +56,22 @@ impl Integrity {
     }
 }
 
+/// In words, as a problem is (`byte N: …`): `complete`, `summary missing (…)`, or
+/// `byte N: truncated: …`.
+impl std::fmt::Display for Integrity {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Integrity::Complete => f.write_str("complete"),
+            Integrity::SummaryMissing { reason } => write!(f, "summary missing ({reason})"),
+            Integrity::Truncated {
+                offset,
+                kind,
+                reason,
+            } => write!(f, "byte {offset}: {kind}: {reason}"),
+        }
+    }
+}
+
 /// A channel (topic) of the file with its schema.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct ChannelInfo {

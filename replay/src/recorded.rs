@@ -62,7 +62,7 @@ impl RecordedFlight {
             .map(|p| format!("byte {}: {}", p.offset, p.what))
             .collect();
         if !log.integrity().is_complete() && problems.is_empty() {
-            problems.push(format!("{:?}", log.integrity()));
+            problems.push(log.integrity().to_string());
         }
         let metadata = log.metadata();
         let (mut estimates, mut commands, mut timings, mut events) =
