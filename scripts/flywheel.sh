@@ -95,9 +95,6 @@ fi
 evaluate() { # NAME DATASET SPLIT
   "$cbl" eval --dataset "$2" --split "$3" \
     --angle-model "$models/angle_v2.onnx" --angle-model "$v3/angle_v3.onnx" \
-    --distance-model "$models/distance_v2.onnx" --distance-model "$v3/distance_v3.onnx" --json > "$out/eval-$1.json"
-  "$cbl" eval --dataset "$2" --split "$3" \
-    --angle-model "$models/angle_v2.onnx" --angle-model "$v3/angle_v3.onnx" \
     --distance-model "$models/distance_v2.onnx" --distance-model "$v3/distance_v3.onnx" > "$out/eval-$1.txt"
 }
 evaluate dataset-test "$data" test
@@ -130,5 +127,5 @@ for b in v3 v3-angle; do
   "$cbl" ab "$out/ab-run" --a v2 --b "$b" --all > "$out/ab-$b.txt"
   "$cbl" ab "$out/ab-run" --a v2 --b "$b" --all --json > "$out/ab-$b.json"
 done
-"$cbl" ab "$out/ab-run" --a v2 --b v3-angle
+cat "$out/ab-v3-angle.txt"
 log "done: $out/eval-*.txt, $out/ab-v3.txt, $out/ab-v3-angle.txt"

@@ -36,9 +36,9 @@ import torch
 from onnx import numpy_helper
 from torch import nn
 
-from data import HEIGHT, MEAN_BGR, STD_BGR, WIDTH, CorridorSet, Mixture, labels_sha256, read_rows
+from data import CorridorSet, Mixture, labels_sha256, read_rows
 from nets import CblNet
-from train import OPSET, evaluate
+from train import evaluate, onnx_vs_torch, pilot_metadata, save_onnx
 
 
 def folded(model: CblNet) -> CblNet:
@@ -75,38 +75,8 @@ def load_onnx(model: CblNet, path: Path) -> dict:
     return {p.key: p.value for p in proto.metadata_props}
 
 
-def onnx_vs_torch(path: Path, model: CblNet, dataset, batches: int = 2) -> float:
-    import onnxruntime as ort
-
-    session = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
-    model.eval()
-    worst = 0.0
-    with torch.no_grad():
-        for i, (x, _) in enumerate(dataset.batches(32, shuffle=False)):
-            worst = max(worst, float(np.abs(model(x).numpy() - session.run(None, {"image": x.numpy()})[0]).max()))
-            if i + 1 == batches:
-                break
-    return worst
-
-
 def export(model, args, meta_in: dict, report: dict, test_set) -> float:
-    model.eval()
-    dummy = next(test_set.batches(4, shuffle=False))[0]
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_suffix(".onnx.part")
-    torch.onnx.export(model, (dummy,), str(tmp), input_names=["image"], output_names=[args.target],
-                      dynamic_axes={"image": {0: "N"}, args.target: {0: "N"}}, opset_version=OPSET, dynamo=False)
-    proto = onnx.load(str(tmp))
-    meta = {
-        "target": args.target,
-        "input_width": str(WIDTH),
-        "input_height": str(HEIGHT),
-        "channel_order": "BGR",
-        "mean": ",".join(map(str, MEAN_BGR)),
-        "std": ",".join(map(str, STD_BGR)),
-        "model_version": args.version,
-        "backbone": meta_in.get("backbone", "small-16"),
+    meta = pilot_metadata(args.target, args.version, meta_in.get("backbone", "small-16")) | {
         "training_set": f"{args.data} ({report['train_images']} images, labels sha256 {report['train_labels_sha256']}) "
         f"+ mined {args.mined} ({report['mined_images']} frames x {args.mined_repeat}, labels sha256 {report['mined_labels_sha256']})",
         "training": f"fine-tuned from {Path(args.init).name} ({meta_in.get('model_version', '?')}): MAE, SGD momentum 0.9 "
@@ -114,14 +84,7 @@ def export(model, args, meta_in: dict, report: dict, test_set) -> float:
         f"lowest dataset + mined validation MAE), seed {args.seed}{', mirror + brightness augmentation' if args.augment else ''}",
         "test_mae": f"{report['best']['test']['mae']:.6f}",
     }
-    del proto.metadata_props[:]
-    for k, v in meta.items():
-        entry = proto.metadata_props.add()
-        entry.key, entry.value = k, v
-    onnx.checker.check_model(proto)
-    onnx.save(proto, str(tmp))
-    tmp.replace(out)
-    return onnx_vs_torch(out, model, test_set, batches=4)
+    return save_onnx(model, args.out, args.target, meta, test_set)
 
 
 def main():
@@ -167,7 +130,7 @@ def main():
 
     model = folded(CblNet(meta_backbone(args.init), 0.0))
     meta_in = load_onnx(model, args.init)
-    start_diff = onnx_vs_torch(args.init, model, test)
+    start_diff = onnx_vs_torch(args.init, model, test, batches=2)
     print(f"{args.init.name} loaded: ONNX Runtime vs PyTorch max |diff| {start_diff:.2e}", flush=True)
     if start_diff > 1e-4:
         raise SystemExit(f"{args.init}: the loaded network does not reproduce the file ({start_diff:.2e})")

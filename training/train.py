@@ -51,10 +51,43 @@ def evaluate(model, dataset, batch_size=64):
     }
 
 
-def export(model, args, report, test_set):
+def onnx_vs_torch(path, model, dataset, batches: int = 4) -> float:
+    """The largest |ONNX Runtime - PyTorch| over the first `batches` batches of 32 of `dataset`."""
+    import onnxruntime as ort
+
+    session = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+    model.eval()
+    worst = 0.0
+    with torch.no_grad():
+        for i, (x, _) in enumerate(dataset.batches(32, shuffle=False)):
+            ours = model(x).numpy()
+            theirs = session.run(None, {"image": x.numpy()})[0]
+            worst = max(worst, float(np.abs(ours - theirs).max()))
+            if i + 1 == batches:
+                break
+    return worst
+
+
+def pilot_metadata(target: str, version: str, backbone: str) -> dict:
+    """The metadata_props the pilot reads (docs/CONVENTIONS.md)."""
+    return {
+        "target": target,
+        "input_width": str(WIDTH),
+        "input_height": str(HEIGHT),
+        "channel_order": "BGR",
+        "mean": ",".join(map(str, MEAN_BGR)),
+        "std": ",".join(map(str, STD_BGR)),
+        "model_version": version,
+        "backbone": backbone,
+    }
+
+
+def save_onnx(model, out, target: str, meta: dict, test_set) -> float:
+    """Exports `model` to `out` (opset 17, dynamic batch) with `meta` as metadata_props, through a
+    .part file; returns ONNX Runtime's largest difference from PyTorch on test images."""
     model.eval()
     dummy = test_set.batches(4, shuffle=False).__next__()[0]
-    out = Path(args.out)
+    out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.with_suffix(".onnx.part")
     torch.onnx.export(
@@ -62,28 +95,12 @@ def export(model, args, report, test_set):
         (dummy,),
         str(tmp),
         input_names=["image"],
-        output_names=[args.target],
-        dynamic_axes={"image": {0: "N"}, args.target: {0: "N"}},
+        output_names=[target],
+        dynamic_axes={"image": {0: "N"}, target: {0: "N"}},
         opset_version=OPSET,
         dynamo=False,
     )
     proto = onnx.load(str(tmp))
-    meta = {
-        "target": args.target,
-        "input_width": str(WIDTH),
-        "input_height": str(HEIGHT),
-        "channel_order": "BGR",
-        "mean": ",".join(map(str, MEAN_BGR)),
-        "std": ",".join(map(str, STD_BGR)),
-        "model_version": args.version,
-        "backbone": args.backbone,
-        "training_set": f"{args.data} ({report['train_images']} images of corridors "
-        f"{report['train_corridors'][0]}..{report['train_corridors'][-1]}, labels sha256 {report['train_labels_sha256']})",
-        "training": f"MAE, SGD momentum 0.9 lr {args.lr} weight decay {args.weight_decay}, "
-        f"{report['epochs']} epochs (epoch {report['chosen_epoch']} kept: best on validation corridors "
-        f"{report['validation_corridors']}), seed {args.seed}{', mirror + brightness augmentation' if args.augment else ''}",
-        "test_mae": f"{report['best_test']['mae']:.6f}",
-    }
     del proto.metadata_props[:]
     for k, v in meta.items():
         entry = proto.metadata_props.add()
@@ -91,19 +108,19 @@ def export(model, args, report, test_set):
     onnx.checker.check_model(proto)
     onnx.save(proto, str(tmp))
     tmp.replace(out)
+    return onnx_vs_torch(out, model, test_set)
 
-    import onnxruntime as ort
 
-    session = ort.InferenceSession(str(out), providers=["CPUExecutionProvider"])
-    worst = 0.0
-    with torch.no_grad():
-        for i, (x, _) in enumerate(test_set.batches(32, shuffle=False)):
-            ours = model(x).numpy()
-            theirs = session.run(None, {"image": x.numpy()})[0]
-            worst = max(worst, float(np.abs(ours - theirs).max()))
-            if i == 3:
-                break
-    return worst
+def export(model, args, report, test_set):
+    meta = pilot_metadata(args.target, args.version, args.backbone) | {
+        "training_set": f"{args.data} ({report['train_images']} images of corridors "
+        f"{report['train_corridors'][0]}..{report['train_corridors'][-1]}, labels sha256 {report['train_labels_sha256']})",
+        "training": f"MAE, SGD momentum 0.9 lr {args.lr} weight decay {args.weight_decay}, "
+        f"{report['epochs']} epochs (epoch {report['chosen_epoch']} kept: best on validation corridors "
+        f"{report['validation_corridors']}), seed {args.seed}{', mirror + brightness augmentation' if args.augment else ''}",
+        "test_mae": f"{report['best_test']['mae']:.6f}",
+    }
+    return save_onnx(model, args.out, args.target, meta, test_set)
 
 
 def main():

@@ -178,20 +178,7 @@ impl FrameFilter {
     /// Which rows of `table` it chooses (a missing value is not chosen). A column the table
     /// does not have, or an expression that is not true/false, is an error naming it.
     pub fn evaluate(&self, table: &DataFrame) -> Result<Vec<bool>> {
-        let names: Vec<String> = table
-            .get_column_names()
-            .iter()
-            .map(|n| n.to_string())
-            .collect();
-        if let Some(missing) = self.columns.iter().find(|c| !names.contains(c)) {
-            return Err(bad(
-                &self.text,
-                &format!(
-                    "no column {missing:?} in the frame table (columns: {})",
-                    names.join(", ")
-                ),
-            ));
-        }
+        self.check_columns(table.get_column_names().iter().map(|n| n.as_str()))?;
         let out = table
             .clone()
             .lazy()

@@ -346,9 +346,8 @@ impl Source for SimSource {
         }
         self.recent.retain(|(s, _, _)| *s > seq);
         // The loop takes next the newest frame that arrived before the pilot was done, else
-        // the first that arrives after.
-        // Only for the likelier time: a second guess would cost a core that a second flight
-        // may be using.
+        // the first that arrives after; made for the likelier time only (a second guess would
+        // cost a core that a second flight may be using).
         let done = done_ns.first().copied().unwrap_or(latest);
         let before = self.recent.iter().rev().find(|(_, a, _)| *a < done);
         let next = before.or_else(|| self.recent.iter().find(|(_, a, _)| *a >= done));

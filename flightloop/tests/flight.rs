@@ -35,6 +35,22 @@ fn simulated(seed: u64) -> SimSource {
 }
 
 fn record_flight(path: &Path, seed: u64, max_s: u64) -> flightloop::FlightReport {
+    let options = FlyOptions {
+        max_duration_ns: max_s * 1_000_000_000,
+        ..FlyOptions::default()
+    };
+    fly_to(path, seed, &options, false).0
+}
+
+/// Flies the simulator with the tiny models into `path`, with the next frame made on a second
+/// thread when `speculate`; the report, and how many frames came from that thread and how many
+/// not ([`SimSource::made_ahead`]).
+fn fly_to(
+    path: &Path,
+    seed: u64,
+    options: &FlyOptions,
+    speculate: bool,
+) -> (flightloop::FlightReport, (u64, u64)) {
     let mut recorder = Recorder::start(
         path,
         &FlightMetadata::default(),
@@ -44,21 +60,22 @@ fn record_flight(path: &Path, seed: u64, max_s: u64) -> flightloop::FlightReport
         },
     )
     .unwrap();
-    let options = FlyOptions {
-        max_duration_ns: max_s * 1_000_000_000,
-        ..FlyOptions::default()
-    };
+    let mut pilot = pilot();
+    let mut source = simulated(seed);
+    if speculate {
+        source.speculate(Some(pilot.preparer()));
+    }
     let report = fly(
-        &mut simulated(seed),
-        &mut pilot(),
+        &mut source,
+        &mut pilot,
         &mut recorder,
-        &options,
+        options,
         &AtomicBool::new(false),
         &mut |_| {},
     )
     .unwrap();
     recorder.finish().unwrap();
-    report
+    (report, source.made_ahead())
 }
 
 #[test]
@@ -187,38 +204,15 @@ fn real_time_pacing_waits_on_the_clock_it_is_given() {
 }
 
 /// A telemetry-only flight (images made on demand), with or without the next frame made on a
-/// second thread; its file, and how many frames came from that thread and how many not.
+/// second thread; its file's sha256 and [`SimSource::made_ahead`].
 fn lean_flight(path: &Path, seed: u64, speculate: bool) -> (String, (u64, u64)) {
-    let mut recorder = Recorder::start(
-        path,
-        &FlightMetadata::default(),
-        RecorderOptions {
-            wall_clock_flush: false,
-            ..RecorderOptions::default()
-        },
-    )
-    .unwrap();
     let options = FlyOptions {
         max_duration_ns: 20_000_000_000,
         record_images: false,
         ..FlyOptions::default()
     };
-    let mut pilot = pilot();
-    let mut source = simulated(seed);
-    if speculate {
-        source.speculate(Some(pilot.preparer()));
-    }
-    fly(
-        &mut source,
-        &mut pilot,
-        &mut recorder,
-        &options,
-        &AtomicBool::new(false),
-        &mut |_| {},
-    )
-    .unwrap();
-    recorder.finish().unwrap();
-    (sha256_file(path).unwrap(), source.made_ahead())
+    let (_, made) = fly_to(path, seed, &options, speculate);
+    (sha256_file(path).unwrap(), made)
 }
 
 #[test]

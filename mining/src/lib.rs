@@ -129,7 +129,8 @@ pub fn choose(flight: &Flight, options: &ChooseOptions) -> Result<Vec<Chosen>> {
     let failure: Vec<Option<String>> = (0..failure.len())
         .map(|i| failure.get(i).map(str::to_string))
         .collect();
-    let hit_times: Vec<(f64, u64)> = flight
+    // Hits by time (stable: equal times keep frame order), for the nearest hit by bisection.
+    let mut hit_times: Vec<(f64, u64)> = flight
         .frames
         .iter()
         .zip(&hits)
@@ -137,20 +138,25 @@ pub fn choose(flight: &Flight, options: &ChooseOptions) -> Result<Vec<Chosen>> {
         .filter(|((_, hit), _)| **hit)
         .filter_map(|((f, _), t)| t.map(|t| (t, f.frame_seq)))
         .collect();
+    hit_times.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let nearest_hit = |t: f64| {
+        let at = hit_times.partition_point(|(h, _)| *h < t);
+        let before = at.checked_sub(1).and_then(|i| hit_times.get(i));
+        [before, hit_times.get(at)]
+            .into_iter()
+            .flatten()
+            .map(|(h, seq)| ((h - t).abs(), *seq))
+            .filter(|(gap, _)| *gap <= options.context_s)
+            .min_by(|a, b| a.0.total_cmp(&b.0))
+            .map(|(_, seq)| Reason::Context(seq))
+    };
     let mut out = Vec::new();
     for (i, frame) in flight.frames.iter().enumerate() {
         let time = t_s.get(i).copied().flatten();
         let reason = if hits.get(i).copied().unwrap_or(false) {
             Some(Reason::Hit)
         } else if options.context_s > 0.0 {
-            time.and_then(|t| {
-                hit_times
-                    .iter()
-                    .map(|(h, seq)| ((h - t).abs(), *seq))
-                    .filter(|(gap, _)| *gap <= options.context_s)
-                    .min_by(|a, b| a.0.total_cmp(&b.0))
-                    .map(|(_, seq)| Reason::Context(seq))
-            })
+            time.and_then(nearest_hit)
         } else {
             None
         };
@@ -179,6 +185,16 @@ pub fn choose(flight: &Flight, options: &ChooseOptions) -> Result<Vec<Chosen>> {
 /// without its frames — its source flight, looked for beside it and in `search` (a file or a
 /// directory each), and taken only if its sha256 is the one the replay recorded.
 pub fn images_file(flight: &Flight, search: &[PathBuf]) -> Result<PathBuf> {
+    find_images(flight, search, &|path| Ok(flightlog::sha256_file(path)?))
+}
+
+/// [`images_file`] with the sha256 of a candidate from `sha256` (a cache, when many replays of
+/// a batch run share their source flights).
+fn find_images(
+    flight: &Flight,
+    search: &[PathBuf],
+    sha256: &(dyn Fn(&Path) -> Result<String> + Sync),
+) -> Result<PathBuf> {
     let Some(replay) = flight
         .metadata
         .replay
@@ -218,7 +234,7 @@ pub fn images_file(flight: &Flight, search: &[PathBuf]) -> Result<PathBuf> {
         }
     }
     for candidate in candidates {
-        if candidate.is_file() && flightlog::sha256_file(&candidate)? == replay.source_sha256 {
+        if candidate.is_file() && sha256(&candidate)? == replay.source_sha256 {
             return Ok(candidate);
         }
     }
@@ -361,7 +377,12 @@ struct Mined {
     found: Vec<Found>,
 }
 
-fn mine_one(index: usize, path: &Path, options: &MineOptions) -> Mined {
+fn mine_one(
+    index: usize,
+    path: &Path,
+    options: &MineOptions,
+    sha256: &(dyn Fn(&Path) -> Result<String> + Sync),
+) -> Mined {
     let mut report = SourceReport {
         path: path.display().to_string(),
         flight_id: String::new(),
@@ -398,7 +419,7 @@ fn mine_one(index: usize, path: &Path, options: &MineOptions) -> Mined {
         if chosen.is_empty() {
             return Ok(Vec::new());
         }
-        let images = images_file(&flight, &options.images_from)?;
+        let images = find_images(&flight, &options.images_from, sha256)?;
         report.images_from = images.display().to_string();
         let wanted: BTreeSet<u64> = chosen.iter().map(|c| c.frame_seq).collect();
         let mut bytes = read_images(&images, &wanted)?;
@@ -474,11 +495,23 @@ pub fn mine(
             out.display()
         )));
     }
+    // A source flight's sha256, once however many replays refer to it.
+    let hashes: std::sync::Mutex<HashMap<PathBuf, String>> = Default::default();
+    let sha256 = |path: &Path| -> Result<String> {
+        if let Some(known) = hashes.lock().ok().and_then(|h| h.get(path).cloned()) {
+            return Ok(known);
+        }
+        let sha = flightlog::sha256_file(path)?;
+        if let Ok(mut h) = hashes.lock() {
+            h.insert(path.to_path_buf(), sha.clone());
+        }
+        Ok(sha)
+    };
     let mined: Vec<Mined> = sources
         .par_iter()
         .enumerate()
         .map(|(i, p)| {
-            let m = mine_one(i, p, options);
+            let m = mine_one(i, p, options, &sha256);
             progress();
             m
         })

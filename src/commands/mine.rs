@@ -134,9 +134,6 @@ pub fn run(args: Args) -> Result<Outcome> {
     let filter = FrameFilter::parse(text)?;
     filter.check_columns(analysis::COLUMNS.iter().chain(MINING_COLUMNS).map(|(c, _)| *c))?;
     let sets = args.thresholds.pairs()?;
-    if output.exists() {
-        bail!("{}: already exists; choose a new directory", output.display());
-    }
     let mut images_from = args.images_from.clone();
     let sources = match args.sources.as_slice() {
         [dir] if batch::Manifest::path(dir).is_file() => {
