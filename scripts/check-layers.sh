@@ -3,7 +3,8 @@
 #   flightlog depends on no workspace crate; recorder on flightlog alone (embeddable without
 #   ONNX Runtime or the simulator); replay never on analysis or timeline; analysis and timeline
 #   never on sim, pilot or flightloop; polars only in analysis, batch and mining (tables), rerun only in timeline; ort only
-#   in pilot; ros2-client (DDS) only in ros2link, which nothing but the cbl binary depends on.
+#   in pilot; ros2-client (DDS) only in ros2link, which nothing but the cbl binary depends on;
+#   exact-onnx on no workspace crate and not on ort.
 # And the rules of the command line (src/): a command module (src/commands/*.rs) never imports
 # another (no `crate::commands`, no top-level `use super::`); what they share is src/shared/; and
 # people's output goes through the terminal escaping of src/shared/terminal.rs (no println!,
@@ -21,6 +22,7 @@ forbid() { # crate, forbidden dependency, reason, [all]
   if deps "$1" "${4:-}" | grep -qx "$2"; then echo "layer rule broken: $1 depends on $2 ($3)" >&2; fail=1; fi
 }
 for crate in pilot sim recorder flightloop replay analysis timeline; do forbid flightlog "$crate" "flightlog depends on no workspace crate"; done
+for crate in flightlog pilot sim recorder flightloop replay analysis timeline ort; do forbid exact-onnx "$crate" "the exact engine stands alone: it depends on no workspace crate and not on ONNX Runtime" all; done
 for dep in pilot sim flightloop ort polars rerun; do forbid recorder "$dep" "the recorder library needs flightlog alone" all; done
 for dep in analysis timeline polars rerun; do forbid replay "$dep" "replay does not analyse" all; done
 for crate in analysis timeline; do

@@ -3,7 +3,9 @@
 #   1. the simulator: frames with their exact labels, and the held-out test split of the
 #      simulated NITRCorrV1-style dataset
 #   2. fly: the simulator closed loop with the v1 sample models, recorded to MCAP
-#   3. replay: the v1 flight through the v2 models (open loop, frame for frame), through
+#   3. replay: the v1 flight through its own models (it says it reproduces the flight bit for
+#      bit: the exact engine gives the same estimates on every CPU), through the v2 models
+#      (open loop, frame for frame), through
 #      Algorithm 1 alone with a narrower δθ, and re-flown closed loop with the v2 models
 #   4. analysis: the v1 flight, its replay and its re-fly (time near the CBL, corrections,
 #      latency, accuracy, failure windows); v1 against v2 frame for frame (cbl compare); a
@@ -45,7 +47,8 @@ rm -rf "$out/dataset"
 step "2. fly corridor 15 with the v1 models (virtual time, $seconds s)"
 "$cbl" fly --duration "$seconds" -o "$out/flight-v1.mcap"
 
-step "3. replay the v1 flight: through the v2 models, with δθ = 3°, and re-flown with v2"
+step "3. replay the v1 flight: through its own models (reproduced bit for bit, on any CPU), through the v2 models, with δθ = 3°, and re-flown with v2"
+"$cbl" replay "$out/flight-v1.mcap" -o "$out/flight-v1.replay-v1.mcap" | grep -E "reproduces|platform"
 v2=(--angle-model "$models/angle_v2.onnx" --distance-model "$models/distance_v2.onnx")
 "$cbl" replay "$out/flight-v1.mcap" "${v2[@]}" -o "$out/flight-v1.replay-v2.mcap"
 "$cbl" replay "$out/flight-v1.mcap" --reuse-estimates --set delta_theta_deg=3 \

@@ -3,7 +3,8 @@
 #   1. scripts/setup.sh          Python interop tools into .venv
 #   2. cargo test --release      unit, crash-safety and end-to-end tests of the cbl binary
 #   3. pytest tests/interop      our files read by mcap, mcap-ros2-support and rerun; the HTML
-#                                report rendered by headless Chromium (Debian's chromium)
+#                                report rendered by headless Chromium (Debian's chromium); the
+#                                determinism contract under emulated CPUs (Debian's qemu-user)
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$root"
@@ -24,6 +25,14 @@ if ! command -v ip > /dev/null && [[ $(id -u) -eq 0 ]]; then
   echo "test: installing iproute2 (Debian) for the ROS 2 tests' network namespaces" >&2
   apt-get install -y --no-install-recommends iproute2 > /dev/null \
     || { apt-get update > /dev/null && apt-get install -y --no-install-recommends iproute2 > /dev/null; }
+fi
+# Emulated CPUs for the determinism contract (tests/interop/test_emulated_cpus.py): qemu-user's
+# qemu-x86_64 runs the binary as an SSE-only CPU (-cpu Nehalem) and as AVX2 + FMA without
+# AVX-512 (-cpu Haswell). Debian's package; root installs it.
+if ! command -v qemu-x86_64 > /dev/null && [[ $(id -u) -eq 0 ]]; then
+  echo "test: installing qemu-user (Debian) for the emulated-CPU tests" >&2
+  apt-get install -y --no-install-recommends qemu-user > /dev/null \
+    || { apt-get update > /dev/null && apt-get install -y --no-install-recommends qemu-user > /dev/null; }
 fi
 # A one-node Slurm for the batch-run test (tests/interop/test_slurm.py starts it inside a
 # network namespace of its own; root needed).

@@ -75,6 +75,8 @@ fn measure(dir: &Path, n: usize) -> Figures {
             balance_by_size: false,
             model_dirs: &[],
             toolkit: "bench",
+            engine: pilot::EngineKind::Exact,
+            require_platform: None,
         },
         &run,
         &mut |_| {},
@@ -98,6 +100,7 @@ fn measure(dir: &Path, n: usize) -> Figures {
             status: "ok",
             reason: String::new(),
             conditions: "-".into(),
+            platform: "cbl-exact/1".into(),
             wind_mps: None,
             corridor_width_m: Some(2.0 + x),
             metrics,
@@ -122,7 +125,7 @@ fn measure(dir: &Path, n: usize) -> Figures {
     let t = Instant::now();
     let mut items = 0;
     for shard in 0..manifest.shards {
-        let r = batch::run_shard(&run, Some(shard), None, &recorder, &mut |_, _| {}).unwrap();
+        let r = batch::run_shard(&run, Some(shard), &recorder, &mut |_, _| {}).unwrap();
         items += r.items;
         assert_eq!(r.skipped, r.items);
     }

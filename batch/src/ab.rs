@@ -85,6 +85,48 @@ pub struct AbReport {
     pub seed: u64,
     /// Every metric, over all pairs and then per group.
     pub metrics: Vec<MetricAb>,
+    /// The inference platforms (`inference.bits`) of A's ok rows, with how many rows each.
+    pub platforms_a: std::collections::BTreeMap<String, usize>,
+    /// The same for B.
+    pub platforms_b: std::collections::BTreeMap<String, usize>,
+}
+
+impl AbReport {
+    /// What a reader must know about the platforms, if anything: a variant whose rows were
+    /// computed on several platforms (its numbers depend on which node ran which shard), or A
+    /// and B computed on different ones (their difference includes the platform's, a few ULP
+    /// of each estimate).
+    pub fn platform_notes(&self) -> Vec<String> {
+        let mut notes = Vec::new();
+        let list = |p: &std::collections::BTreeMap<String, usize>| {
+            p.iter()
+                .map(|(k, n)| format!("{k} ({n})"))
+                .collect::<Vec<_>>()
+                .join(", ")
+        };
+        for (name, p) in [(&self.a, &self.platforms_a), (&self.b, &self.platforms_b)] {
+            if p.len() > 1 {
+                notes.push(format!(
+                    "variant {name} was computed on {} inference platforms: {}; its rows depend \
+                     on which node ran which shard (plan with --engine exact, or \
+                     --require-platform)",
+                    p.len(),
+                    list(p)
+                ));
+            }
+        }
+        if self.platforms_a.len() == 1
+            && self.platforms_b.len() == 1
+            && self.platforms_a.keys().next() != self.platforms_b.keys().next()
+        {
+            notes.push(format!(
+                "A was computed on {} and B on {}: B − A includes the platforms' difference",
+                list(&self.platforms_a),
+                list(&self.platforms_b)
+            ));
+        }
+        notes
+    }
 }
 
 impl AbReport {
@@ -266,6 +308,28 @@ fn side(rows: &DataFrame, variant: &str, metrics: &[String], by: Option<&str>) -
     Ok(out)
 }
 
+/// The platforms of `variant`'s ok rows (none for rows written before platforms were).
+fn platforms_of(
+    rows: &DataFrame,
+    variant: &str,
+) -> Result<std::collections::BTreeMap<String, usize>> {
+    let mut out = std::collections::BTreeMap::new();
+    if rows.column("platform").is_err() {
+        return Ok(out);
+    }
+    let (variants, statuses, platforms) = (
+        strings(rows, "variant")?,
+        strings(rows, "status")?,
+        strings(rows, "platform")?,
+    );
+    for ((v, s), p) in variants.iter().zip(&statuses).zip(platforms) {
+        if v == variant && s == "ok" && !p.is_empty() {
+            *out.entry(p).or_default() += 1;
+        }
+    }
+    Ok(out)
+}
+
 /// The A/B of variants `a` and `b` over a run's rows (every metric of [`analysis::scalar_names`]),
 /// pairs by flight.
 pub fn ab(rows: &DataFrame, a: &str, b: &str, options: &AbOptions) -> Result<AbReport> {
@@ -314,6 +378,8 @@ pub fn ab(rows: &DataFrame, a: &str, b: &str, options: &AbOptions) -> Result<AbR
         confidence: options.confidence,
         seed: options.seed,
         metrics: Vec::new(),
+        platforms_a: platforms_of(rows, a)?,
+        platforms_b: platforms_of(rows, b)?,
     };
     let mut groups: Vec<String> = both
         .iter()

@@ -83,9 +83,25 @@ pub struct Manifest {
     pub flights: Vec<PlannedFlight>,
     /// The variants, in file order.
     pub variants: Vec<PlannedVariant>,
+    /// The inference engine every variant runs (`exact` or `onnxruntime`); absent in runs
+    /// planned before it was recorded: each flight's own.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub engine: Option<String>,
+    /// The inference platform (`inference.bits`, e.g. `cbl-exact/1`) every shard must compute
+    /// on; a shard on another refuses to start. Absent: any.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub require_platform: Option<String>,
 }
 
 impl Manifest {
+    /// The engine the run's variants use (`None`: each flight's own).
+    pub fn engine(&self) -> Result<Option<pilot::EngineKind>> {
+        self.engine
+            .as_deref()
+            .map(|e| e.parse().map_err(Error::Input))
+            .transpose()
+    }
+
     /// `RUN/manifest.json`.
     pub fn path(run: &Path) -> PathBuf {
         run.join("manifest.json")
@@ -255,6 +271,10 @@ pub struct PlanOptions<'a> {
     pub model_dirs: &'a [PathBuf],
     /// The toolkit planning it (recorded in the manifest).
     pub toolkit: &'a str,
+    /// The inference engine of every variant.
+    pub engine: pilot::EngineKind,
+    /// The platform every shard must compute on (`inference.bits`).
+    pub require_platform: Option<&'a str>,
 }
 
 /// Plans a run of `flights` × `variants` in `shards` shards into `run` (made if absent) and
@@ -272,6 +292,8 @@ pub fn plan(
         balance_by_size: by_size,
         model_dirs,
         toolkit,
+        engine,
+        require_platform,
     } = *options;
     if shards == 0 {
         return Err(Error::Input("--shards must be at least 1".into()));
@@ -349,6 +371,8 @@ pub fn plan(
         shards,
         flights: planned,
         variants,
+        engine: Some(engine.name().to_string()),
+        require_platform: require_platform.map(str::to_string),
     };
     std::fs::create_dir_all(run).map_err(|e| io_error(run, "cannot create", e))?;
     let path = Manifest::path(run);

@@ -26,6 +26,11 @@ pub struct Row {
     pub wind_mps: Option<f64>,
     /// Corridor width of a flight with truth, m (its median).
     pub corridor_width_m: Option<f64>,
+    /// The inference platform that computed the row's estimates (`inference.bits` of the
+    /// replay, or of the source flight for controller-only variants); `unrecorded` for a flight
+    /// recorded before platforms were, empty for a failed row. Only what the bits depend on:
+    /// the row's bytes stay the same on every node of that platform.
+    pub platform: String,
     /// The metrics of `cbl analyze --json` by name ([`analysis::scalar_names`]).
     pub metrics: std::collections::BTreeMap<String, f64>,
 }
@@ -42,6 +47,7 @@ impl Row {
             conditions: "-".into(),
             wind_mps: None,
             corridor_width_m: None,
+            platform: String::new(),
             metrics: std::collections::BTreeMap::new(),
         }
     }
@@ -57,6 +63,7 @@ pub fn row_columns() -> Vec<String> {
         "status",
         "reason",
         "conditions",
+        "platform",
         "wind_mps",
         "corridor_width_m",
     ]
@@ -83,6 +90,7 @@ pub fn rows_frame(rows: &[Row], variants: Option<&[String]>) -> Result<DataFrame
         text("status", &|r| r.status.to_string()),
         text("reason", &|r| r.reason.clone()),
         text("conditions", &|r| r.conditions.clone()),
+        text("platform", &|r| r.platform.clone()),
         Column::new(
             "wind_mps".into(),
             rows.iter().map(|r| r.wind_mps).collect::<Vec<_>>(),

@@ -4,7 +4,7 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use flightlog::metadata::RecorderInfo;
-use pilot::{ControllerConfig, Runtime};
+use pilot::ControllerConfig;
 use replay::{FrameSelection, Overrides, ReflyOptions, ReplayOptions};
 
 use crate::manifest::{FileRef, Manifest, PlannedFlight, PlannedVariant};
@@ -66,7 +66,7 @@ fn check_unchanged(file: &FileRef, what: &str) -> Result<()> {
 }
 
 /// The overrides of a variant, its files checked against the plan.
-fn overrides(v: &PlannedVariant) -> Result<Overrides> {
+fn overrides(v: &PlannedVariant, engine: Option<pilot::EngineKind>) -> Result<Overrides> {
     for (file, what) in [
         (&v.angle_model, "angle model"),
         (&v.distance_model, "distance model"),
@@ -95,6 +95,7 @@ fn overrides(v: &PlannedVariant) -> Result<Overrides> {
         model_dirs: v.model_dirs.clone(),
         config,
         sets,
+        engine,
     })
 }
 
@@ -136,7 +137,6 @@ fn run_item(
     variant: &PlannedVariant,
     overrides: &Overrides,
     unchanged: &std::result::Result<(), String>,
-    runtime: Option<&Runtime>,
     recorder: &RecorderInfo,
 ) -> Result<ItemOutcome> {
     let row_file = row_path(run, &variant.name, &flight.name);
@@ -171,23 +171,16 @@ fn run_item(
                 // it one, decodes ahead.
                 pipeline: replay::pipeline_pays(1),
             };
-            let runtime = if variant.mode == Mode::Controller {
-                None
-            } else {
-                runtime
-            };
-            replay::replay(&flight.path, &out, &options, runtime, &mut quiet)
+            replay::replay(&flight.path, &out, &options, &mut quiet)
         }
         Mode::Refly => {
-            let runtime = runtime
-                .ok_or_else(|| Error::Infrastructure("a re-fly needs ONNX Runtime".into()))?;
             let options = ReflyOptions {
                 overrides: overrides.clone(),
                 recorder: recorder.clone(),
                 no_images: true,
                 pipeline: replay::pipeline_pays(1),
             };
-            replay::refly(&flight.path, &out, &options, runtime, &mut quiet)
+            replay::refly(&flight.path, &out, &options, &mut quiet)
         }
     };
     if let Err(e) = done {
@@ -214,6 +207,12 @@ fn analyse_into(row: &mut Row, path: &Path) -> std::result::Result<(), String> {
         analysis::analyze_file(path, &[]).map_err(|e| format!("analysis: {e}"))?;
     row.status = "ok";
     row.conditions = analysis::fleet::conditions(&analysed.metadata);
+    let inference = analysed
+        .metadata
+        .pilot
+        .as_ref()
+        .and_then(|p| p.inference.as_ref());
+    row.platform = inference.map_or_else(|| "unrecorded".into(), |i| i.bits.clone());
     row.wind_mps = analysed
         .metadata
         .sim
@@ -275,11 +274,11 @@ pub fn rows_of_flights(a: &[PathBuf], b: &[PathBuf]) -> Result<polars::prelude::
 pub fn run_shard(
     run: &Path,
     shard: Option<u32>,
-    runtime: Option<&Runtime>,
     recorder: &RecorderInfo,
     progress: &mut dyn FnMut(usize, usize),
 ) -> Result<ShardReport> {
     let manifest = Manifest::read(run)?;
+    check_platform(&manifest)?;
     if let Some(s) = shard
         && s >= manifest.shards
     {
@@ -313,15 +312,13 @@ pub fn run_shard(
         let overrides = match resolved.get(&vi) {
             Some(o) => o.clone(),
             None => {
-                let o = overrides(variant)?;
+                let o = overrides(variant, manifest.engine()?)?;
                 resolved.insert(vi, o.clone());
                 o
             }
         };
         let unchanged = checked.entry(fi).or_insert_with(|| check_flight(flight));
-        match run_item(
-            run, flight, variant, &overrides, unchanged, runtime, recorder,
-        )? {
+        match run_item(run, flight, variant, &overrides, unchanged, recorder)? {
             ItemOutcome::Done => report.done += 1,
             ItemOutcome::Skipped => report.skipped += 1,
             ItemOutcome::Failed(why) => {
@@ -360,6 +357,45 @@ pub struct StatusReport {
     pub resubmit: Vec<u32>,
     /// Failed items: (flight, variant, reason).
     pub failed: Vec<(String, String, String)>,
+    /// Per variant: the inference platforms (`inference.bits`) its done rows computed on, with
+    /// how many rows each.
+    pub platforms: BTreeMap<String, BTreeMap<String, usize>>,
+    /// The platform the run requires, if any.
+    pub require_platform: Option<String>,
+}
+
+impl StatusReport {
+    /// Variants whose rows were computed on more than one platform: their shards' estimates
+    /// differ in the last bits (and a decision may flip), so their rows depend on which node
+    /// ran which shard.
+    pub fn mixed_platforms(&self) -> Vec<(&str, Vec<&str>)> {
+        self.platforms
+            .iter()
+            .filter(|(_, p)| p.len() > 1)
+            .map(|(v, p)| (v.as_str(), p.keys().map(String::as_str).collect()))
+            .collect()
+    }
+}
+
+/// Refuses a shard on a node whose platform is not the one the run requires.
+fn check_platform(manifest: &Manifest) -> Result<()> {
+    let Some(required) = &manifest.require_platform else {
+        return Ok(());
+    };
+    if manifest.variants.iter().all(|v| v.mode == Mode::Controller) {
+        return Ok(());
+    }
+    let kind = manifest.engine()?.unwrap_or_default();
+    let engine = pilot::Engine::open(kind).map_err(|e| Error::Infrastructure(e.to_string()))?;
+    let here = engine.platform_with_host();
+    if &here.bits != required {
+        return Err(Error::Infrastructure(format!(
+            "this node computes on {} ({}), and the run requires {required}: run the shard on \
+             a node of that platform (a Kubernetes nodeSelector, a Slurm constraint)",
+            here.bits, here.cpu
+        )));
+    }
+    Ok(())
 }
 
 /// Where the run in `run` stands: every item of the manifest done, failed or pending, and the
@@ -368,11 +404,27 @@ pub fn status(run: &Path) -> Result<StatusReport> {
     let manifest = Manifest::read(run)?;
     // (variant, flight) → (status, reason) of the rows written.
     let mut written: BTreeMap<(String, String), (String, String)> = BTreeMap::new();
+    let mut platforms: BTreeMap<String, BTreeMap<String, usize>> = BTreeMap::new();
     if let Some(df) = read_rows(run)? {
         let text = |name: &str| crate::ab::strings(&df, name);
         let (variants, flights) = (text("variant")?, text("flight")?);
         let (statuses, reasons) = (text("status")?, text("reason")?);
-        for (((v, f), s), r) in variants.into_iter().zip(flights).zip(statuses).zip(reasons) {
+        // Rows written before the platform was recorded have no such column.
+        let on = text("platform").unwrap_or_else(|_| vec![String::new(); variants.len()]);
+        for ((((v, f), s), r), p) in variants
+            .into_iter()
+            .zip(flights)
+            .zip(statuses)
+            .zip(reasons)
+            .zip(on)
+        {
+            if s == "ok" && !p.is_empty() {
+                *platforms
+                    .entry(v.clone())
+                    .or_default()
+                    .entry(p)
+                    .or_default() += 1;
+            }
             written.insert((v, f), (s, r));
         }
     }
@@ -382,6 +434,8 @@ pub fn status(run: &Path) -> Result<StatusReport> {
         by_shard: (0..manifest.shards).map(|s| (s, (0, 0, 0))).collect(),
         resubmit: Vec::new(),
         failed: Vec::new(),
+        platforms,
+        require_platform: manifest.require_platform.clone(),
     };
     for (fi, vi) in manifest.items() {
         let (Some(flight), Some(variant)) = (manifest.flights.get(fi), manifest.variants.get(vi))

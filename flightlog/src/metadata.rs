@@ -193,13 +193,120 @@ pub struct ModelInfo {
     pub output_shape: String,
 }
 
+/// The inference platform that computed a flight's estimates (`cbl.pilot`'s `inference.*`
+/// keys): enough to know in advance whether another run gives the same bits.
+#[derive(Debug, Clone, PartialEq, Eq, Default)]
+pub struct InferenceInfo {
+    /// `cbl-exact` (the toolkit's fixed-order engine) or `onnxruntime`.
+    pub engine: String,
+    /// cbl-exact: its arithmetic version; ONNX Runtime: its release (`1.31.1`).
+    pub version: String,
+    /// The kernels the bits depend on. cbl-exact: `any` (its kernel paths, AVX2, SSE2, NEON,
+    /// give the same bits). ONNX Runtime: the MLAS kernel family the CPU selected
+    /// (`x86_64-avx512f`, `x86_64-fma3`, `x86_64-avx`, `x86_64-sse2`, `aarch64`).
+    pub kernels: String,
+    /// Threads per model.
+    pub threads: u32,
+    /// The host's CPU, for people (model name, the features that select kernels, the exact
+    /// engine's kernel path): only in measured flights, empty (and not written) in virtual
+    /// flights and replays, whose bytes must not depend on the host.
+    pub cpu: String,
+    /// What the estimates' bits are a function of, besides the model and input bytes: two runs
+    /// whose `bits` are equal give the same estimates bit for bit (`cbl-exact/1`,
+    /// `onnxruntime/1.31.1/x86_64-fma3/threads=1`).
+    pub bits: String,
+}
+
+impl InferenceInfo {
+    const KEYS: [&'static str; 6] = [
+        "inference.engine",
+        "inference.version",
+        "inference.kernels",
+        "inference.threads",
+        "inference.bits",
+        "inference.cpu",
+    ];
+
+    fn insert_into(&self, map: &mut BTreeMap<String, String>) {
+        if !self.cpu.is_empty() {
+            map.insert("inference.cpu".into(), self.cpu.clone());
+        }
+        let values = [
+            self.engine.clone(),
+            self.version.clone(),
+            self.kernels.clone(),
+            self.threads.to_string(),
+            self.bits.clone(),
+        ];
+        for (key, value) in Self::KEYS.iter().zip(values) {
+            map.insert((*key).to_string(), value);
+        }
+    }
+
+    fn take_from(map: &mut BTreeMap<String, String>) -> Option<Self> {
+        let present = Self::KEYS.iter().any(|k| map.contains_key(*k));
+        let mut field = |key: &str| take(map, key);
+        let info = Self {
+            engine: field("inference.engine"),
+            version: field("inference.version"),
+            kernels: field("inference.kernels"),
+            threads: field("inference.threads").parse().unwrap_or(0),
+            cpu: field("inference.cpu"),
+            bits: field("inference.bits"),
+        };
+        present.then_some(info)
+    }
+
+    /// One line for people: `cbl-exact 1 (any kernels, 1 thread)`.
+    pub fn describe(&self) -> String {
+        format!(
+            "{} {} ({} kernels, {} thread{})",
+            self.engine,
+            self.version,
+            self.kernels,
+            self.threads,
+            if self.threads == 1 { "" } else { "s" }
+        )
+    }
+}
+
+/// Whether a run on `now` gives the bits a run on `recorded` gave: `Ok` when it does, otherwise
+/// why not (so estimates can only be compared within a tolerance). A flight recorded before
+/// the platform was recorded (`recorded` None) ran ONNX Runtime `recorded_onnxruntime` on a CPU
+/// nobody wrote down.
+pub fn same_bits(
+    recorded: Option<&InferenceInfo>,
+    recorded_onnxruntime: &str,
+    now: &InferenceInfo,
+) -> Result<(), String> {
+    match recorded {
+        None => Err(format!(
+            "the flight does not record its inference platform (ONNX Runtime {}, CPU kernels \
+             unknown); this run: {}",
+            if recorded_onnxruntime.is_empty() {
+                "of an unknown version"
+            } else {
+                recorded_onnxruntime
+            },
+            now.bits
+        )),
+        Some(r) if !r.bits.is_empty() && r.bits == now.bits => Ok(()),
+        Some(r) => Err(format!(
+            "its estimates were computed by {} and this run's by {}",
+            r.bits, now.bits
+        )),
+    }
+}
+
 /// `cbl.pilot`: the models, the runtime, the preprocessing and the controller configuration.
 #[derive(Debug, Clone, PartialEq, Eq, Default)]
 pub struct PilotInfo {
     /// The models, in the order they run.
     pub models: Vec<ModelInfo>,
-    /// ONNX Runtime version.
+    /// ONNX Runtime version (empty when the exact engine ran the models).
     pub onnxruntime_version: String,
+    /// The inference platform (absent in flights recorded before it was recorded).
+    pub inference: Option<InferenceInfo>,
     /// Preprocessing, one line (size, channel order, mean, std).
     pub preprocessing: String,
     /// The controller configuration as TOML.
@@ -225,6 +332,9 @@ impl PilotInfo {
             "onnxruntime_version".into(),
             self.onnxruntime_version.clone(),
         );
+        if let Some(inference) = &self.inference {
+            inference.insert_into(&mut map);
+        }
         map.insert("preprocessing".into(), self.preprocessing.clone());
         map.insert("controller_toml".into(), self.controller_toml.clone());
         map
@@ -249,6 +359,7 @@ impl PilotInfo {
         Self {
             models,
             onnxruntime_version: take(&mut map, "onnxruntime_version"),
+            inference: InferenceInfo::take_from(&mut map),
             preprocessing: take(&mut map, "preprocessing"),
             controller_toml: take(&mut map, "controller_toml"),
             extra: map,
@@ -616,6 +727,14 @@ mod tests {
                     ModelInfo::default(),
                 ],
                 onnxruntime_version: "1.31.1".into(),
+                inference: Some(InferenceInfo {
+                    engine: "onnxruntime".into(),
+                    version: "1.31.1".into(),
+                    kernels: "x86_64-fma3".into(),
+                    threads: 1,
+                    cpu: "a CPU (x86_64: avx2 fma)".into(),
+                    bits: "onnxruntime/1.31.1/x86_64-fma3/threads=1".into(),
+                }),
                 preprocessing: String::new(),
                 controller_toml: "delta_theta_deg = 5.0\n".into(),
                 extra: BTreeMap::new(),

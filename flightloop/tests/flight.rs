@@ -7,7 +7,7 @@ use flightlog::messages::*;
 use flightlog::metadata::FlightMetadata;
 use flightlog::{FlightLog, sha256_file};
 use flightloop::{Ending, FlyOptions, SimSource, fly};
-use pilot::{ControllerConfig, Pilot, Runtime};
+use pilot::{ControllerConfig, Engine, Pilot};
 use recorder::{Recorder, RecorderOptions};
 use sim::{CorridorFamily, SimConfig};
 
@@ -18,9 +18,8 @@ fn fixture(name: &str) -> PathBuf {
 }
 
 fn pilot() -> Pilot {
-    let runtime = Runtime::get().expect("ONNX Runtime in .ort/ (scripts/setup.sh)");
     Pilot::load(
-        runtime,
+        Engine::Exact,
         &fixture("angle_tiny.onnx"),
         Some(&fixture("distance_tiny.onnx")),
         ControllerConfig::default(),

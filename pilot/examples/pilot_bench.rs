@@ -19,7 +19,7 @@ use ort::session::Session;
 use ort::session::builder::GraphOptimizationLevel;
 use ort::value::TensorRef;
 use pilot::{
-    ControllerConfig, FrameData, Model, Pilot, Preprocessing, Role, Runtime, decode_image,
+    ControllerConfig, Engine, FrameData, Model, Pilot, Preprocessing, Role, Runtime, decode_image,
 };
 use sim::{Camera, CorridorFamily, Pose, Renderer};
 
@@ -105,14 +105,22 @@ fn main() {
 
     let mut bare_angle = bare_session(runtime, &angle_path);
     let mut bare_distance = bare_session(runtime, &distance_path);
-    let mut model_angle = Model::load(runtime, &angle_path, Role::Angle).expect("angle model");
+    let mut model_angle =
+        Model::load(Engine::OnnxRuntime(runtime), &angle_path, Role::Angle).expect("angle model");
     let mut model_distance =
-        Model::load(runtime, &distance_path, Role::Distance).expect("distance model");
+        Model::load(Engine::OnnxRuntime(runtime), &distance_path, Role::Distance)
+            .expect("distance model");
     let always = ControllerConfig {
         always_run_distance: true,
         ..ControllerConfig::default()
     };
-    let mut pilot = Pilot::load(runtime, &angle_path, Some(&distance_path), always).expect("pilot");
+    let mut pilot = Pilot::load(
+        Engine::OnnxRuntime(runtime),
+        &angle_path,
+        Some(&distance_path),
+        always,
+    )
+    .expect("pilot");
     // Warm up every path once.
     for t in tensors.iter().take(10) {
         bare_run(&mut bare_angle, t);

@@ -1,17 +1,18 @@
 //! The paper's method, used unchanged by the live loop and by replay: preprocessing, the two
-//! ONNX regression models through ONNX Runtime, and Algorithm 1.
+//! ONNX regression models (through the exact engine, the same bits on every CPU, or ONNX
+//! Runtime: [`Engine`]), and Algorithm 1.
 //!
 //! [`Pilot::step`] is the whole loop for one frame: frame and time in; estimate, decision and
 //! measured stage durations out. The pilot never reads the clock to decide: time is handed to
 //! it (it only measures how long its own stages took, reported apart).
 //!
 //! ```no_run
-//! use pilot::{ControllerConfig, FrameData, Pilot, Runtime};
+//! use pilot::{ControllerConfig, Engine, EngineKind, FrameData, Pilot};
 //! use std::path::Path;
 //!
-//! let runtime = Runtime::get()?;
+//! let engine = Engine::open(EngineKind::Exact)?;
 //! let mut pilot = Pilot::load(
-//!     runtime,
+//!     engine,
 //!     Path::new("samples/models/angle_v1.onnx"),
 //!     Some(Path::new("samples/models/distance_v1.onnx")),
 //!     ControllerConfig::default(),
@@ -36,12 +37,14 @@ use flightlog::clock::Clock;
 use image::RgbImage;
 
 mod controller;
+mod engine;
 pub mod evaluation;
 mod model;
 mod preprocess;
 mod runtime;
 
 pub use controller::{Controller, ControllerConfig, Decision, Hysteresis, Shaping};
+pub use engine::{Engine, EngineKind, cpu_description, mlas_kernels, platform_here};
 pub use model::{Model, ModelInfo, Prediction, Role};
 pub use preprocess::{ChannelOrder, Preprocessing, decode_image};
 pub use runtime::{ONNXRUNTIME_VERSION, Runtime, search_path};
@@ -215,13 +218,15 @@ pub struct Pilot {
     distance_scratch: Vec<f32>,
     /// What the measured stage durations are read from.
     clock: Arc<dyn Clock>,
+    /// The engine the models run on.
+    engine: Engine,
 }
 
 impl Pilot {
     /// Loads the models: an angle model and a distance model, or (with `distance_model` None)
     /// one model with outputs `angle` and `distance`.
     pub fn load(
-        runtime: &Runtime,
+        engine: Engine,
         angle_model: &Path,
         distance_model: Option<&Path>,
         config: ControllerConfig,
@@ -229,10 +234,10 @@ impl Pilot {
         config.validate().map_err(Error::Config)?;
         let (angle, distance) = match distance_model {
             Some(d) => (
-                Model::load(runtime, angle_model, Role::Angle)?,
-                Some(Model::load(runtime, d, Role::Distance)?),
+                Model::load(engine, angle_model, Role::Angle)?,
+                Some(Model::load(engine, d, Role::Distance)?),
             ),
-            None => (Model::load(runtime, angle_model, Role::Both)?, None),
+            None => (Model::load(engine, angle_model, Role::Both)?, None),
         };
         Ok(Self {
             angle,
@@ -241,7 +246,13 @@ impl Pilot {
             scratch: Vec::new(),
             distance_scratch: Vec::new(),
             clock: flightlog::clock::wall(),
+            engine,
         })
+    }
+
+    /// The engine the models run on.
+    pub fn engine(&self) -> Engine {
+        self.engine
     }
 
     /// The models, angle first.
@@ -261,8 +272,10 @@ impl Pilot {
         self.controller = Controller::new(self.controller.config().clone());
     }
 
-    /// The `cbl.pilot` metadata record describing this pilot.
-    pub fn metadata(&self, runtime: &Runtime) -> flightlog::metadata::PilotInfo {
+    /// The `cbl.pilot` metadata record describing this pilot (its `inference.cpu` empty: the
+    /// record of a deterministic file holds only what the estimates' bits depend on; a
+    /// measured flight adds the host with [`Engine::platform_with_host`]).
+    pub fn metadata(&self) -> flightlog::metadata::PilotInfo {
         flightlog::metadata::PilotInfo {
             models: self
                 .models()
@@ -275,7 +288,8 @@ impl Pilot {
                     output_shape: m.output_shape_text(),
                 })
                 .collect(),
-            onnxruntime_version: runtime.version().to_string(),
+            onnxruntime_version: self.engine.onnxruntime_version().to_string(),
+            inference: Some(self.engine.platform()),
             preprocessing: self.angle.info().preprocessing.describe(),
             controller_toml: self.controller.config().to_toml(),
             extra: Default::default(),

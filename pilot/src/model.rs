@@ -7,6 +7,7 @@ use ort::session::Session;
 use ort::session::builder::GraphOptimizationLevel;
 use ort::value::{TensorElementType, TensorRef, ValueType};
 
+use crate::engine::Engine;
 use crate::preprocess::Preprocessing;
 use crate::runtime::Runtime;
 use crate::{Error, Result};
@@ -106,14 +107,97 @@ pub struct Prediction {
     pub distance: Option<f32>,
 }
 
-/// A loaded model with a session of fixed threads and sequential execution, so its outputs are
-/// the same bits run to run.
+/// What runs a loaded model.
+enum Backend {
+    /// The exact engine: the same bits on every CPU.
+    Exact(exact_onnx::Network),
+    /// ONNX Runtime, a session of fixed threads and sequential execution: the same bits run to
+    /// run on one CPU.
+    OnnxRuntime(Box<Session>),
+}
+
+/// A loaded model: its outputs are the same bits run to run (and, on the exact engine, on
+/// every CPU).
 pub struct Model {
-    session: Session,
+    backend: Backend,
     info: ModelInfo,
     angle_output: Option<String>,
     distance_output: Option<String>,
     fixed_batch: Option<i64>,
+}
+
+/// A tensor of a model's interface, as the engine reports it.
+struct Port {
+    name: String,
+    /// `None` for float32; otherwise the type, for messages.
+    not_float: Option<String>,
+    shape: Vec<i64>,
+}
+
+/// What the engine read of a model before the pilot's checks.
+struct Interface {
+    inputs: Vec<Port>,
+    outputs: Vec<Port>,
+    metadata: BTreeMap<String, String>,
+}
+
+fn ort_interface(session: &Session) -> Result<Interface, String> {
+    let port = |name: &str, dtype: &ValueType| -> Result<Port, String> {
+        match dtype {
+            ValueType::Tensor { ty, shape, .. } => Ok(Port {
+                name: name.to_string(),
+                not_float: (!matches!(ty, TensorElementType::Float32)).then(|| format!("{ty:?}")),
+                shape: shape.to_vec(),
+            }),
+            other => Err(format!("{name:?} is {other:?}, not a tensor")),
+        }
+    };
+    let mut metadata = BTreeMap::new();
+    if let Ok(meta) = session.metadata()
+        && let Ok(keys) = meta.custom_keys()
+    {
+        for key in keys {
+            if let Some(value) = meta.custom(&key) {
+                metadata.insert(key, value);
+            }
+        }
+    }
+    Ok(Interface {
+        inputs: session
+            .inputs()
+            .iter()
+            .map(|i| port(i.name(), i.dtype()))
+            .collect::<Result<_, _>>()?,
+        outputs: session
+            .outputs()
+            .iter()
+            .map(|o| port(o.name(), o.dtype()))
+            .collect::<Result<_, _>>()?,
+        metadata,
+    })
+}
+
+fn exact_interface(model: &exact_onnx::Model) -> Interface {
+    let port = |d: &exact_onnx::Declared| Port {
+        name: d.name.clone(),
+        not_float: (!d.is_float32()).then(|| d.element_type.to_string()),
+        shape: d.shape.clone(),
+    };
+    Interface {
+        inputs: model.inputs().iter().map(port).collect(),
+        outputs: model.outputs().iter().map(port).collect(),
+        metadata: model.metadata().clone(),
+    }
+}
+
+fn ort_session(runtime: &Runtime, bytes: &[u8]) -> Result<Session, ort::Error> {
+    Session::builder(runtime.environment())?
+        .with_intra_threads(1)?
+        .with_inter_threads(1)?
+        .with_parallel_execution(false)?
+        .with_deterministic_compute(true)?
+        .with_optimization_level(GraphOptimizationLevel::Level3)?
+        .commit_from_memory(bytes)
 }
 
 impl std::fmt::Debug for Model {
@@ -141,7 +225,7 @@ impl Model {
     /// frame: one float32 input of shape [N|1, 3, H, W] matching the declared preprocessing,
     /// one scalar output per frame for each predicted quantity, a `target` in the metadata (if
     /// any) that agrees with `role`.
-    pub fn load(runtime: &Runtime, path: &Path, role: Role) -> Result<Model> {
+    pub fn load(engine: Engine, path: &Path, role: Role) -> Result<Model> {
         let bytes = std::fs::read(path).map_err(|source| Error::io(path, source))?;
         if bytes.is_empty() {
             return Err(model_error(path, "empty file, not an ONNX model"));
@@ -153,58 +237,43 @@ impl Model {
                 .map(|b| format!("{b:02x}"))
                 .collect::<String>()
         };
-        let fail = |e: &dyn std::fmt::Display| {
-            model_error(path, format!("ONNX Runtime cannot load it: {e}"))
-        };
-        let builder = Session::builder(runtime.environment()).map_err(|e| fail(&e))?;
-        let builder = builder.with_intra_threads(1).map_err(|e| fail(&e))?;
-        let builder = builder.with_inter_threads(1).map_err(|e| fail(&e))?;
-        let builder = builder
-            .with_parallel_execution(false)
-            .map_err(|e| fail(&e))?;
-        let builder = builder
-            .with_deterministic_compute(true)
-            .map_err(|e| fail(&e))?;
-        let mut builder = builder
-            .with_optimization_level(GraphOptimizationLevel::Level3)
-            .map_err(|e| fail(&e))?;
-        let session = builder.commit_from_memory(&bytes).map_err(|e| fail(&e))?;
-
-        let mut metadata = BTreeMap::new();
-        if let Ok(meta) = session.metadata()
-            && let Ok(keys) = meta.custom_keys()
-        {
-            for key in keys {
-                if let Some(value) = meta.custom(&key) {
-                    metadata.insert(key, value);
-                }
-            }
+        /// A model read by its engine, before the checks.
+        enum Read {
+            Exact(Box<exact_onnx::Model>),
+            OnnxRuntime(Box<Session>),
         }
+        let (interface, read) = match engine {
+            Engine::OnnxRuntime(runtime) => {
+                let session = ort_session(runtime, &bytes)
+                    .map_err(|e| model_error(path, format!("ONNX Runtime cannot load it: {e}")))?;
+                let interface = ort_interface(&session).map_err(|e| model_error(path, e))?;
+                (interface, Read::OnnxRuntime(Box::new(session)))
+            }
+            Engine::Exact => {
+                let model = exact_onnx::Model::decode(&bytes).map_err(|e| {
+                    model_error(path, format!("the exact engine cannot load it: {e}"))
+                })?;
+                (exact_interface(&model), Read::Exact(Box::new(model)))
+            }
+        };
+        let metadata = interface.metadata;
         let preprocessing = Preprocessing::from_metadata(|k| metadata.get(k).cloned())
             .map_err(|e| model_error(path, e))?;
 
-        let inputs = session.inputs();
-        let [input] = inputs else {
+        let inputs = &interface.inputs;
+        let [input] = inputs.as_slice() else {
             return Err(model_error(
                 path,
                 format!("has {} inputs; one image input expected", inputs.len()),
             ));
         };
-        let (input_ty, input_shape) = match input.dtype() {
-            ValueType::Tensor { ty, shape, .. } => (ty, shape.to_vec()),
-            other => {
-                return Err(model_error(
-                    path,
-                    format!("input {:?} is {other:?}, not a tensor", input.name()),
-                ));
-            }
-        };
-        if !matches!(input_ty, TensorElementType::Float32) {
+        if let Some(ty) = &input.not_float {
             return Err(model_error(
                 path,
-                format!("input {:?} is {input_ty:?}, float32 expected", input.name()),
+                format!("input {:?} is {ty}, float32 expected", input.name),
             ));
         }
+        let input_shape = input.shape.clone();
         let expected = [
             -1,
             3,
@@ -226,7 +295,7 @@ impl Model {
                 path,
                 format!(
                     "input {:?} has shape {}; the pilot feeds {} (NCHW, {}x{} from the model's metadata or the paper's default)",
-                    input.name(),
+                    input.name,
                     shape_text(&input_shape),
                     shape_text(&expected),
                     preprocessing.width,
@@ -243,25 +312,14 @@ impl Model {
         }
 
         let mut outputs = Vec::new();
-        for outlet in session.outputs() {
-            let shape = match outlet.dtype() {
-                ValueType::Tensor { ty, shape, .. } => {
-                    if !matches!(ty, TensorElementType::Float32) {
-                        return Err(model_error(
-                            path,
-                            format!("output {:?} is {ty:?}, float32 expected", outlet.name()),
-                        ));
-                    }
-                    shape.to_vec()
-                }
-                other => {
-                    return Err(model_error(
-                        path,
-                        format!("output {:?} is {other:?}, not a tensor", outlet.name()),
-                    ));
-                }
-            };
-            outputs.push((outlet.name().to_string(), shape));
+        for outlet in &interface.outputs {
+            if let Some(ty) = &outlet.not_float {
+                return Err(model_error(
+                    path,
+                    format!("output {:?} is {ty}, float32 expected", outlet.name),
+                ));
+            }
+            outputs.push((outlet.name.clone(), outlet.shape.clone()));
         }
         let declared = metadata
             .get("target")
@@ -335,11 +393,28 @@ impl Model {
                 (Some(pick("angle")?), Some(pick("distance")?))
             }
         };
+        let backend = match read {
+            Read::OnnxRuntime(session) => Backend::OnnxRuntime(session),
+            Read::Exact(model) => {
+                let shape = [
+                    1,
+                    3,
+                    preprocessing.height as usize,
+                    preprocessing.width as usize,
+                ];
+                let network = model
+                    .compile(&shape, exact_onnx::KernelPath::detect())
+                    .map_err(|e| {
+                        model_error(path, format!("the exact engine cannot run it: {e}"))
+                    })?;
+                Backend::Exact(network)
+            }
+        };
         let info = ModelInfo {
             path: path.to_path_buf(),
             sha256,
             role,
-            input: input.name().to_string(),
+            input: input.name.clone(),
             input_shape,
             outputs,
             preprocessing,
@@ -347,7 +422,7 @@ impl Model {
             metadata,
         };
         Ok(Model {
-            session,
+            backend,
             info,
             angle_output,
             distance_output,
@@ -377,18 +452,57 @@ impl Model {
             }
             return Ok(out);
         }
+        let file = self.info.file_name();
+        let session = match &mut self.backend {
+            Backend::OnnxRuntime(session) => session,
+            Backend::Exact(network) => {
+                // One image at a time: a frame's bits never depend on the batch around it.
+                let names: Vec<String> = network
+                    .outputs()
+                    .iter()
+                    .map(|(n, _)| n.to_string())
+                    .collect();
+                let index = |name: &Option<String>| {
+                    name.as_ref()
+                        .map(|n| names.iter().position(|m| m == n).ok_or(n.clone()))
+                        .transpose()
+                };
+                let missing = |name: String| Error::Inference {
+                    model: file.clone(),
+                    reason: format!("output {name:?} missing from the results"),
+                };
+                let (angle_at, distance_at) = (
+                    index(&self.angle_output).map_err(missing)?,
+                    index(&self.distance_output).map_err(missing)?,
+                );
+                let mut predictions = Vec::with_capacity(frames);
+                for frame in batch.chunks_exact(per_frame.max(1)) {
+                    let outputs = network.run(frame).map_err(|e| Error::Inference {
+                        model: file.clone(),
+                        reason: e.to_string(),
+                    })?;
+                    let value = |at: Option<usize>| {
+                        at.and_then(|i| outputs.get(i))
+                            .and_then(|v| v.first().copied())
+                    };
+                    predictions.push(Prediction {
+                        angle_rad: value(angle_at),
+                        distance: value(distance_at),
+                    });
+                }
+                return Ok(predictions);
+            }
+        };
         let p = &self.info.preprocessing;
         let shape = [frames as i64, 3, i64::from(p.height), i64::from(p.width)];
         let fail = |e: ort::Error| Error::Inference {
-            model: self.info.file_name(),
+            model: file.clone(),
             reason: e.to_string(),
         };
         // Borrowed: ONNX Runtime reads the caller's buffer, no copy per run.
         let tensor = TensorRef::from_array_view((shape, batch)).map_err(fail)?;
         let input = self.info.input.clone();
-        let file = self.info.file_name();
-        let outputs = self
-            .session
+        let outputs = session
             .run(ort::inputs![input => tensor])
             .map_err(|e| Error::Inference {
                 model: file.clone(),

@@ -1,12 +1,13 @@
-//! The pilot with real ONNX models through the ONNX Runtime library from PyPI (`.ort/`, set up
-//! by scripts/setup.sh): loading checks, numerics, determinism, batching, preprocessing against
-//! NumPy, and the distance-model gating.
+//! The pilot with real ONNX models on both engines, the exact engine and the ONNX Runtime
+//! library from PyPI (`.ort/`, set up by scripts/setup.sh): loading checks, numerics,
+//! determinism, batching, preprocessing against NumPy, the distance-model gating, and the two
+//! engines against each other on the sample models.
 
 use std::f64::consts::FRAC_PI_2;
 use std::path::{Path, PathBuf};
 
 use flightlog::messages::Action;
-use pilot::{ControllerConfig, FrameData, Model, Pilot, Preprocessing, Role, Runtime};
+use pilot::{ControllerConfig, Engine, EngineKind, FrameData, Model, Pilot, Preprocessing, Role};
 use sim::{Camera, CorridorFamily, Pose, Renderer};
 
 fn fixture(name: &str) -> PathBuf {
@@ -15,14 +16,19 @@ fn fixture(name: &str) -> PathBuf {
         .join(name)
 }
 
-fn runtime() -> &'static Runtime {
-    Runtime::get().expect("ONNX Runtime in .ort/ (run scripts/setup.sh)")
+/// Both engines (ONNX Runtime from .ort/, scripts/setup.sh).
+fn engines() -> [Engine; 2] {
+    [
+        Engine::Exact,
+        Engine::open(EngineKind::OnnxRuntime)
+            .expect("ONNX Runtime in .ort/ (run scripts/setup.sh)"),
+    ]
 }
 
-/// The pilot with the tiny angle and distance models.
+/// The pilot with the tiny angle and distance models, on the exact engine.
 fn tiny_pilot(config: ControllerConfig) -> Pilot {
     let (angle, distance) = (fixture("angle_tiny.onnx"), fixture("distance_tiny.onnx"));
-    Pilot::load(runtime(), &angle, Some(&distance), config).unwrap()
+    Pilot::load(Engine::Exact, &angle, Some(&distance), config).unwrap()
 }
 
 fn frames(n: usize) -> Vec<image::RgbImage> {
@@ -56,9 +62,14 @@ fn plane_means(tensor: &[f32]) -> [f64; 3] {
 
 #[test]
 fn models_compute_what_they_were_built_to() {
-    let mut angle = Model::load(runtime(), &fixture("angle_tiny.onnx"), Role::Angle).unwrap();
-    let mut distance =
-        Model::load(runtime(), &fixture("distance_tiny.onnx"), Role::Distance).unwrap();
+    for engine in engines() {
+        models_compute_what_they_were_built_to_on(engine);
+    }
+}
+
+fn models_compute_what_they_were_built_to_on(engine: Engine) {
+    let mut angle = Model::load(engine, &fixture("angle_tiny.onnx"), Role::Angle).unwrap();
+    let mut distance = Model::load(engine, &fixture("distance_tiny.onnx"), Role::Distance).unwrap();
     let p = Preprocessing::default();
     for frame in frames(4) {
         let tensor = p.tensor(&frame);
@@ -82,7 +93,12 @@ fn models_compute_what_they_were_built_to() {
 
 #[test]
 fn bad_models_are_refused_at_load_time() {
-    let rt = runtime();
+    for engine in engines() {
+        bad_models_are_refused_at_load_time_on(engine);
+    }
+}
+
+fn bad_models_are_refused_at_load_time_on(rt: Engine) {
     let err = |name: &str, role| {
         Model::load(rt, &fixture(name), role)
             .unwrap_err()
@@ -136,12 +152,21 @@ fn same_frames_twice_give_the_same_bits_and_batches_match_singles() {
             .collect::<Vec<_>>()
     };
     assert_eq!(bits(&a), bits(&b));
-    let mut single = Model::load(runtime(), &fixture("angle_tiny.onnx"), Role::Angle).unwrap();
-    for (frame, batched) in frames.iter().zip(&a) {
-        let one = single
-            .run(&Preprocessing::default().tensor(frame), 1)
-            .unwrap()[0];
-        assert!((one.angle_rad.unwrap() - batched.angle_rad.unwrap()).abs() < 1e-6);
+    for engine in engines() {
+        let mut single = Model::load(engine, &fixture("angle_tiny.onnx"), Role::Angle).unwrap();
+        for (frame, batched) in frames.iter().zip(&a) {
+            let one = single
+                .run(&Preprocessing::default().tensor(frame), 1)
+                .unwrap()[0];
+            let (x, y) = (one.angle_rad.unwrap(), batched.angle_rad.unwrap());
+            match engine {
+                // The exact engine runs a batch one frame at a time: the same bits.
+                Engine::Exact => assert_eq!(x.to_bits(), y.to_bits()),
+                // ONNX Runtime sums the 57 600 values of the global pooling in float32 (the exact
+                // engine in float64): they agree to ~1e-6.
+                Engine::OnnxRuntime(_) => assert!((x - y).abs() < 1e-5, "{x} {y}"),
+            }
+        }
     }
 }
 
@@ -150,7 +175,7 @@ fn combined_model_equals_the_two_models() {
     let frames = frames(3);
     let mut two = tiny_pilot(ControllerConfig::default());
     let mut one = Pilot::load(
-        runtime(),
+        Engine::Exact,
         &fixture("combined_tiny.onnx"),
         None,
         ControllerConfig::default(),
@@ -270,9 +295,15 @@ fn a_frame_prepared_ahead_gives_the_step_bit_for_bit() {
     };
     let angle = fixture("angle_tiny.onnx");
     let mut per_model = Vec::new();
-    for distance in [fixture("distance_tiny.onnx"), own_distance] {
-        let mut inline = Pilot::load(runtime(), &angle, Some(&distance), always.clone()).unwrap();
-        let mut ahead = Pilot::load(runtime(), &angle, Some(&distance), always.clone()).unwrap();
+    let cases = engines().into_iter().flat_map(|e| {
+        [
+            (e, fixture("distance_tiny.onnx")),
+            (e, own_distance.clone()),
+        ]
+    });
+    for (engine, distance) in cases {
+        let mut inline = Pilot::load(engine, &angle, Some(&distance), always.clone()).unwrap();
+        let mut ahead = Pilot::load(engine, &angle, Some(&distance), always.clone()).unwrap();
         let preparer = ahead.preparer();
         let jpegs: Vec<Vec<u8>> = frames(6)
             .iter()
@@ -308,9 +339,39 @@ fn a_frame_prepared_ahead_gives_the_step_bit_for_bit() {
         per_model[0], per_model[1],
         "the edited mean reaches the distance model"
     );
+    assert_ne!(per_model[2], per_model[3]);
     let garbage = tiny_pilot(ControllerConfig::default())
         .preparer()
         .prepare(FrameData::Encoded(b"GIF89a not really", "frame 9"))
         .unwrap_err();
     assert!(garbage.to_string().starts_with("frame 9:"), "{garbage}");
+}
+
+/// The exact engine computes what ONNX Runtime computes on the sample models, to within the
+/// float32 rounding of another summation order (measured: a few ULP), and far inside the
+/// tolerance replays compare estimates of two platforms with.
+#[test]
+fn the_exact_engine_agrees_with_onnx_runtime_on_the_sample_models() {
+    let samples = Path::new(env!("CARGO_MANIFEST_DIR")).join("../samples/models");
+    let frames = frames(8);
+    let [exact, ort] = engines();
+    let mut worst = 0f64;
+    for (name, role) in [
+        ("angle_v1.onnx", Role::Angle),
+        ("angle_v2.onnx", Role::Angle),
+        ("distance_v2.onnx", Role::Distance),
+    ] {
+        let mut a = Model::load(exact, &samples.join(name), role).unwrap();
+        let mut b = Model::load(ort, &samples.join(name), role).unwrap();
+        let p = a.info().preprocessing.clone();
+        for frame in &frames {
+            let tensor = p.tensor(frame);
+            let (x, y) = (a.run(&tensor, 1).unwrap()[0], b.run(&tensor, 1).unwrap()[0]);
+            let value = |p: pilot::Prediction| p.angle_rad.or(p.distance).unwrap();
+            let diff = f64::from((value(x) - value(y)).abs());
+            worst = worst.max(diff);
+            assert!(diff < 1e-5, "{name}: exact {:?}, onnxruntime {:?}", x, y);
+        }
+    }
+    eprintln!("largest |exact − onnxruntime| on the sample models: {worst:.2e}");
 }

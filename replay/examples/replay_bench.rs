@@ -32,7 +32,7 @@ use flightloop::{FlyOptions, SimSource, TimeMode};
 use ort::session::Session;
 use ort::session::builder::GraphOptimizationLevel;
 use ort::value::TensorRef;
-use pilot::{ControllerConfig, Pilot, Preprocessing, Runtime, decode_image};
+use pilot::{ControllerConfig, Engine, Pilot, Preprocessing, Runtime, decode_image};
 use recorder::{DirectRecorder, RecorderOptions};
 use replay::{Overrides, ReplayOptions};
 
@@ -61,12 +61,11 @@ fn median(mut v: Vec<f64>) -> f64 {
     v[v.len() / 2]
 }
 
-fn fly(path: &Path, angle: &Path, distance: &Path, seconds: u64, seed: u64) {
-    let runtime = Runtime::get().expect("ONNX Runtime (scripts/setup.sh)");
+fn fly(path: &Path, angle: &Path, distance: &Path, seconds: u64, seed: u64, engine: Engine) {
     let mut setup = SimSetup::new(0, 15, 90);
     setup.config.seed = seed;
     let mut pilot =
-        Pilot::load(runtime, angle, Some(distance), ControllerConfig::default()).unwrap();
+        Pilot::load(engine, angle, Some(distance), ControllerConfig::default()).unwrap();
     let options = FlyOptions {
         max_duration_ns: seconds * 1_000_000_000,
         ..FlyOptions::default()
@@ -83,7 +82,7 @@ fn fly(path: &Path, angle: &Path, distance: &Path, seconds: u64, seed: u64) {
             duration_limit_ns: Some(options.max_duration_ns),
             ..FlightInfo::default()
         },
-        pilot: Some(pilot.metadata(runtime)),
+        pilot: Some(pilot.metadata()),
         sim: Some(setup.to_record()),
         ..FlightMetadata::default()
     };
@@ -123,7 +122,14 @@ fn main() {
     let flights: Vec<PathBuf> = (0..1)
         .map(|i| {
             let p = dir.path().join(format!("flight-{i}.mcap"));
-            fly(&p, &angle, &distance, seconds, i);
+            fly(
+                &p,
+                &angle,
+                &distance,
+                seconds,
+                i,
+                Engine::OnnxRuntime(runtime),
+            );
             p
         })
         .collect();
@@ -237,19 +243,12 @@ fn main() {
 
         let t = Instant::now();
         let out = dir.path().join(format!("replay-{round}.mcap"));
-        replay::replay(&flights[0], &out, &options, Some(runtime), &mut |_| {}).unwrap();
+        replay::replay(&flights[0], &out, &options, &mut |_| {}).unwrap();
         single.push(t.elapsed().as_secs_f64());
 
         let t = Instant::now();
         let piped_out = dir.path().join(format!("replay-{round}-pipeline.mcap"));
-        replay::replay(
-            &flights[0],
-            &piped_out,
-            &pipelined,
-            Some(runtime),
-            &mut |_| {},
-        )
-        .unwrap();
+        replay::replay(&flights[0], &piped_out, &pipelined, &mut |_| {}).unwrap();
         piped.push(t.elapsed().as_secs_f64());
         same_output &= std::fs::read(&out).unwrap() == std::fs::read(&piped_out).unwrap();
 
@@ -261,7 +260,7 @@ fn main() {
                 for (i, f) in twice.into_iter().enumerate() {
                     let out = dir.path().join(format!("replay-{round}-{i}.mcap"));
                     s.spawn(move || {
-                        replay::replay(f, &out, options, Some(runtime), &mut |_| {}).unwrap();
+                        replay::replay(f, &out, options, &mut |_| {}).unwrap();
                     });
                 }
             });
@@ -287,13 +286,25 @@ fn main() {
         open.push(t.elapsed().as_secs_f64());
         let t = Instant::now();
         std::hint::black_box(
-            Pilot::load(runtime, &angle, Some(&distance), config.clone()).unwrap(),
+            Pilot::load(
+                Engine::OnnxRuntime(runtime),
+                &angle,
+                Some(&distance),
+                config.clone(),
+            )
+            .unwrap(),
         );
         load.push(t.elapsed().as_secs_f64());
     }
 
     // Batching: both models on 8 frames per call against one per call, same frames.
-    let mut pilot = Pilot::load(runtime, &angle, Some(&distance), config.clone()).unwrap();
+    let mut pilot = Pilot::load(
+        Engine::OnnxRuntime(runtime),
+        &angle,
+        Some(&distance),
+        config.clone(),
+    )
+    .unwrap();
     let rgbs: Vec<image::RgbImage> = jpegs
         .iter()
         .map(|(j, _)| decode_image(j, "bench").unwrap())
@@ -402,5 +413,83 @@ fn main() {
         singles * 1e3 / rgbs.len() as f64,
         batched * 1e3 / rgbs.len() as f64,
         (batched / singles - 1.0) * 100.0
+    );
+
+    // The exact engine, the default: the same flight flown with it, its bare inference
+    // (`exact_onnx::Network::run` over the frames it processed, decoded and preprocessed in
+    // advance) against its replay with the pipeline, and against bare ort on the same tensors.
+    let exact_flight = dir.path().join("flight-exact.mcap");
+    fly(&exact_flight, &angle, &distance, seconds, 0, Engine::Exact);
+    let network = |path: &Path| {
+        exact_onnx::Model::decode(&std::fs::read(path).unwrap())
+            .unwrap()
+            .compile(&[1, 3, 180, 320], exact_onnx::KernelPath::detect())
+            .unwrap()
+    };
+    let (mut na, mut nd) = (network(&angle), network(&distance));
+    let exact_log = FlightLog::open(&exact_flight).unwrap();
+    let exact_images: std::collections::BTreeMap<u64, Vec<u8>> = exact_log
+        .messages(Some(&[TOPIC_IMAGE]))
+        .unwrap()
+        .map(|m| {
+            let m = m.unwrap();
+            let image: CompressedImage = decode(&m.data).unwrap();
+            (u64::from(m.sequence), image.data)
+        })
+        .collect();
+    let exact_tensors: Vec<(Vec<f32>, bool)> = exact_log
+        .read::<CblEstimate>()
+        .unwrap()
+        .map(|e| e.unwrap().message)
+        .map(|e| {
+            let rgb = decode_image(&exact_images[&e.frame_seq], "bench").unwrap();
+            (pre.tensor(&rgb), e.distance_evaluated)
+        })
+        .collect();
+    let exact_pass = |na: &mut exact_onnx::Network,
+                      nd: &mut exact_onnx::Network,
+                      tensors: &[(Vec<f32>, bool)]| {
+        let t = Instant::now();
+        let mut sink = 0f32;
+        for (tensor, d) in tensors {
+            sink += na.run(tensor).unwrap()[0][0];
+            if *d {
+                sink += nd.run(tensor).unwrap()[0][0];
+            }
+        }
+        std::hint::black_box(sink);
+        t.elapsed().as_secs_f64()
+    };
+    let (mut bare_exact, mut bare_exact_ort_frames, mut replay_exact, mut bare_ort_again) =
+        (vec![], vec![], vec![], vec![]);
+    for round in 0..rounds {
+        bare_exact.push(exact_pass(&mut na, &mut nd, &exact_tensors));
+        bare_exact_ort_frames.push(exact_pass(&mut na, &mut nd, &tensors));
+        bare_ort_again.push(bare_pass(&mut sa, &mut sd));
+        let t = Instant::now();
+        let out = dir.path().join(format!("replay-exact-{round}.mcap"));
+        replay::replay(&exact_flight, &out, &pipelined, &mut |_| {}).unwrap();
+        replay_exact.push(t.elapsed().as_secs_f64());
+    }
+    let (bare_exact, bare_exact_ort_frames, replay_exact, bare_ort_again) = (
+        median(bare_exact),
+        median(bare_exact_ort_frames),
+        median(replay_exact),
+        median(bare_ort_again),
+    );
+    let exact_processed = exact_tensors.len();
+    println!(
+        "exact engine ({} kernels): bare {:.3} ms per processed frame ({exact_processed} frames, distance on {}); replay with the pipeline {:.3} ms: {:.2}× its bare inference (goal ≤ 1.10×)",
+        exact_onnx::KernelPath::detect().name(),
+        bare_exact * 1e3 / exact_processed as f64,
+        exact_tensors.iter().filter(|t| t.1).count(),
+        replay_exact * 1e3 / exact_processed as f64,
+        replay_exact / bare_exact
+    );
+    println!(
+        "exact engine vs ort, both models on the same {processed} tensors: {:.3} ms vs {:.3} ms per frame: {:.2}×",
+        bare_exact_ort_frames * 1e3 / processed as f64,
+        bare_ort_again * 1e3 / processed as f64,
+        bare_exact_ort_frames / bare_ort_again
     );
 }

@@ -5,8 +5,11 @@
 //! Every mode is the live flight loop ([`flightloop::fly`]) with another source, processor or
 //! frame selection, so a replay cannot drift from what a live flight does; the output is a
 //! complete flight log with a `cbl.replay` record (source sha256, every override, the sha256
-//! of each model that ran). The output is a function of its inputs: no wall clock, ONNX
-//! Runtime on fixed threads, ordered iteration, the same flush rule as the recorder.
+//! of each model that ran). The output is a function of its inputs: no wall clock, models on
+//! fixed threads (the exact engine: the same bits on every CPU), ordered iteration, the same
+//! flush rule as the recorder. A run of the flight's own pilot says how it reproduces the
+//! flight ([`Reproduction`]): bit for bit where the inference platforms promise it, otherwise
+//! estimates within a stated tolerance and decisions exactly, with the first divergence named.
 //!
 //! ```
 //! use replay::decide_all;
@@ -28,11 +31,13 @@
 
 mod ahead;
 mod recorded;
+mod reproduce;
 mod run;
 pub mod settings;
 pub mod sweep;
 
 pub use recorded::{RecordedFlight, RecordedSource};
+pub use reproduce::{DISTANCE_TOLERANCE, Divergence, Reproduction, THETA_TOLERANCE_RAD, Verdict};
 pub use run::{
     FrameSelection, ReflyOptions, ReplayOptions, ReplayOutcome, decide_all, pipeline_pays, refly,
     replay, replay_flight, sim_setup,

@@ -11,7 +11,7 @@ use flightloop::sim_record::SimSetup;
 use flightloop::{
     FlightReport, FlyOptions, FrameProcessor, Progress, Selection, SimSource, SourceFrame, TimeMode,
 };
-use pilot::{Controller, ControllerConfig, MeasuredStages, Pilot, Runtime, Step};
+use pilot::{Controller, ControllerConfig, Engine, MeasuredStages, Pilot, Step};
 use recorder::{DirectRecorder, RecorderOptions};
 
 use crate::ahead::{self, Wanted};
@@ -90,6 +90,9 @@ pub struct ReplayOutcome {
     pub distance_missing: u64,
     /// Damage in the source flight (it was replayed as far as it goes).
     pub source_problems: Vec<String>,
+    /// How the run's estimates and decisions compare with the flight's, when it ran the
+    /// flight's own pilot (models, configuration and compute time): a reproduction.
+    pub reproduction: Option<crate::Reproduction>,
 }
 
 impl ReplayOutcome {
@@ -157,13 +160,13 @@ impl FrameProcessor for ReuseEstimates {
     }
 }
 
-fn load_pilot(runtime: &Runtime, resolved: &Resolved) -> Result<Pilot> {
+fn load_pilot(resolved: &Resolved) -> Result<Pilot> {
     let angle = resolved
         .angle_model
         .as_deref()
         .ok_or_else(|| Error::Settings("no angle model".into()))?;
     Ok(Pilot::load(
-        runtime,
+        Engine::open(resolved.engine)?,
         angle,
         resolved.distance_model.as_deref(),
         resolved.controller.clone(),
@@ -206,12 +209,11 @@ pub fn replay(
     input: &Path,
     output: &Path,
     options: &ReplayOptions,
-    runtime: Option<&Runtime>,
     progress: &mut dyn FnMut(&Progress),
 ) -> Result<ReplayOutcome> {
     check_output(input, output)?;
     let flight = RecordedFlight::open(input)?;
-    replay_flight(&flight, output, options, runtime, progress)
+    replay_flight(&flight, output, options, progress)
 }
 
 /// [`replay`] of a flight already read.
@@ -219,7 +221,6 @@ pub fn replay_flight(
     flight: &RecordedFlight,
     output: &Path,
     options: &ReplayOptions,
-    runtime: Option<&Runtime>,
     progress: &mut dyn FnMut(&Progress),
 ) -> Result<ReplayOutcome> {
     check_output(&flight.path, output)?;
@@ -242,14 +243,10 @@ pub fn replay_flight(
             flight.path.display()
         )));
     }
-    let mut pilot = match (needs_models, runtime) {
-        (true, Some(runtime)) => Some(load_pilot(runtime, &resolved)?),
-        (true, None) => {
-            return Err(Error::Settings(
-                "ONNX Runtime is needed to run models".into(),
-            ));
-        }
-        (false, _) => None,
+    let mut pilot = if needs_models {
+        Some(load_pilot(&resolved)?)
+    } else {
+        None
     };
     let mut reuse = ReuseEstimates {
         estimates: flight
@@ -260,7 +257,7 @@ pub fn replay_flight(
         controller: Controller::new(resolved.controller.clone()),
         distance_missing: 0,
     };
-    let pilot_info = pilot.as_ref().zip(runtime).map(|(p, rt)| p.metadata(rt));
+    let pilot_info = pilot.as_ref().map(Pilot::metadata);
     let models = pilot_info
         .as_ref()
         .map(|i| i.models.clone())
@@ -370,6 +367,18 @@ pub fn replay_flight(
     } else {
         0
     };
+    let reproduction =
+        if resolved.reproduces_the_pilot() && options.selection == FrameSelection::Recorded {
+            let replayed = RecordedFlight::open(&summary.file.path)?;
+            Some(crate::reproduce::compare(
+                flight,
+                &replayed,
+                pilot.as_ref().map(|p| p.engine().platform()),
+                false,
+            ))
+        } else {
+            None
+        };
     Ok(ReplayOutcome {
         output: summary.file.path.clone(),
         file_bytes: summary.file.file_bytes,
@@ -380,6 +389,7 @@ pub fn replay_flight(
         frames_missing,
         distance_missing: reuse.distance_missing,
         source_problems,
+        reproduction,
     })
 }
 
@@ -473,7 +483,6 @@ pub fn refly(
     input: &Path,
     output: &Path,
     options: &ReflyOptions,
-    runtime: &Runtime,
     progress: &mut dyn FnMut(&Progress),
 ) -> Result<ReplayOutcome> {
     check_output(input, output)?;
@@ -482,8 +491,8 @@ pub fn refly(
     let setup = sim_setup(&flight.metadata, input, &mut assumed)?;
     let mut resolved = resolve(input, &flight.metadata, &options.overrides, true)?;
     resolved.assumed.extend(assumed);
-    let mut pilot = load_pilot(runtime, &resolved)?;
-    let models = pilot.metadata(runtime).models;
+    let mut pilot = load_pilot(&resolved)?;
+    let models = pilot.metadata().models;
     let duration_limit_ns = match flight.metadata.flight.duration_limit_ns {
         Some(limit) => limit,
         None => {
@@ -505,7 +514,7 @@ pub fn refly(
     metadata.flight.time_mode = "virtual".into();
     metadata.flight.compute = Some(resolved.compute);
     metadata.flight.duration_limit_ns = Some(duration_limit_ns);
-    metadata.pilot = Some(pilot.metadata(runtime));
+    metadata.pilot = Some(pilot.metadata());
     metadata.recorder = options.recorder.clone();
     metadata.sim = Some(setup.to_record());
     metadata.replay = Some(ReplayInfo {
@@ -543,6 +552,17 @@ pub fn refly(
         progress,
     );
     let (report, summary) = finish(sink, output, report)?;
+    let reproduction = if resolved.reproduces_the_pilot() {
+        let reflown = RecordedFlight::open(&summary.file.path)?;
+        Some(crate::reproduce::compare(
+            &flight,
+            &reflown,
+            Some(pilot.engine().platform()),
+            true,
+        ))
+    } else {
+        None
+    };
     Ok(ReplayOutcome {
         output: summary.file.path.clone(),
         file_bytes: summary.file.file_bytes,
@@ -553,6 +573,7 @@ pub fn refly(
         frames_missing: 0,
         distance_missing: 0,
         source_problems: flight.problems.clone(),
+        reproduction,
     })
 }
 

@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 use std::sync::{Mutex, OnceLock};
 
 use flightlog::metadata::{FlightMetadata, VirtualCompute};
-use pilot::ControllerConfig;
+use pilot::{ControllerConfig, EngineKind};
 
 use crate::{Error, Result};
 
@@ -32,6 +32,8 @@ pub struct Overrides {
     pub config: Option<(PathBuf, ControllerConfig)>,
     /// `key=value` settings applied last, in order: controller keys and `compute.*_ms`.
     pub sets: Vec<(String, String)>,
+    /// The inference engine; `None`: the one that computed the flight's estimates.
+    pub engine: Option<EngineKind>,
 }
 
 /// What a replay or re-fly runs with, and how each value was chosen.
@@ -45,10 +47,20 @@ pub struct Resolved {
     pub angle_model: Option<PathBuf>,
     /// The distance model.
     pub distance_model: Option<PathBuf>,
+    /// The inference engine.
+    pub engine: EngineKind,
     /// Everything overridden, `key=value`.
     pub overrides: Vec<String>,
     /// Defaults assumed because the flight did not record a value.
     pub assumed: Vec<String>,
+}
+
+impl Resolved {
+    /// Whether the run uses the flight's own pilot: its models, configuration and compute time
+    /// (the engine may differ), so its estimates and decisions should reproduce the flight's.
+    pub fn reproduces_the_pilot(&self) -> bool {
+        self.overrides.iter().all(|o| o.starts_with("engine="))
+    }
 }
 
 /// Checks a `--set` pair against the known keys without applying it (for argument checking
@@ -206,14 +218,43 @@ pub fn resolve(
             },
         };
     }
+    let engine = match overrides.engine {
+        Some(engine) => {
+            recorded.push(format!("engine={engine}"));
+            engine
+        }
+        None => match recorded_engine(metadata) {
+            Some(engine) => engine,
+            None => {
+                if needs_models {
+                    assumed.push(
+                        "inference engine: onnxruntime (the flight does not record its engine; \
+                         every flight recorded before it was recorded ran ONNX Runtime)"
+                            .into(),
+                    );
+                }
+                EngineKind::OnnxRuntime
+            }
+        },
+    };
     Ok(Resolved {
         controller,
         compute,
         angle_model,
         distance_model,
+        engine,
         overrides: recorded,
         assumed,
     })
+}
+
+/// The engine that computed a flight's estimates, when it is recorded.
+pub fn recorded_engine(metadata: &FlightMetadata) -> Option<EngineKind> {
+    metadata
+        .pilot
+        .as_ref()
+        .and_then(|p| p.inference.as_ref())
+        .and_then(EngineKind::of_recorded)
 }
 
 /// sha256 of every `.onnx` file already hashed, by path (models are large; hash each once).

@@ -10,7 +10,7 @@ use flightlog::metadata::{FlightInfo, FlightMetadata, PilotInfo, VirtualCompute}
 use flightlog::{FlightLog, FlightWriter, sha256_file};
 use flightloop::sim_record::SimSetup;
 use flightloop::{FlyOptions, SimSource, TimeMode, fly};
-use pilot::{ControllerConfig, Pilot, Runtime};
+use pilot::{ControllerConfig, Engine, Pilot};
 use recorder::{DirectRecorder, RecorderOptions};
 use replay::{FrameSelection, Overrides, ReflyOptions, ReplayOptions};
 
@@ -18,13 +18,9 @@ fn fixtures() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../pilot/tests/fixtures")
 }
 
-fn runtime() -> &'static Runtime {
-    Runtime::get().expect("ONNX Runtime in .ort/ (scripts/setup.sh)")
-}
-
 fn tiny_pilot(config: ControllerConfig) -> Pilot {
     Pilot::load(
-        runtime(),
+        Engine::Exact,
         &fixtures().join("angle_tiny.onnx"),
         Some(&fixtures().join("distance_tiny.onnx")),
         config,
@@ -57,7 +53,7 @@ fn fly_sim(path: &Path, seed: u64, seconds: u64, wind: f64) {
             duration_limit_ns: Some(options.max_duration_ns),
             ..FlightInfo::default()
         },
-        pilot: Some(pilot.metadata(runtime())),
+        pilot: Some(pilot.metadata()),
         sim: Some(setup.to_record()),
         ..FlightMetadata::default()
     };
@@ -101,7 +97,7 @@ fn raw(path: &Path, topic: &str) -> Vec<(u64, Vec<u8>)> {
 }
 
 fn replay_with(input: &Path, output: &Path, options: &ReplayOptions) -> replay::ReplayOutcome {
-    replay::replay(input, output, options, Some(runtime()), &mut |_| {}).unwrap()
+    replay::replay(input, output, options, &mut |_| {}).unwrap()
 }
 
 #[test]
@@ -141,7 +137,7 @@ fn replaying_with_the_same_pilot_reproduces_every_estimate_and_command_bit_for_b
         reuse_estimates: true,
         ..ReplayOptions::default()
     };
-    let outcome = replay::replay(&original, &controller_only, &reuse, None, &mut |_| {}).unwrap();
+    let outcome = replay::replay(&original, &controller_only, &reuse, &mut |_| {}).unwrap();
     assert_eq!(outcome.distance_missing, 0);
     assert_eq!(
         raw(&original, TOPIC_COMMAND),
@@ -164,7 +160,7 @@ fn refly_with_the_same_pilot_reproduces_every_message_bit_for_bit() {
         overrides: options_with_fixture_models(),
         ..ReflyOptions::default()
     };
-    let outcome = replay::refly(&original, &out, &options, runtime(), &mut |_| {}).unwrap();
+    let outcome = replay::refly(&original, &out, &options, &mut |_| {}).unwrap();
     assert!(
         outcome.resolved.assumed.is_empty(),
         "{:?}",
@@ -197,7 +193,7 @@ fn refly_with_the_same_pilot_reproduces_every_message_bit_for_bit() {
     let changed = dir.path().join("refly-roll.mcap");
     let mut options = options;
     options.overrides.sets = vec![("roll".into(), "0.6".into())];
-    replay::refly(&original, &changed, &options, runtime(), &mut |_| {}).unwrap();
+    replay::refly(&original, &changed, &options, &mut |_| {}).unwrap();
     assert_ne!(raw(&original, TOPIC_TRUTH), raw(&changed, TOPIC_TRUTH));
 }
 
@@ -385,7 +381,7 @@ fn a_threshold_change_gives_exactly_the_command_changes_counted_by_hand() {
             },
             ..ReplayOptions::default()
         };
-        let outcome = replay::replay(&flight, &out, &options, None, &mut |_| {}).unwrap();
+        let outcome = replay::replay(&flight, &out, &options, &mut |_| {}).unwrap();
         (actions(&out), outcome)
     };
     let (same, _) = run(vec![], "same.mcap");
@@ -478,7 +474,7 @@ fn bad_inputs_are_refused_with_one_clear_reason() {
         },
         ..ReplayOptions::default()
     };
-    let error = replay::replay(&no_frames, &out, &options, Some(runtime()), &mut |_| {})
+    let error = replay::replay(&no_frames, &out, &options, &mut |_| {})
         .unwrap_err()
         .to_string();
     assert!(error.contains("no camera frames"), "{error}");
@@ -487,15 +483,9 @@ fn bad_inputs_are_refused_with_one_clear_reason() {
     // The original models are found nowhere.
     let sim_flight = dir.path().join("sim.mcap");
     fly_sim(&sim_flight, 4, 1, 0.1);
-    let error = replay::replay(
-        &sim_flight,
-        &out,
-        &ReplayOptions::default(),
-        Some(runtime()),
-        &mut |_| {},
-    )
-    .unwrap_err()
-    .to_string();
+    let error = replay::replay(&sim_flight, &out, &ReplayOptions::default(), &mut |_| {})
+        .unwrap_err()
+        .to_string();
     assert!(error.contains("is in none of"), "{error}");
 
     // A model of the wrong input shape.
@@ -506,7 +496,7 @@ fn bad_inputs_are_refused_with_one_clear_reason() {
         },
         ..ReplayOptions::default()
     };
-    let error = replay::replay(&sim_flight, &out, &wrong, Some(runtime()), &mut |_| {})
+    let error = replay::replay(&sim_flight, &out, &wrong, &mut |_| {})
         .unwrap_err()
         .to_string();
     assert!(error.contains("wrong_input.onnx"), "{error}");
@@ -517,7 +507,6 @@ fn bad_inputs_are_refused_with_one_clear_reason() {
         &sim_flight,
         &sim_flight,
         &ReplayOptions::default(),
-        Some(runtime()),
         &mut |_| {},
     )
     .unwrap_err()

@@ -154,9 +154,11 @@ pub fn run(args: Args) -> Result<Outcome> {
             failed.push(g.condition.text.clone());
         }
     }
+    let notes = report.platform_notes();
     if args.json {
         let mut v = serde_json::to_value(&report)?;
         v["failed_conditions"] = json!(failed);
+        v["platform_notes"] = json!(notes);
         print_json(&v)?;
     } else {
         outln!(
@@ -185,6 +187,20 @@ pub fn run(args: Args) -> Result<Outcome> {
             report.resamples,
             report.seed
         );
+        if let (Some((pa, _)), Some((pb, _))) = (
+            report.platforms_a.first_key_value(),
+            report.platforms_b.first_key_value(),
+        ) && notes.is_empty()
+        {
+            outln!(
+                "  platform   A {}, B {}",
+                escape(pa),
+                escape(pb)
+            );
+        }
+    }
+    for note in &notes {
+        errln!("cbl: note: {}", escape(note));
     }
     if !failed.is_empty() {
         for f in &failed {

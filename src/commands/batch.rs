@@ -64,6 +64,16 @@ struct PlanArgs {
     /// searched).
     #[arg(long, value_name = "DIR")]
     models: Vec<PathBuf>,
+    /// Inference engine of every variant: `exact` (the same estimates on every node, whatever
+    /// its CPU) or `onnxruntime` (faster where the CPU has FMA; rows then depend on the node's
+    /// kernel path, which `cbl batch status` and `cbl ab` point out).
+    #[arg(long, value_name = "ENGINE", default_value = "exact")]
+    engine: pilot::EngineKind,
+    /// Require every shard to compute on this inference platform (its `inference.bits`, e.g.
+    /// `onnxruntime/1.31.1/x86_64-fma3/threads=1`, or `here`: this machine's for --engine); a
+    /// shard on another node refuses to start.
+    #[arg(long, value_name = "PLATFORM")]
+    require_platform: Option<String>,
     /// The run directory.
     #[arg(short, long, value_name = "RUN")]
     output: PathBuf,
@@ -149,6 +159,11 @@ fn plan(args: PlanArgs) -> Result<Outcome> {
         .into_iter()
         .map(|d| std::fs::canonicalize(&d).unwrap_or(d))
         .collect();
+    let required = match args.require_platform.as_deref() {
+        None => None,
+        Some("here") => Some(pilot::Engine::open(args.engine)?.platform().bits),
+        Some(bits) => Some(bits.to_string()),
+    };
     let bar = progress(flights.len() as u64, "hashing", "flights");
     let manifest = batch::plan(
         &flights,
@@ -158,6 +173,8 @@ fn plan(args: PlanArgs) -> Result<Outcome> {
             balance_by_size: args.balance == Balance::Size,
             model_dirs: &model_dirs,
             toolkit: &format!("cbl {}", toolkit().toolkit_version),
+            engine: args.engine,
+            require_platform: required.as_deref(),
         },
         &args.output,
         &mut |n| bar.set_position(n as u64),
@@ -215,21 +232,12 @@ fn run_shard(args: RunArgs) -> Result<Outcome> {
         (None, false) => Some(shard_from_env()?),
     };
     let manifest = batch::Manifest::read(&args.run)?;
-    let needs_models = manifest
-        .variants
-        .iter()
-        .any(|v| v.mode != batch::Mode::Controller);
-    let runtime = if needs_models {
-        Some(pilot::Runtime::get()?)
-    } else {
-        None
-    };
     let what = match shard {
         Some(s) => format!("shard {s}/{}", manifest.shards),
         None => "every shard".into(),
     };
     let bar = progress(0, &what, "items");
-    let report = batch::run_shard(&args.run, shard, runtime, &toolkit(), &mut |done, of| {
+    let report = batch::run_shard(&args.run, shard, &toolkit(), &mut |done, of| {
         bar.set_length(of as u64);
         bar.set_position(done as u64);
     })?;
@@ -304,6 +312,24 @@ fn status(args: StatusArgs) -> Result<Outcome> {
     }
     if s.failed.len() > 10 {
         outln!("  …          and {} more failed (see --json)", s.failed.len() - 10);
+    }
+    for (variant, platforms) in &s.platforms {
+        let list: Vec<String> = platforms
+            .iter()
+            .map(|(p, n)| format!("{} ({n})", escape(p)))
+            .collect();
+        outln!("  platform   {}: {}", escape(variant), list.join(", "));
+    }
+    for (variant, platforms) in s.mixed_platforms() {
+        errln!(
+            "cbl: note: variant {} was computed on {} inference platforms ({}): its rows depend on which node ran which shard; plan with --engine exact or --require-platform",
+            escape(variant),
+            platforms.len(),
+            platforms.iter().map(|p| escape(p).into_owned()).collect::<Vec<_>>().join(", ")
+        );
+    }
+    if let Some(required) = &s.require_platform {
+        outln!("  requires   {}", escape(required));
     }
     if s.resubmit.is_empty() {
         outln!(

@@ -6,11 +6,12 @@ use std::path::PathBuf;
 
 use anyhow::{Result, bail};
 use pilot::evaluation::{Metrics, metrics, predict, read_split};
-use pilot::{Model, Role, Runtime};
+use pilot::{Model, Role};
 use serde_json::json;
 
 use crate::shared::Outcome;
 use crate::shared::output::{print_json, progress, table};
+use crate::shared::piloting::EngineArgs;
 use crate::shared::terminal::{escape, outln};
 
 /// Model accuracy on a dataset's test split: the paper's MSE/MAE/MRE and more.
@@ -23,6 +24,8 @@ every model after the first is also paired with the first image by image: the me
 on how many images it is better, worse or level, and the exact sign test."
 )]
 pub struct Args {
+    #[command(flatten)]
+    engine: EngineArgs,
     /// Angle models to evaluate (repeatable).
     #[arg(long = "angle-model", value_name = "ONNX")]
     angle_models: Vec<PathBuf>,
@@ -139,7 +142,7 @@ pub fn run(args: Args) -> Result<Outcome> {
     if args.angle_models.is_empty() && args.distance_models.is_empty() {
         bail!("name at least one --angle-model or --distance-model");
     }
-    let runtime = Runtime::get()?;
+    let engine = args.engine.open()?;
     let mut report = serde_json::Map::new();
     for (role, models, baseline, tolerances, key) in [
         (
@@ -170,7 +173,7 @@ pub fn run(args: Args) -> Result<Outcome> {
             metrics(&vec![baseline; truth.len()], &truth, &tolerances),
         ));
         for path in models {
-            let mut model = Model::load(runtime, path, role)?;
+            let mut model = Model::load(engine, path, role)?;
             let bar = progress(
                 samples.len() as u64,
                 &escape(&model.info().file_name()),

@@ -10,14 +10,14 @@ use flightloop::sim_record::SimSetup;
 use flightloop::{
     BagSource, FlyOptions, FolderSource, SimSource, Source, TimeMode, VirtualCompute,
 };
-use pilot::{Pilot, Runtime};
+use pilot::Pilot;
 use recorder::{DirectRecorder, FlightSink, Recorder, RecorderOptions};
 use serde_json::json;
 
 use crate::shared::Outcome;
 use crate::shared::inputs::{safe_file_name, sample_model};
 use crate::shared::output::{bytes, print_json, spinner};
-use crate::shared::piloting::{controller_config, toolkit};
+use crate::shared::piloting::{EngineArgs, controller_config, toolkit};
 use crate::shared::ros2::WireArgs;
 use crate::shared::simulated::{SimArgs, VehicleModelArg};
 use crate::shared::terminal::{errln, escape, outln};
@@ -38,6 +38,8 @@ pub struct Args {
     fps: f64,
     #[command(flatten)]
     simulated: SimArgs,
+    #[command(flatten)]
+    engine: EngineArgs,
     /// Stop after this many seconds of flight time.
     #[arg(long, default_value_t = 120.0)]
     duration: f64,
@@ -191,8 +193,12 @@ pub fn run(args: Args) -> Result<Outcome> {
         None => sample_model("distance_v1.onnx")?,
     };
     let controller = controller_config(args.config.as_deref())?;
-    let runtime = Runtime::get()?;
-    let mut pilot = Pilot::load(runtime, &angle_model, Some(&distance_model), controller)?;
+    let mut pilot = Pilot::load(
+        args.engine.open()?,
+        &angle_model,
+        Some(&distance_model),
+        controller,
+    )?;
 
     let mut sim_setup = None;
     let live = args.source.starts_with("ros2:");
@@ -280,9 +286,15 @@ pub fn run(args: Args) -> Result<Outcome> {
         flight.compute = Some(*compute);
     }
     flight.duration_limit_ns = Some(fly_options.max_duration_ns);
+    let mut pilot_info = pilot.metadata();
+    // A measured flight depends on its host anyway: it names the CPU that computed it (a
+    // virtual flight keeps only what its estimates' bits depend on).
+    if !virtual_mode || args.record_measured {
+        pilot_info.inference = Some(pilot.engine().platform_with_host());
+    }
     let metadata = FlightMetadata {
         flight,
-        pilot: Some(pilot.metadata(runtime)),
+        pilot: Some(pilot_info),
         recorder: toolkit(),
         sim: sim_setup.as_ref().map(SimSetup::to_record),
         ..FlightMetadata::default()

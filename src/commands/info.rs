@@ -89,9 +89,26 @@ struct FileReport {
     metadata_count: usize,
     attachments: Vec<AttachmentReport>,
     models: Vec<ModelReport>,
+    /// The inference platform that computed the estimates, and whether this machine computes
+    /// the same bits (docs/DETERMINISM.md).
+    inference: Option<InferenceReport>,
     problems: Vec<ProblemReport>,
     /// Problems per kind.
     problem_counts: BTreeMap<&'static str, usize>,
+}
+
+#[derive(Serialize)]
+struct InferenceReport {
+    engine: String,
+    version: String,
+    kernels: String,
+    threads: u32,
+    cpu: String,
+    bits: String,
+    /// This machine's `bits` for the same engine.
+    here: String,
+    /// Whether a replay here through the flight's own models gives its estimates bit for bit.
+    same_bits_here: bool,
 }
 
 #[derive(Serialize)]
@@ -281,6 +298,25 @@ fn report(path: &Path) -> Result<FileReport> {
     for p in &problems {
         *problem_counts.entry(p.kind.as_str()).or_insert(0) += 1;
     }
+    let inference = log
+        .metadata()
+        .pilot
+        .and_then(|p| p.inference)
+        .map(|i| {
+            let here = pilot::EngineKind::of_recorded(&i)
+                .map(|k| pilot::platform_here(k).bits)
+                .unwrap_or_default();
+            InferenceReport {
+                same_bits_here: !here.is_empty() && here == i.bits,
+                here,
+                engine: i.engine,
+                version: i.version,
+                kernels: i.kernels,
+                threads: i.threads,
+                cpu: i.cpu,
+                bits: i.bits,
+            }
+        });
     let models = log
         .metadata()
         .pilot
@@ -330,6 +366,7 @@ fn report(path: &Path) -> Result<FileReport> {
             })
             .collect(),
         models,
+        inference,
         problems: problems
             .into_iter()
             .map(|p| ProblemReport {
@@ -443,6 +480,35 @@ fn print_human(r: &FileReport) {
                 escape(&m.output_shape)
             );
         }
+    }
+    if let Some(i) = &r.inference {
+        outln!(
+            "  inference  {} {} ({} kernels, {} thread{}){}",
+            escape(&i.engine),
+            escape(&i.version),
+            escape(&i.kernels),
+            i.threads,
+            if i.threads == 1 { "" } else { "s" },
+            if i.cpu.is_empty() {
+                String::new()
+            } else {
+                format!(" on {}", escape(&i.cpu))
+            }
+        );
+        outln!(
+            "             bits {}: {}",
+            escape(&i.bits),
+            if i.same_bits_here {
+                "a replay here gives these estimates bit for bit".to_string()
+            } else {
+                format!(
+                    "this machine computes {}; a replay here compares within tolerance",
+                    escape(&i.here)
+                )
+            }
+        );
+    } else if !r.models.is_empty() {
+        outln!("  inference  not recorded (flights before it was recorded ran ONNX Runtime); a replay compares within tolerance");
     }
     if !r.metadata.is_empty() {
         outln!("  metadata");

@@ -3,12 +3,12 @@
 use std::path::PathBuf;
 
 use anyhow::{Context, Result};
-use pilot::{FrameData, Pilot, Runtime};
+use pilot::{FrameData, Pilot};
 use serde_json::json;
 
 use crate::shared::Outcome;
 use crate::shared::output::{one_line, print_json, table};
-use crate::shared::piloting::controller_config;
+use crate::shared::piloting::{EngineArgs, controller_config};
 use crate::shared::terminal::{errln, escape, outln};
 
 /// Run the pilot (models + Algorithm 1) on images: θ, d and the command for each.
@@ -29,6 +29,8 @@ pub struct Args {
     /// Images (JPEG or PNG). Each is decided on its own, as the first frame of a flight.
     #[arg(required = true, value_name = "IMAGE")]
     images: Vec<PathBuf>,
+    #[command(flatten)]
+    engine: EngineArgs,
     /// Print a JSON array instead of the table.
     #[arg(long)]
     json: bool,
@@ -38,9 +40,8 @@ pub struct Args {
 pub fn run(args: Args) -> Result<Outcome> {
     let mut config = controller_config(args.config.as_deref())?;
     config.always_run_distance |= args.always_distance;
-    let runtime = Runtime::get()?;
     let mut pilot = Pilot::load(
-        runtime,
+        args.engine.open()?,
         &args.angle_model,
         args.distance_model.as_deref(),
         config,

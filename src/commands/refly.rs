@@ -3,7 +3,6 @@
 use std::path::PathBuf;
 
 use anyhow::{Context, Result};
-use pilot::Runtime;
 use replay::ReflyOptions;
 
 use crate::shared::Outcome;
@@ -52,10 +51,9 @@ pub fn run(args: Args) -> Result<Outcome> {
         no_images: args.no_images,
         pipeline: replay::pipeline_pays((args.jobs as usize).min(inputs.len())),
     };
-    let runtime = Runtime::get()?;
     run_all(&inputs, args.jobs, args.json, "refly", &|input, bar| {
         let output = output_for(input, args.output.as_ref(), args.out_dir.as_ref(), "refly");
-        replay::refly(input, &output, &options, runtime, &mut advance(bar))
+        replay::refly(input, &output, &options, &mut advance(bar))
             .with_context(|| format!("{}: re-fly failed", input.display()))
     })
 }

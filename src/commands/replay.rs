@@ -3,7 +3,6 @@
 use std::path::PathBuf;
 
 use anyhow::{Context, Result};
-use pilot::Runtime;
 use replay::{FrameSelection, ReplayOptions};
 
 use crate::shared::Outcome;
@@ -63,11 +62,6 @@ pub struct Args {
 pub fn run(args: Args) -> Result<Outcome> {
     let inputs = sources_and_outputs(&args.flights, args.output.as_ref(), args.out_dir.as_ref())?;
     let overrides = args.overrides.overrides()?;
-    let runtime = if args.reuse_estimates {
-        None
-    } else {
-        Some(Runtime::get()?)
-    };
     let options = ReplayOptions {
         overrides,
         selection: if args.schedule {
@@ -89,7 +83,7 @@ pub fn run(args: Args) -> Result<Outcome> {
     };
     run_all(&inputs, args.jobs, args.json, "replay", &|input, bar| {
         let output = output_for(input, args.output.as_ref(), args.out_dir.as_ref(), suffix);
-        let done = replay::replay(input, &output, &options, runtime, &mut advance(bar))
+        let done = replay::replay(input, &output, &options, &mut advance(bar))
             .with_context(|| format!("{}: replay failed", input.display()))?;
         if args.rerun {
             let rrd = timeline::write_overlay(&done.output, input)?;

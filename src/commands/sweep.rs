@@ -5,7 +5,6 @@ use std::path::PathBuf;
 
 use analysis::{FlightMetrics, Thresholds};
 use anyhow::{Context, Result, bail};
-use pilot::Runtime;
 use replay::{FrameSelection, RecordedFlight, ReplayOptions};
 use serde_json::json;
 
@@ -70,11 +69,6 @@ pub fn run(args: Args) -> Result<Outcome> {
     let inputs = flight_files(&args.flights, Take::AllFlights)?;
     let overrides = args.overrides.overrides()?;
     let with_models = overrides.angle_model.is_some() || overrides.distance_model.is_some();
-    let runtime = if with_models {
-        Some(Runtime::get()?)
-    } else {
-        None
-    };
     let flights: Vec<RecordedFlight> = inputs
         .iter()
         .map(|p| RecordedFlight::open(p).with_context(|| format!("{}: cannot sweep", p.display())))
@@ -117,7 +111,7 @@ pub fn run(args: Args) -> Result<Outcome> {
             };
             let out = scratch.path().join(format!("run-{f}-{c}.mcap"));
             let r = (|| -> Result<(FlightMetrics, String)> {
-                replay::replay_flight(flight, &out, &options, runtime, &mut |_| {})?;
+                replay::replay_flight(flight, &out, &options, &mut |_| {})?;
                 let replayed = analysis::read_flight(&out)?;
                 // Every run is scored with the source flight's thresholds, so the swept
                 // values do not move the yardstick.

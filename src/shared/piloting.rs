@@ -5,7 +5,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Result, bail};
 use flightlog::metadata::RecorderInfo;
-use pilot::ControllerConfig;
+use pilot::{ControllerConfig, Engine, EngineKind};
 use replay::Overrides;
 
 use super::inputs::samples_dir;
@@ -35,6 +35,23 @@ pub fn controller_config(path: Option<&Path>) -> Result<ControllerConfig> {
     }
 }
 
+/// `--engine` of the commands that run models on new frames (`fly`, `predict`, `eval`).
+#[derive(clap::Args, Clone, Copy, Debug)]
+pub struct EngineArgs {
+    /// Inference engine: `exact` (the toolkit's fixed-order engine: the same estimates, bit for
+    /// bit, on every CPU) or `onnxruntime` (ONNX Runtime: faster where the CPU has FMA, but its
+    /// bits depend on the CPU's kernel path). Flights record which one computed their estimates.
+    #[arg(long, value_name = "ENGINE", default_value = "exact")]
+    pub engine: EngineKind,
+}
+
+impl EngineArgs {
+    /// The engine, loaded (ONNX Runtime is found and opened here).
+    pub fn open(&self) -> Result<Engine> {
+        Ok(Engine::open(self.engine)?)
+    }
+}
+
 /// Models, configuration and settings shared by `replay`, `refly` and `sweep`.
 #[derive(clap::Args, Clone)]
 pub struct OverrideArgs {
@@ -61,6 +78,12 @@ pub struct OverrideArgs {
     /// compute.control_ms). Repeatable.
     #[arg(long = "set", value_name = "KEY=VALUE")]
     pub sets: Vec<String>,
+    /// Inference engine: `exact` (the same bits on every CPU) or `onnxruntime`. Default: the
+    /// engine that computed the flight's estimates (ONNX Runtime for flights that do not record
+    /// one). Where the platforms differ, a run of the flight's own models is compared with it
+    /// within a stated tolerance (docs/DETERMINISM.md).
+    #[arg(long, value_name = "ENGINE")]
+    pub engine: Option<EngineKind>,
 }
 
 impl OverrideArgs {
@@ -97,6 +120,7 @@ impl OverrideArgs {
             model_dirs,
             config,
             sets,
+            engine: self.engine,
         })
     }
 }

@@ -109,6 +109,42 @@ fn outcome_json(input: &Path, outcome: &ReplayOutcome) -> serde_json::Value {
         "assumed": outcome.resolved.assumed,
         "models": outcome.models.iter().map(|m| json!({"role": m.role, "file": m.file, "sha256": m.sha256})).collect::<Vec<_>>(),
         "source_problems": outcome.source_problems,
+        "engine": outcome.resolved.engine.name(),
+        "reproduction": outcome.reproduction.as_ref().map(reproduction_json),
+    })
+}
+
+fn platform_json(p: &flightlog::metadata::InferenceInfo) -> serde_json::Value {
+    json!({
+        "engine": p.engine,
+        "version": p.version,
+        "kernels": p.kernels,
+        "threads": p.threads,
+        "cpu": p.cpu,
+        "bits": p.bits,
+    })
+}
+
+fn reproduction_json(r: &replay::Reproduction) -> serde_json::Value {
+    json!({
+        "verdict": r.verdict.name(),
+        "same_platform": r.same_platform.is_ok(),
+        "platform_note": r.same_platform.as_ref().err(),
+        "recorded_platform": r.recorded_platform.as_ref().map(platform_json),
+        "platform": r.platform.as_ref().map(platform_json),
+        "estimates_compared": r.estimates_compared,
+        "estimates_identical": r.estimates_identical,
+        "max_theta_diff_rad": r.max_theta_diff_rad,
+        "max_distance_diff": r.max_distance_diff,
+        "theta_tolerance_rad": replay::THETA_TOLERANCE_RAD,
+        "distance_tolerance": replay::DISTANCE_TOLERANCE,
+        "commands_compared": r.commands_compared,
+        "actions_identical": r.actions_identical,
+        "first_divergence": r.first_divergence.as_ref().map(|d| json!({
+            "frame_seq": d.frame_seq,
+            "time_s": d.time_ns as f64 * 1e-9,
+            "what": d.what,
+        })),
     })
 }
 
@@ -146,6 +182,12 @@ fn print_outcome(input: &Path, outcome: &ReplayOutcome) {
             escape(&model.file),
             escape(model.sha256.get(..12).unwrap_or(&model.sha256))
         );
+    }
+    if let Some(r) = &outcome.reproduction {
+        outln!("  reproduces {}", escape(&r.summary()));
+        if let Err(why) = &r.same_platform {
+            outln!("  platform   {}", escape(why));
+        }
     }
     outln!(
         "  file       {} messages, {}",

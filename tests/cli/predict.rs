@@ -131,6 +131,8 @@ fn missing_onnx_runtime_says_what_to_run() {
     let out = Command::new(env!("CARGO_BIN_EXE_cbl"))
         .args([
             "predict".as_ref(),
+            "--engine".as_ref(),
+            "onnxruntime".as_ref(),
             "--angle-model".as_ref(),
             fixture("combined_tiny.onnx").as_os_str(),
             good.as_os_str(),

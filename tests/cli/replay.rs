@@ -63,32 +63,136 @@ fn models_dir() -> String {
     fixture("")
 }
 
+/// The samples flown with the exact engine replay through their own models bit for bit, on
+/// every CPU (docs/DETERMINISM.md): every topic the same bytes, and the run says so.
 #[test]
-fn the_sample_flight_replays_bit_for_bit_with_its_own_models() {
+fn the_exact_engine_samples_replay_bit_for_bit_with_their_own_models() {
     let dir = tempfile::tempdir().unwrap();
-    let out = dir.path().join("replay.mcap");
-    let output = cbl(["replay", s(&sim_sample()), "-o", s(&out), "--json"]);
-    assert!(output.status.success(), "{}", stderr(&output));
-    // The sample was recorded before flights carried their compute time: the default is assumed
-    // and said.
-    assert!(
-        stderr(&output).contains("assumed time mode"),
-        "{}",
-        stderr(&output)
-    );
-    let json: serde_json::Value = serde_json::from_slice(&output.stdout).unwrap();
-    assert_eq!(json[0]["models"].as_array().unwrap().len(), 2);
-    for topic in [
-        TOPIC_ESTIMATE,
-        TOPIC_COMMAND,
-        TOPIC_TIMING,
-        TOPIC_EVENT,
-        TOPIC_TRUTH,
-        TOPIC_IMAGE,
+    for name in ["clean.mcap", "crash.mcap"] {
+        let sample = Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("samples/flights")
+            .join(name);
+        let out = dir.path().join(name);
+        let output = cbl(["replay", s(&sample), "-o", s(&out), "--json"]);
+        assert!(output.status.success(), "{}", stderr(&output));
+        let json: serde_json::Value = serde_json::from_slice(&output.stdout).unwrap();
+        let r = &json[0]["reproduction"];
+        assert_eq!(r["verdict"], "identical", "{name}: {r}");
+        assert_eq!(r["same_platform"], true, "{name}");
+        assert_eq!(json[0]["engine"], "exact");
+        for topic in [
+            TOPIC_ESTIMATE,
+            TOPIC_COMMAND,
+            TOPIC_EVENT,
+            TOPIC_TRUTH,
+            TOPIC_IMAGE,
+        ] {
+            let (a, b) = (raw(&sample, topic), raw(&out, topic));
+            assert!(!a.is_empty());
+            assert!(a == b, "{name}: {topic}");
+        }
+        let human = cbl(["replay", s(&sample), "-o", s(&out)]);
+        assert!(
+            stdout(&human).contains("reproduces bit for bit"),
+            "{}",
+            stdout(&human)
+        );
+    }
+}
+
+/// A flight recorded before platforms were recorded (ONNX Runtime on a CPU nobody wrote down:
+/// the sample of an earlier toolkit) replays through ONNX Runtime, as it was made, and through
+/// the exact engine: neither promises its bits, so the estimates are compared within the
+/// tolerance and the decisions exactly — every action the same, every other topic the same
+/// bytes — and the output says why bits were not promised.
+#[test]
+fn a_flight_of_an_unrecorded_platform_replays_within_tolerance() {
+    let dir = tempfile::tempdir().unwrap();
+    let sample = sim_sample();
+    for engine in [None, Some("exact")] {
+        let out = dir.path().join(format!("replay-{engine:?}.mcap"));
+        let mut args = vec!["replay", s(&sample), "-o", s(&out), "--json"];
+        if let Some(e) = engine {
+            args.extend(["--engine", e]);
+        }
+        let output = cbl(args);
+        assert!(output.status.success(), "{}", stderr(&output));
+        // The sample was recorded before flights carried their compute time or engine: the
+        // defaults are assumed and said.
+        let err = stderr(&output);
+        assert!(err.contains("assumed time mode"), "{err}");
+        if engine.is_none() {
+            assert!(
+                err.contains("assumed inference engine: onnxruntime"),
+                "{err}"
+            );
+        }
+        let json: serde_json::Value = serde_json::from_slice(&output.stdout).unwrap();
+        assert_eq!(json[0]["models"].as_array().unwrap().len(), 2);
+        let r = &json[0]["reproduction"];
+        assert_eq!(r["same_platform"], false, "{r}");
+        assert!(
+            r["platform_note"]
+                .as_str()
+                .unwrap()
+                .contains("does not record its inference platform"),
+            "{r}"
+        );
+        let verdict = r["verdict"].as_str().unwrap();
+        assert!(
+            verdict == "identical" || verdict == "within-tolerance",
+            "{r}"
+        );
+        assert!(r["max_theta_diff_rad"].as_f64().unwrap() <= replay::THETA_TOLERANCE_RAD);
+        assert_eq!(r["actions_identical"], r["commands_compared"], "{r}");
+        assert!(r["commands_compared"].as_u64().unwrap() > 50, "{r}");
+        for topic in [TOPIC_EVENT, TOPIC_TRUTH, TOPIC_IMAGE] {
+            assert!(raw(&sim_sample(), topic) == raw(&out, topic), "{topic}");
+        }
+        let actions = |p: &Path| -> Vec<(u64, Action)> {
+            FlightLog::open(p)
+                .unwrap()
+                .decoded(Some(&[TOPIC_COMMAND]))
+                .unwrap()
+                .filter_map(|d| match d.unwrap().message {
+                    Message::Command(c) => Some((c.frame_seq, c.action)),
+                    _ => None,
+                })
+                .collect()
+        };
+        assert_eq!(actions(&sim_sample()), actions(&out));
+    }
+}
+
+/// A run through another model or another threshold is not a reproduction: no verdict is
+/// claimed, and its estimates or actions do differ (the check can fail).
+#[test]
+fn a_replay_with_another_model_or_threshold_is_not_called_a_reproduction() {
+    let dir = tempfile::tempdir().unwrap();
+    let sample = Path::new(env!("CARGO_MANIFEST_DIR")).join("samples/flights/clean.mcap");
+    let models = Path::new(env!("CARGO_MANIFEST_DIR")).join("samples/models");
+    for extra in [
+        vec!["--angle-model", "samples/models/angle_v1.onnx"],
+        vec!["--set", "delta_theta_deg=1"],
     ] {
-        let (a, b) = (raw(&sim_sample(), topic), raw(&out, topic));
-        assert!(!a.is_empty());
-        assert_eq!(a, b, "{topic}");
+        let out = dir.path().join("other.mcap");
+        let mut args = vec![
+            "replay",
+            s(&sample),
+            "--models",
+            s(&models),
+            "-o",
+            s(&out),
+            "--json",
+        ];
+        args.extend(extra.iter().copied());
+        let output = cbl(args);
+        assert!(output.status.success(), "{}", stderr(&output));
+        let json: serde_json::Value = serde_json::from_slice(&output.stdout).unwrap();
+        assert!(json[0]["reproduction"].is_null(), "{extra:?}: {}", json[0]);
+        let changed = raw(&sample, TOPIC_ESTIMATE) != raw(&out, TOPIC_ESTIMATE)
+            || raw(&sample, TOPIC_COMMAND) != raw(&out, TOPIC_COMMAND);
+        assert!(changed, "{extra:?} changed nothing");
     }
 }
 
@@ -362,11 +466,14 @@ fn replaying_a_directory_twice_does_not_replay_the_replays() {
 
 /// A flight recorded before `cbl.sim` named its JPEG encoder (tests/fixtures: 3 s of
 /// `cbl fly`, v2 models, made by the toolkit of 59e3d1e, whose only encoder was the `image`
-/// crate's) re-flies bit for bit: every frame, estimate, command and truth the same bytes,
-/// although new flights are encoded by another encoder. The re-fly records the encoder it
-/// used.
+/// crate's, on ONNX Runtime of a CPU it did not record) re-flies with the `image` encoder:
+/// closed loop, so the frames are the same bytes only while every decision is; the estimates
+/// come within the tolerance (the platform is not the recorded one) and every decision is the
+/// same. The roll setpoints scale with θ (tuned.toml's shaping), so a last-bit difference of θ
+/// moves the vehicle by nanometres: every frame and event is the same bytes, the truth within
+/// 1e-6 m. The re-fly records the encoder and the platform it used.
 #[test]
-fn a_flight_recorded_before_the_encoder_was_recorded_reflies_bit_for_bit() {
+fn a_flight_recorded_before_the_encoder_was_recorded_reflies_within_tolerance() {
     let dir = tempfile::tempdir().unwrap();
     let before =
         Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/before-jpeg-encoder-key.mcap");
@@ -381,15 +488,49 @@ fn a_flight_recorded_before_the_encoder_was_recorded_reflies_bit_for_bit() {
         s(&models),
         "-o",
         s(&reflown),
+        "--json",
     ]);
     assert!(output.status.success(), "{}", stderr(&output));
-    for topic in EVERY_TOPIC {
+    let json: serde_json::Value = serde_json::from_slice(&output.stdout).unwrap();
+    let r = &json[0]["reproduction"];
+    let verdict = r["verdict"].as_str().unwrap();
+    assert!(
+        verdict == "identical" || verdict == "within-tolerance",
+        "{r}"
+    );
+    assert_eq!(r["actions_identical"], r["commands_compared"], "{r}");
+    for topic in [TOPIC_IMAGE, TOPIC_EVENT] {
         let (a, b) = (raw(&before, topic), raw(&reflown, topic));
         assert!(!a.is_empty(), "{topic}");
         assert!(a == b, "{topic}: differs from the flight as recorded");
     }
-    let again = FlightLog::open(&reflown).unwrap().metadata().sim.unwrap();
-    assert_eq!(again.jpeg_encoder, "image");
+    let truth = |p: &Path| -> Vec<TruthState> {
+        FlightLog::open(p)
+            .unwrap()
+            .decoded(Some(&[TOPIC_TRUTH]))
+            .unwrap()
+            .filter_map(|d| match d.unwrap().message {
+                Message::Truth(t) => Some(t),
+                _ => None,
+            })
+            .collect()
+    };
+    let (a, b) = (truth(&before), truth(&reflown));
+    assert_eq!(a.len(), b.len());
+    for (x, y) in a.iter().zip(&b) {
+        assert_eq!(x.frame_seq, y.frame_seq);
+        assert!((x.x_m - y.x_m).abs() < 1e-6 && (x.y_m - y.y_m).abs() < 1e-6);
+        assert!((x.yaw_rad - y.yaw_rad).abs() < 1e-6);
+    }
+    let meta = FlightLog::open(&reflown).unwrap().metadata();
+    assert_eq!(meta.sim.unwrap().jpeg_encoder, "image");
+    let inference = meta.pilot.unwrap().inference.unwrap();
+    assert_eq!(inference.engine, "onnxruntime", "the flight's own engine");
+    assert!(inference.bits.starts_with("onnxruntime/1.31.1/x86_64-"));
+    assert!(
+        inference.cpu.is_empty(),
+        "a re-fly's bytes do not name the host"
+    );
 }
 
 /// New flights name their encoder; the two encoders make different bytes of the same frames

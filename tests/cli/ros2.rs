@@ -286,8 +286,8 @@ fn a_shadow_flight_publishes_nothing_records_what_flew_and_compares_with_it() {
         .unwrap()
     };
     // The shadow runs the same models and configuration as the navigator that flies.
-    let shadow = fly(&shadowed, &["--shadow"]);
-    let pilot = fly(&flown, &[]);
+    let shadow = fly(&shadowed, &["--shadow", "--engine", "onnxruntime"]);
+    let pilot = fly(&flown, &["--engine", "onnxruntime"]);
     let (pilot, shadow, served) = (finish(pilot), finish(shadow), finish(server));
     let context = format!(
         "pilot: {}\nshadow: {}\nserve: {}{}",
@@ -332,7 +332,11 @@ fn a_shadow_flight_publishes_nothing_records_what_flew_and_compares_with_it() {
     let v: serde_json::Value = serde_json::from_slice(&info.stdout).unwrap();
     assert_eq!(v[0]["metadata"]["cbl.flight"]["ros2_shadow"], "true", "{v}");
     // compare of the shadow alone: what flew (A) against what the shadow decided (B). Same
-    // models, same configuration, same frames: they agree on nearly every frame.
+    // models, same configuration, same frames: they agree on nearly every frame (not all: two
+    // live pilots sharing two cores with the simulator each skip frames while busy, so their
+    // controllers' timers and dwell see different frame sequences; both run ONNX Runtime, the
+    // faster engine here, so that fewer frames are skipped while the other tests load the
+    // machine).
     let compare = crate::cbl(["compare", shadowed.to_str().unwrap(), "--json"]);
     assert!(compare.status.success(), "{}", stderr(&compare));
     let c: serde_json::Value = serde_json::from_slice(&compare.stdout).unwrap();

@@ -5,12 +5,30 @@ the Slurm scripts parse and pass the run to `cbl batch run` as an array task; th
 image puts ONNX Runtime where the binary finds it."""
 
 import subprocess
+import sys
 
+import pytest
 import yaml
 
 from conftest import ROOT
 
 DEPLOY = ROOT / "deploy"
+
+# The Kubernetes releases the Job is written for: backoffLimitPerIndex and the FailIndex action
+# are on by default from 1.29 (beta; GA in 1.33). Each is validated with kubernetes-validate
+# --strict (PyPI: the OpenAPI schemas of every release), which rejects unknown fields and missing
+# required ones (1.31 and 1.33 require `status` in onPodConditions).
+KUBERNETES_RELEASES = ["1.29", "1.30", "1.31", "1.32", "1.33", "1.34", "1.35", "1.36", "1.37"]
+
+
+@pytest.mark.parametrize("release", KUBERNETES_RELEASES)
+def test_the_indexed_job_validates_strictly_for_every_supported_release(release):
+    job = DEPLOY / "k8s" / "indexed-job.yaml"
+    done = subprocess.run(
+        [sys.executable, "-m", "kubernetes_validate", "--strict", "-k", f"{release}.0", str(job)],
+        capture_output=True, text=True)
+    assert done.returncode == 0, done.stdout + done.stderr
+    assert f"passed for resource job/cbl-batch-v1-v2 against version {release}" in done.stdout
 
 
 def test_the_indexed_job_carries_the_exit_code_contract():
@@ -33,7 +51,8 @@ def test_the_indexed_job_carries_the_exit_code_contract():
     assert fail and fail[0]["onExitCodes"] == {
         "containerName": "cbl", "operator": "In", "values": [3]}
     ignore = [r for r in rules if r["action"] == "Ignore"]
-    assert ignore and ignore[0]["onPodConditions"] == [{"type": "DisruptionTarget"}]
+    assert ignore and ignore[0]["onPodConditions"] == [
+        {"type": "DisruptionTarget", "status": "True"}]
     mounts = {m["name"]: m["mountPath"] for m in container["volumeMounts"]}
     assert command[3].startswith(mounts["data"] + "/"), "the run lives on the shared volume"
 

@@ -1,0 +1,436 @@
+//! The matrix product every convolution and fully connected layer runs through, in one fixed
+//! order of float32 operations, with a build per instruction set that differs only in speed.
+//!
+//! Why the bits cannot depend on the path: each output element is computed by one sequence of
+//! IEEE-754 binary32 operations, `acc = 0; for k in 0..K { acc = acc + a[k]·b[k] }` (the
+//! product rounded, then the sum rounded: Rust never fuses a multiply and an add, and no build
+//! here enables FMA), then `acc + bias`. Vector instructions compute several *independent*
+//! elements side by side (lanes across output pixels); they never reorder one element's sum. So
+//! an SSE2 build (4 lanes), an AVX2 build (8 lanes), NEON or plain scalar code give the same
+//! bits, on every CPU, for any blocking, and for any number of threads.
+
+// Indices here are bounded by shapes checked when the network was compiled (`Network::load`);
+// an out-of-bounds index would be a bug of this crate, not of the model.
+#![allow(clippy::indexing_slicing)]
+
+/// Output rows (output channels) per register block.
+pub const MR: usize = 6;
+/// The row stride of the right-hand matrix is a multiple of this (the widest column block).
+pub const COLUMN_ALIGN: usize = 16;
+
+/// The instructions the kernels run on: a choice of speed only, every path gives the same bits.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum KernelPath {
+    /// x86-64 with AVX2 (8-lane multiplies and adds; FMA is not used even where present).
+    Avx2,
+    /// x86-64 baseline (SSE2, 4 lanes): every x86-64 CPU.
+    Sse2,
+    /// aarch64 baseline (NEON, 4 lanes).
+    Neon,
+    /// Any other target: the compiler's own code for the same operations.
+    Portable,
+}
+
+impl KernelPath {
+    /// The fastest path this CPU runs.
+    pub fn detect() -> KernelPath {
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::arch::is_x86_feature_detected!("avx2") {
+                return KernelPath::Avx2;
+            }
+            KernelPath::Sse2
+        }
+        #[cfg(target_arch = "aarch64")]
+        {
+            KernelPath::Neon
+        }
+        #[cfg(not(any(target_arch = "x86_64", target_arch = "aarch64")))]
+        {
+            KernelPath::Portable
+        }
+    }
+
+    /// Its name in provenance records (`avx2`, `sse2`, `neon`, `portable`).
+    pub fn name(self) -> &'static str {
+        match self {
+            KernelPath::Avx2 => "avx2",
+            KernelPath::Sse2 => "sse2",
+            KernelPath::Neon => "neon",
+            KernelPath::Portable => "portable",
+        }
+    }
+
+    /// Parses [`KernelPath::name`].
+    pub fn from_name(name: &str) -> Option<KernelPath> {
+        [
+            KernelPath::Avx2,
+            KernelPath::Sse2,
+            KernelPath::Neon,
+            KernelPath::Portable,
+        ]
+        .into_iter()
+        .find(|p| p.name() == name)
+    }
+
+    /// Whether this CPU can run the path.
+    pub fn available(self) -> bool {
+        match self {
+            #[cfg(target_arch = "x86_64")]
+            KernelPath::Avx2 => std::arch::is_x86_feature_detected!("avx2"),
+            #[cfg(target_arch = "x86_64")]
+            KernelPath::Sse2 => true,
+            #[cfg(target_arch = "aarch64")]
+            KernelPath::Neon => true,
+            KernelPath::Portable => true,
+            #[allow(unreachable_patterns)]
+            _ => false,
+        }
+    }
+
+    /// Every path this CPU runs (the tests run each and compare bits).
+    pub fn all_available() -> Vec<KernelPath> {
+        [
+            KernelPath::Avx2,
+            KernelPath::Sse2,
+            KernelPath::Neon,
+            KernelPath::Portable,
+        ]
+        .into_iter()
+        .filter(|p| p.available())
+        .collect()
+    }
+}
+
+/// A float buffer whose values start on a 64-byte boundary (a cache line: vector loads never
+/// straddle two).
+#[derive(Debug, Clone, Default)]
+struct Aligned {
+    storage: Vec<f32>,
+    offset: usize,
+    len: usize,
+}
+
+impl Aligned {
+    fn zeroed(len: usize) -> Aligned {
+        let mut a = Aligned::default();
+        a.reset(len);
+        a
+    }
+
+    fn reset(&mut self, len: usize) {
+        self.storage.clear();
+        self.storage.resize(len + 16, 0.0);
+        let misalign = (self.storage.as_ptr() as usize / 4) % 16;
+        self.offset = (16 - misalign) % 16;
+        self.len = len;
+    }
+}
+
+impl std::ops::Deref for Aligned {
+    type Target = [f32];
+    fn deref(&self) -> &[f32] {
+        &self.storage[self.offset..self.offset + self.len]
+    }
+}
+
+impl std::ops::DerefMut for Aligned {
+    fn deref_mut(&mut self) -> &mut [f32] {
+        &mut self.storage[self.offset..self.offset + self.len]
+    }
+}
+
+/// A left-hand matrix (weights) of `m` rows and `k` columns, packed for [`gemm`]: panels of
+/// [`MR`] rows, column-major inside a panel; rows past `m` are zeros.
+#[derive(Debug, Clone)]
+pub struct PackedA {
+    m: usize,
+    k: usize,
+    data: Aligned,
+}
+
+impl PackedA {
+    /// Packs row `i`, column `kk` = `rows[i * row_stride + kk]`.
+    pub fn pack(rows: &[f32], m: usize, k: usize, row_stride: usize) -> PackedA {
+        let panels = m.div_ceil(MR);
+        let mut data = Aligned::zeroed(panels * MR * k);
+        for i in 0..m {
+            let (panel, lane) = (i / MR, i % MR);
+            let base = panel * MR * k;
+            for kk in 0..k {
+                data[base + kk * MR + lane] = rows[i * row_stride + kk];
+            }
+        }
+        PackedA { m, k, data }
+    }
+
+    /// Rows.
+    pub fn rows(&self) -> usize {
+        self.m
+    }
+
+    /// Columns (the length of each sum).
+    pub fn depth(&self) -> usize {
+        self.k
+    }
+}
+
+/// A right-hand matrix of `k` rows and `n` columns packed for [`gemm`]: panels of
+/// [`COLUMN_ALIGN`] columns, row-major inside a panel (`k × 16` values each, contiguous);
+/// columns past `n` are zeros.
+#[derive(Debug, Clone, Default)]
+pub struct PackedB {
+    k: usize,
+    n: usize,
+    data: Aligned,
+}
+
+impl PackedB {
+    /// An all-zero matrix of `k × n`, to be filled row by row with [`PackedB::set_row`].
+    pub fn zeroed(k: usize, n: usize) -> PackedB {
+        let mut b = PackedB::default();
+        b.reset(k, n);
+        b
+    }
+
+    /// Makes it a zero `k × n` matrix, reusing its memory.
+    pub fn reset(&mut self, k: usize, n: usize) {
+        self.k = k;
+        self.n = n;
+        let len = aligned(n) * k;
+        if self.data.len == len {
+            self.data.fill(0.0);
+        } else {
+            self.data.reset(len);
+        }
+    }
+
+    /// Writes row `kk` from `row` (at least `n` values; columns past `n` stay zero).
+    pub fn set_row(&mut self, kk: usize, row: &[f32]) {
+        let k = self.k;
+        for (panel, chunk) in row[..self.n].chunks(COLUMN_ALIGN).enumerate() {
+            let at = (panel * k + kk) * COLUMN_ALIGN;
+            self.data[at..at + chunk.len()].copy_from_slice(chunk);
+        }
+    }
+
+    /// Packs row `kk`, column `p` = `rows[kk * row_stride + p]`.
+    pub fn pack(rows: &[f32], k: usize, n: usize, row_stride: usize) -> PackedB {
+        let mut b = PackedB::zeroed(k, n);
+        for kk in 0..k {
+            b.set_row(kk, &rows[kk * row_stride..kk * row_stride + n]);
+        }
+        b
+    }
+}
+
+/// `c[i·ldc + p] = (Σ_{kk<K, in order} a[i][kk]·b[kk][p]) (+ bias[i])` for `i < a.rows()`,
+/// `p < b`'s columns.
+pub fn gemm(
+    path: KernelPath,
+    a: &PackedA,
+    b: &PackedB,
+    bias: Option<&[f32]>,
+    c: &mut [f32],
+    ldc: usize,
+) {
+    let n = b.n;
+    assert!(a.k == b.k && b.data.len() >= aligned(n) * b.k);
+    assert!(a.m == 0 || n == 0 || c.len() >= (a.m - 1) * ldc + n);
+    assert!(bias.is_none_or(|bias| bias.len() >= a.m));
+    match path {
+        #[cfg(target_arch = "x86_64")]
+        KernelPath::Avx2 if KernelPath::Avx2.available() => {
+            // SAFETY: the CPU has AVX2 (checked just above).
+            unsafe { gemm_avx2(a, b, bias, c, ldc) }
+        }
+        #[cfg(target_arch = "x86_64")]
+        KernelPath::Sse2 | KernelPath::Avx2 => {
+            gemm_blocked::<8>(a, b, bias, c, ldc, |ap, b, k| {
+                // SAFETY: SSE2 is part of x86-64; `gemm_blocked` checked the lengths.
+                unsafe { x86::block_sse2(ap, b, k) }
+            })
+        }
+        _ => gemm_blocked::<8>(a, b, bias, c, ldc, block_portable::<8>),
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn gemm_avx2(a: &PackedA, b: &PackedB, bias: Option<&[f32]>, c: &mut [f32], ldc: usize) {
+    gemm_blocked::<16>(a, b, bias, c, ldc, |ap, b, k| {
+        // SAFETY: this function runs only where AVX2 is (`gemm`); lengths checked by the caller.
+        unsafe { x86::block_avx2(ap, b, k) }
+    })
+}
+
+/// The product in blocks of [`MR`] rows × `NR` columns held in registers; `block(ap, bp, k)`
+/// computes one: `acc[i][j] = Σ_kk ap[kk·MR + i] · bp[kk·16 + j]` in order, `j < NR`.
+#[inline(always)]
+fn gemm_blocked<const NR: usize>(
+    a: &PackedA,
+    b: &PackedB,
+    bias: Option<&[f32]>,
+    c: &mut [f32],
+    ldc: usize,
+    block: impl Fn(&[f32], &[f32], usize) -> [[f32; NR]; MR],
+) {
+    let (k, n) = (a.k, b.n);
+    let panels = a.m.div_ceil(MR);
+    let mut col = 0;
+    while col < n {
+        let width = NR.min(n - col);
+        let panel_b = col / COLUMN_ALIGN * COLUMN_ALIGN * k;
+        let bp = &b.data[panel_b + col % COLUMN_ALIGN..panel_b + COLUMN_ALIGN * k];
+        assert!(k == 0 || bp.len() >= (k - 1) * COLUMN_ALIGN + NR);
+        for panel in 0..panels {
+            let ap = &a.data[panel * MR * k..(panel + 1) * MR * k];
+            let acc = block(ap, bp, k);
+            for (lane, sums) in acc.iter().enumerate() {
+                let row = panel * MR + lane;
+                if row >= a.m {
+                    break;
+                }
+                let out = &mut c[row * ldc + col..row * ldc + col + width];
+                match bias {
+                    Some(bias) => {
+                        let add = bias[row];
+                        for (o, s) in out.iter_mut().zip(sums) {
+                            *o = *s + add;
+                        }
+                    }
+                    None => out.copy_from_slice(&sums[..width]),
+                }
+            }
+        }
+        col += NR;
+    }
+}
+
+/// A block in plain Rust (other targets; the tests compare it with the others).
+fn block_portable<const NR: usize>(ap: &[f32], b: &[f32], k: usize) -> [[f32; NR]; MR] {
+    let mut acc = [[0.0f32; NR]; MR];
+    for kk in 0..k {
+        let brow = &b[kk * COLUMN_ALIGN..kk * COLUMN_ALIGN + NR];
+        let arow = &ap[kk * MR..kk * MR + MR];
+        for (sums, x) in acc.iter_mut().zip(arow) {
+            for (s, y) in sums.iter_mut().zip(brow) {
+                // The product rounded, then the sum: never fused.
+                *s += *x * *y;
+            }
+        }
+    }
+    acc
+}
+
+/// The x86-64 blocks: explicit multiplies and adds (`mulps` then `addps`), never `vfmadd`.
+#[cfg(target_arch = "x86_64")]
+mod x86 {
+    use super::{COLUMN_ALIGN as LDB, MR};
+    use std::arch::x86_64::*;
+
+    /// SAFETY: the CPU has AVX2; `ap` holds `k·MR` values, `b` at least `(k−1)·16 + 16`.
+    #[target_feature(enable = "avx2")]
+    pub unsafe fn block_avx2(ap: &[f32], b: &[f32], k: usize) -> [[f32; 16]; MR] {
+        let mut acc = [[_mm256_setzero_ps(); 2]; MR];
+        let (a, b) = (ap.as_ptr(), b.as_ptr());
+        for kk in 0..k {
+            // SAFETY: within the lengths the caller guarantees.
+            unsafe {
+                let b0 = _mm256_loadu_ps(b.add(kk * LDB));
+                let b1 = _mm256_loadu_ps(b.add(kk * LDB + 8));
+                let row = a.add(kk * MR);
+                for (i, sums) in acc.iter_mut().enumerate() {
+                    let x = _mm256_broadcast_ss(&*row.add(i));
+                    sums[0] = _mm256_add_ps(sums[0], _mm256_mul_ps(x, b0));
+                    sums[1] = _mm256_add_ps(sums[1], _mm256_mul_ps(x, b1));
+                }
+            }
+        }
+        let mut out = [[0.0f32; 16]; MR];
+        for (o, sums) in out.iter_mut().zip(&acc) {
+            // SAFETY: `o` holds 16 values.
+            unsafe {
+                _mm256_storeu_ps(o.as_mut_ptr(), sums[0]);
+                _mm256_storeu_ps(o.as_mut_ptr().add(8), sums[1]);
+            }
+        }
+        out
+    }
+
+    /// SAFETY: `ap` holds `k·MR` values, `b` at least `(k−1)·16 + 8` (SSE2 is x86-64's
+    /// baseline).
+    #[inline(always)]
+    pub unsafe fn block_sse2(ap: &[f32], b: &[f32], k: usize) -> [[f32; 8]; MR] {
+        // SAFETY: SSE2 is always there on x86-64.
+        let mut acc = [[unsafe { _mm_setzero_ps() }; 2]; MR];
+        let (a, b) = (ap.as_ptr(), b.as_ptr());
+        for kk in 0..k {
+            // SAFETY: within the lengths the caller guarantees.
+            unsafe {
+                let b0 = _mm_loadu_ps(b.add(kk * LDB));
+                let b1 = _mm_loadu_ps(b.add(kk * LDB + 4));
+                let row = a.add(kk * MR);
+                for (i, sums) in acc.iter_mut().enumerate() {
+                    let x = _mm_set1_ps(*row.add(i));
+                    sums[0] = _mm_add_ps(sums[0], _mm_mul_ps(x, b0));
+                    sums[1] = _mm_add_ps(sums[1], _mm_mul_ps(x, b1));
+                }
+            }
+        }
+        let mut out = [[0.0f32; 8]; MR];
+        for (o, sums) in out.iter_mut().zip(&acc) {
+            // SAFETY: `o` holds 8 values.
+            unsafe {
+                _mm_storeu_ps(o.as_mut_ptr(), sums[0]);
+                _mm_storeu_ps(o.as_mut_ptr().add(4), sums[1]);
+            }
+        }
+        out
+    }
+}
+
+/// Rounds `n` up to a multiple of [`COLUMN_ALIGN`].
+pub fn aligned(n: usize) -> usize {
+    n.div_ceil(COLUMN_ALIGN) * COLUMN_ALIGN
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn reference(a: &[f32], b: &[f32], m: usize, k: usize, n: usize) -> Vec<f32> {
+        let mut c = vec![0.0f32; m * n];
+        for i in 0..m {
+            for p in 0..n {
+                let mut acc = 0.0f32;
+                for kk in 0..k {
+                    acc += a[i * k + kk] * b[kk * n + p];
+                }
+                c[i * n + p] = acc;
+            }
+        }
+        c
+    }
+
+    #[test]
+    fn every_path_gives_the_bits_of_the_plain_loop() {
+        // Values with many significant bits, so any reordering or fusing would show.
+        let (m, k, n) = (7, 301, 45);
+        let a: Vec<f32> = (0..m * k)
+            .map(|i| ((i * 7919) % 1013) as f32 / 97.3 - 5.1)
+            .collect();
+        let b: Vec<f32> = (0..k * n)
+            .map(|i| ((i * 104729) % 997) as f32 / 13.7 - 36.0)
+            .collect();
+        let want = reference(&a, &b, m, k, n);
+        let packed_b = PackedB::pack(&b, k, n, n);
+        let packed = PackedA::pack(&a, m, k, k);
+        for path in KernelPath::all_available() {
+            let mut c = vec![f32::NAN; m * n];
+            gemm(path, &packed, &packed_b, None, &mut c, n);
+            let same = c.iter().zip(&want).all(|(x, y)| x.to_bits() == y.to_bits());
+            assert!(same, "{} differs from the plain loop", path.name());
+        }
+    }
+}
