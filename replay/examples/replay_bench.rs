@@ -19,6 +19,12 @@
 //!
 //! Also the batching question: both models on 8 frames per call (`Pilot::estimate_batch`)
 //! against one frame per call, and whether the bits are the same.
+//!
+//! The flight above is flown with ONNX Runtime (`--engine onnxruntime`), so its replay runs
+//! ONNX Runtime too, against bare ort. The exact engine, the default since issue 29, is then
+//! measured the same way: the flight flown with it, its bare inference (`Network::run` over the
+//! frames it processed) against its replay with the pipeline (goal ≤ 1.10×), and both engines
+//! on the same tensors.
 
 use std::path::{Path, PathBuf};
 use std::sync::atomic::AtomicBool;
