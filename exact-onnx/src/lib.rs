@@ -84,6 +84,8 @@ pub const SUPPORTED_OPERATORS: &[&str] = &[
 
 /// Largest tensor the engine allocates, in values (1 GiB of float32).
 const MAX_TENSOR_VALUES: usize = 1 << 28;
+/// Largest sum of a network's activation buffers, in values (2 GiB of float32).
+const MAX_NETWORK_VALUES: usize = 1 << 29;
 
 /// What can go wrong reading, compiling or running a model.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -725,6 +727,14 @@ impl<'m> Compiler<'m> {
                     describe(node)
                 ))
             })?;
+        let total: usize = self.buffer_sizes.iter().sum::<usize>() + n;
+        if total > MAX_NETWORK_VALUES {
+            return Err(Error::Invalid(format!(
+                "{}: the network's activations would exceed {} MiB",
+                describe(node),
+                MAX_NETWORK_VALUES * 4 >> 20
+            )));
+        }
         self.buffer_sizes.push(n);
         Ok(self.buffer_sizes.len() - 1)
     }
@@ -1368,6 +1378,14 @@ impl<'m> Compiler<'m> {
             }
         };
         let depth = in_per_group * kh * kw;
+        let unfolded = depth.checked_mul(kernels::aligned(window.out_pixels()));
+        if unfolded.is_none_or(|n| n > MAX_TENSOR_VALUES) {
+            return Err(Error::Invalid(format!(
+                "{}: its unfolded input ({depth} × {} values) is too large",
+                describe(node),
+                window.out_pixels()
+            )));
+        }
         let out_per_group = out_channels / groups;
         let weights = (0..groups)
             .map(|g| {

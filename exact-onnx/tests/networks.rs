@@ -121,3 +121,46 @@ fn an_operator_it_does_not_run_is_named_at_compile_time() {
         .to_string();
     assert!(e.contains("Gelu") && e.contains("onnxruntime"), "{e}");
 }
+
+/// Mutated models (bytes flipped, inserted, cut; deterministic) are refused or run, never a
+/// panic, and never an allocation beyond the engine's limits.
+#[test]
+fn mutated_models_never_panic() {
+    let tiny = exact_onnx::testing::tiny_model();
+    let big = std::fs::read(samples().join("angle_v2.onnx")).unwrap();
+    let mut state = 0x9e3779b97f4a7c15u64;
+    let mut next = move || {
+        state ^= state << 13;
+        state ^= state >> 7;
+        state ^= state << 17;
+        state
+    };
+    let mut ran = 0;
+    for (seed_bytes, count, shape) in [
+        (&tiny, 3000usize, [1usize, 3, 4, 4]),
+        (&big, 60, [1, 3, 180, 320]),
+    ] {
+        for _ in 0..count {
+            let mut bytes = seed_bytes.clone();
+            // Mutate the first 2 KiB mostly: that is where the graph's structure lives.
+            for _ in 0..(next() % 4 + 1) {
+                let at = (next() as usize) % bytes.len().min(2048);
+                match next() % 4 {
+                    0 => bytes[at] ^= 1 << (next() % 8),
+                    1 => bytes[at] = next() as u8,
+                    2 => bytes.insert(at, next() as u8),
+                    _ => bytes.truncate(at.max(1)),
+                }
+            }
+            let outcome = std::panic::catch_unwind(|| {
+                let model = Model::decode(&bytes).ok()?;
+                let mut net = model.compile(&shape, KernelPath::Portable).ok()?;
+                let n: usize = shape.iter().product();
+                net.run(&vec![0.25; n]).ok()
+            });
+            assert!(outcome.is_ok(), "a mutant panicked");
+            ran += usize::from(matches!(outcome, Ok(Some(_))));
+        }
+    }
+    assert!(ran > 0, "some mutants still run");
+}
