@@ -732,7 +732,7 @@ impl<'m> Compiler<'m> {
             return Err(Error::Invalid(format!(
                 "{}: the network's activations would exceed {} MiB",
                 describe(node),
-                MAX_NETWORK_VALUES * 4 >> 20
+                (MAX_NETWORK_VALUES * 4) >> 20
             )));
         }
         self.buffer_sizes.push(n);
