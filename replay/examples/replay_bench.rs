@@ -62,6 +62,18 @@ fn bare_run(session: &mut Session, tensor: &[f32]) -> f32 {
         .1[0]
 }
 
+/// Every camera frame's JPEG bytes, by frame sequence number.
+fn images_of(log: &FlightLog) -> std::collections::BTreeMap<u64, Vec<u8>> {
+    log.messages(Some(&[TOPIC_IMAGE]))
+        .unwrap()
+        .map(|m| {
+            let m = m.unwrap();
+            let image: CompressedImage = decode(&m.data).unwrap();
+            (u64::from(m.sequence), image.data)
+        })
+        .collect()
+}
+
 fn median(mut v: Vec<f64>) -> f64 {
     v.sort_by(f64::total_cmp);
     v[v.len() / 2]
@@ -147,15 +159,7 @@ fn main() {
         .unwrap()
         .map(|e| e.unwrap().message)
         .collect();
-    let images: std::collections::BTreeMap<u64, Vec<u8>> = log
-        .messages(Some(&[TOPIC_IMAGE]))
-        .unwrap()
-        .map(|m| {
-            let m = m.unwrap();
-            let image: CompressedImage = decode(&m.data).unwrap();
-            (u64::from(m.sequence), image.data)
-        })
-        .collect();
+    let images = images_of(&log);
     let received = images.len();
     let jpegs: Vec<(&Vec<u8>, bool)> = estimates
         .iter()
@@ -434,15 +438,7 @@ fn main() {
     };
     let (mut na, mut nd) = (network(&angle), network(&distance));
     let exact_log = FlightLog::open(&exact_flight).unwrap();
-    let exact_images: std::collections::BTreeMap<u64, Vec<u8>> = exact_log
-        .messages(Some(&[TOPIC_IMAGE]))
-        .unwrap()
-        .map(|m| {
-            let m = m.unwrap();
-            let image: CompressedImage = decode(&m.data).unwrap();
-            (u64::from(m.sequence), image.data)
-        })
-        .collect();
+    let exact_images = images_of(&exact_log);
     let exact_tensors: Vec<(Vec<f32>, bool)> = exact_log
         .read::<CblEstimate>()
         .unwrap()
