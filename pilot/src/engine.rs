@@ -134,31 +134,29 @@ impl Engine {
 
 fn platform_of(kind: EngineKind, onnxruntime_version: &str) -> InferenceInfo {
     let threads = 1;
-    {
-        match kind {
-            EngineKind::Exact => InferenceInfo {
-                engine: exact_onnx::ENGINE_NAME.into(),
-                version: exact_onnx::ARITHMETIC_VERSION.to_string(),
-                // Its bits depend on no kernel path (which one ran is a matter of speed).
-                kernels: "any".into(),
+    match kind {
+        EngineKind::Exact => InferenceInfo {
+            engine: exact_onnx::ENGINE_NAME.into(),
+            version: exact_onnx::ARITHMETIC_VERSION.to_string(),
+            // Its bits depend on no kernel path (which one ran is a matter of speed).
+            kernels: "any".into(),
+            threads,
+            cpu: String::new(),
+            bits: format!(
+                "{}/{}",
+                exact_onnx::ENGINE_NAME,
+                exact_onnx::ARITHMETIC_VERSION
+            ),
+        },
+        EngineKind::OnnxRuntime => {
+            let kernels = mlas_kernels();
+            InferenceInfo {
+                engine: "onnxruntime".into(),
+                version: onnxruntime_version.into(),
+                bits: format!("onnxruntime/{onnxruntime_version}/{kernels}/threads={threads}"),
+                kernels,
                 threads,
                 cpu: String::new(),
-                bits: format!(
-                    "{}/{}",
-                    exact_onnx::ENGINE_NAME,
-                    exact_onnx::ARITHMETIC_VERSION
-                ),
-            },
-            EngineKind::OnnxRuntime => {
-                let kernels = mlas_kernels();
-                InferenceInfo {
-                    engine: "onnxruntime".into(),
-                    version: onnxruntime_version.into(),
-                    bits: format!("onnxruntime/{onnxruntime_version}/{kernels}/threads={threads}"),
-                    kernels,
-                    threads,
-                    cpu: String::new(),
-                }
             }
         }
     }

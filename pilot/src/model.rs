@@ -110,7 +110,12 @@ pub struct Prediction {
 /// What runs a loaded model.
 enum Backend {
     /// The exact engine: the same bits on every CPU.
-    Exact(exact_onnx::Network),
+    /// With the positions of the angle and distance outputs among its outputs.
+    Exact {
+        network: exact_onnx::Network,
+        angle_at: Option<usize>,
+        distance_at: Option<usize>,
+    },
     /// ONNX Runtime, a session of fixed threads and sequential execution: the same bits run to
     /// run on one CPU.
     OnnxRuntime(Box<Session>),
@@ -407,7 +412,16 @@ impl Model {
                     .map_err(|e| {
                         model_error(path, format!("the exact engine cannot run it: {e}"))
                     })?;
-                Backend::Exact(network)
+                let at = |name: &Option<String>| {
+                    name.as_ref()
+                        .and_then(|n| network.outputs().iter().position(|(m, _)| m == n))
+                };
+                let (angle_at, distance_at) = (at(&angle_output), at(&distance_output));
+                Backend::Exact {
+                    network,
+                    angle_at,
+                    distance_at,
+                }
             }
         };
         let info = ModelInfo {
@@ -455,26 +469,13 @@ impl Model {
         let file = self.info.file_name();
         let session = match &mut self.backend {
             Backend::OnnxRuntime(session) => session,
-            Backend::Exact(network) => {
+            Backend::Exact {
+                network,
+                angle_at,
+                distance_at,
+            } => {
                 // One image at a time: a frame's bits never depend on the batch around it.
-                let names: Vec<String> = network
-                    .outputs()
-                    .iter()
-                    .map(|(n, _)| n.to_string())
-                    .collect();
-                let index = |name: &Option<String>| {
-                    name.as_ref()
-                        .map(|n| names.iter().position(|m| m == n).ok_or(n.clone()))
-                        .transpose()
-                };
-                let missing = |name: String| Error::Inference {
-                    model: file.clone(),
-                    reason: format!("output {name:?} missing from the results"),
-                };
-                let (angle_at, distance_at) = (
-                    index(&self.angle_output).map_err(missing)?,
-                    index(&self.distance_output).map_err(missing)?,
-                );
+                let (angle_at, distance_at) = (*angle_at, *distance_at);
                 let mut predictions = Vec::with_capacity(frames);
                 for frame in batch.chunks_exact(per_frame.max(1)) {
                     let outputs = network.run(frame).map_err(|e| Error::Inference {
