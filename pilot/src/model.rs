@@ -109,10 +109,10 @@ pub struct Prediction {
 
 /// What runs a loaded model.
 enum Backend {
-    /// The exact engine: the same bits on every CPU.
-    /// With the positions of the angle and distance outputs among its outputs.
+    /// The exact engine, the same bits on every CPU, with the positions of the angle and
+    /// distance outputs among its outputs.
     Exact {
-        network: exact_onnx::Network,
+        network: Box<exact_onnx::Network>,
         angle_at: Option<usize>,
         distance_at: Option<usize>,
     },
@@ -418,7 +418,7 @@ impl Model {
                 };
                 let (angle_at, distance_at) = (at(&angle_output), at(&distance_output));
                 Backend::Exact {
-                    network,
+                    network: Box::new(network),
                     angle_at,
                     distance_at,
                 }
