@@ -5,6 +5,13 @@
 #
 #   scripts/study.sh --out out/study/paper-v2-w0.1 --models v2 --wind 0.1 [--config F.toml]
 #                    [--family 7] [--corridors 100] [--first 0] [--duration 300] [--jobs 2]
+#                    [--rate HZ] [--truth]
+#
+# --rate HZ flies HZ decisions per second: the camera at HZ frames/s and the modelled compute
+# 0.025 s (both networks), so the pilot is free for every frame and the loop's latency is the
+# same at every rate (without --rate: 30 frames/s and 0.08 s, about 19 decisions/s).
+# --truth flies the controller on the simulator's exact θ and d (no networks, no rendering):
+# what the controller does with perfect estimates.
 #
 # Flight k flies corridor FIRST+k of corridor family FAMILY with disturbance seed FIRST+k.
 # Families other than 0 are corridors the sample models never saw (they were trained on
@@ -15,6 +22,7 @@
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 out="" models="v2" wind="0.1" config="" family=7 corridors=100 first=0 duration=300 jobs=2
+rate="" truth=0
 extra=()
 while (($#)); do
   case "$1" in
@@ -27,8 +35,10 @@ while (($#)); do
     --first) first="$2"; shift 2 ;;
     --duration) duration="$2"; shift 2 ;;
     --jobs) jobs="$2"; shift 2 ;;
+    --rate) rate="$2"; shift 2 ;;
+    --truth) truth=1; shift ;;
     --) shift; extra=("$@"); break ;;
-    -h|--help) sed -n '2,16p' "${BASH_SOURCE[0]}" | sed 's/^# \{0,1\}//'; exit 0 ;;
+    -h|--help) sed -n '2,/^set /p' "${BASH_SOURCE[0]}" | sed '$d; s/^# \{0,1\}//'; exit 0 ;;
     *) echo "study.sh: unknown argument $1 (see --help)" >&2; exit 2 ;;
   esac
 done
@@ -41,8 +51,13 @@ case "$models" in
   *,*) angle="${models%%,*}"; distance="${models#*,}" ;;
   *) echo "study.sh: --models v1, v2 or ANGLE.onnx,DISTANCE.onnx" >&2; exit 2 ;;
 esac
-fly=(--angle-model "$angle" --distance-model "$distance" --wind "$wind" --duration "$duration"
-     --corridor-family "$family" --no-images --json)
+fly=(--wind "$wind" --duration "$duration" --corridor-family "$family" --no-images --json)
+if ((truth)); then
+  fly+=(--estimates truth)
+else
+  fly+=(--angle-model "$angle" --distance-model "$distance")
+fi
+[[ -n "$rate" ]] && fly+=(--camera-fps "$rate" --compute 0.025)
 [[ -n "$config" ]] && fly+=(--config "$config")
 fly+=("${extra[@]}")
 mkdir -p "$out"

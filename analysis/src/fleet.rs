@@ -118,6 +118,12 @@ pub fn group_table(flights: &DataFrame) -> Result<DataFrame> {
         "corrections_per_min",
         "roll_reversals_per_min",
         "yaw_reversals_per_min",
+        "action_changes_per_s",
+        "roll_variation_per_s",
+        "saturated_share",
+        "lateral_rms_m",
+        "lateral_swing_amplitude_m",
+        "lateral_swing_period_s",
         "latency_end_to_end_p50_ms",
         "theta_mae_deg",
     ];

@@ -33,6 +33,7 @@ pub mod plot;
 mod read;
 pub mod select;
 pub mod shadow;
+pub mod smoothness;
 mod table;
 pub mod tables;
 mod windows;
@@ -48,6 +49,7 @@ pub use read::{
     Command, Estimate, Event, Flight, Flown, Frame, Timing, Truth, read_flight,
     read_flight_with_images,
 };
+pub use smoothness::{Smoothness, Swing};
 pub use table::{COLUMNS, STAGES, export_table, frame_table, stage_durations_ms, write_table};
 pub use windows::{FailureWindow, Severity, failure_windows};
 

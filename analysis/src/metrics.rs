@@ -8,6 +8,7 @@ use polars::prelude::*;
 use serde::Serialize;
 
 use crate::read::Flight;
+use crate::smoothness::Smoothness;
 use crate::table::{STAGES, frame_table};
 use crate::windows::{FailureWindow, failure_windows};
 use crate::{Error, Result};
@@ -78,7 +79,8 @@ impl Thresholds {
     /// in `cbl.pilot`); missing or unreadable values keep the defaults.
     pub fn for_controller(toml_text: &str) -> Self {
         let mut t = Self::default();
-        if let Ok(toml::Value::Table(table)) = toml_text.parse::<toml::Value>() {
+        // A document (a table), not a single value: `parse::<toml::Value>` would refuse it.
+        if let Ok(table) = toml::from_str::<toml::Table>(toml_text) {
             let get = |k: &str| table.get(k).and_then(toml::Value::as_float);
             t.delta_theta_deg = get("delta_theta_deg").unwrap_or(t.delta_theta_deg);
             t.delta_d = get("delta_d").unwrap_or(t.delta_d);
@@ -160,6 +162,22 @@ pub const DEFINITIONS: &[(&str, &str)] = &[
     (
         "reversal",
         "a correction episode followed by the opposite one (left ↔ right, of roll or of yaw) with at most reversal_gap_s of other actions between them",
+    ),
+    (
+        "command_changes",
+        "action changes = decisions whose action differs from the previous decision's; command changes = decisions whose action differs or whose pitch, roll or yaw setpoint differs by more than 0.01; both per second of flight time",
+    ),
+    (
+        "roll_variation",
+        "total variation of the roll setpoint, the sum of |Δroll| between consecutive decisions, per second of flight time (setpoint units per second)",
+    ),
+    (
+        "saturated",
+        "share of flight time the roll or yaw setpoint is at the controller's limit (its configuration's roll and yaw), each decision holding until the next",
+    ),
+    (
+        "swing",
+        "the lateral offset y of the truth (m) and θ − 90° of the estimates (degrees): RMS and peak about the CBL; period and amplitude of the largest component of the spectrum (resampled every 50 ms, Hann window) with a period of 0.5–20 s and at most half the flight; periodicity = share of the variance in that component and its neighbours (near 1: a regular oscillation)",
     ),
     (
         "time_in_action",
@@ -336,6 +354,8 @@ pub struct FlightMetrics {
     pub near_cbl_truth: Option<Near>,
     /// Corrections.
     pub corrections: Corrections,
+    /// Smoothness of the commands and the motion.
+    pub smoothness: Smoothness,
     /// Latency by stage.
     pub latency: BTreeMap<String, Quantiles>,
     /// θ against truth.
@@ -479,44 +499,48 @@ pub struct Episode {
     pub decisions: u64,
 }
 
-/// The episodes of a flight's decisions (polars run ids over the action column).
-pub fn episodes(df: &DataFrame, duration_s: f64) -> Result<Vec<Episode>> {
-    let runs = df
+/// The episodes of a flight's decisions (the frame table's action column in decision order),
+/// with the commands the ground station sent on its own (`extra`, at seconds since takeoff:
+/// a live link's hover and land) in their place among them.
+pub fn episodes(df: &DataFrame, duration_s: f64, extra: &[(f64, Action)]) -> Result<Vec<Episode>> {
+    let decided = df
         .clone()
         .lazy()
         .filter(col("action").is_not_null())
+        .select([col("decided_t_s"), col("action")])
         .sort(["decided_t_s"], SortMultipleOptions::default())
-        .with_column(col("action").rle_id().alias("run"))
-        .group_by_stable([col("run")])
-        .agg([
-            col("action").first().alias("action"),
-            col("decided_t_s").first().alias("start_s"),
-            col("decided_t_s").count().alias("decisions"),
-        ])
-        .with_column(
-            col("start_s")
-                .shift(lit(-1))
-                .fill_null(lit(duration_s))
-                .alias("end_s"),
-        )
         .collect()?;
-    let action = runs.column("action")?.str()?.clone();
-    let start = runs.column("start_s")?.f64()?.clone();
-    let end = runs.column("end_s")?.f64()?.clone();
-    let decisions = runs.column("decisions")?.cast(&DataType::UInt64)?;
-    let decisions = decisions.u64()?;
-    let mut out = Vec::with_capacity(runs.height());
-    for i in 0..runs.height() {
-        let Some(name) = action.get(i) else { continue };
-        let Some(a) = Action::ALL.iter().copied().find(|a| a.name() == name) else {
-            continue;
-        };
-        out.push(Episode {
-            action: a,
-            start_s: start.get(i).unwrap_or(0.0),
-            end_s: end.get(i).unwrap_or(duration_s),
-            decisions: decisions.get(i).unwrap_or(0),
-        });
+    let times = decided.column("decided_t_s")?.f64()?.clone();
+    let names = decided.column("action")?.str()?.clone();
+    let mut decisions: Vec<(f64, Action)> = (0..decided.height())
+        .filter_map(|i| {
+            let name = names.get(i)?;
+            let action = Action::ALL.iter().copied().find(|a| a.name() == name)?;
+            Some((times.get(i)?, action))
+        })
+        .collect();
+    decisions.extend_from_slice(extra);
+    // Stable: a station command at the same instant as a decision comes after it.
+    decisions.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let mut out: Vec<Episode> = Vec::new();
+    for (t, action) in decisions {
+        match out.last_mut() {
+            Some(e) if e.action == action => e.decisions += 1,
+            last => {
+                if let Some(e) = last {
+                    e.end_s = t;
+                }
+                out.push(Episode {
+                    action,
+                    start_s: t,
+                    end_s: duration_s,
+                    decisions: 1,
+                });
+            }
+        }
+    }
+    if let Some(e) = out.last_mut() {
+        e.end_s = e.end_s.max(e.start_s);
     }
     Ok(out)
 }
@@ -712,7 +736,17 @@ pub fn analyze_table(flight: &Flight, df: &DataFrame, t: &Thresholds) -> Result<
         None
     };
 
-    let eps = episodes(df, duration_s)?;
+    let station: Vec<(f64, Action)> = flight
+        .station_commands
+        .iter()
+        .map(|c| {
+            (
+                c.decided_ns.saturating_sub(flight.start_ns) as f64 * 1e-9,
+                c.action,
+            )
+        })
+        .collect();
+    let eps = episodes(df, duration_s, &station)?;
     let mut by_action: BTreeMap<String, Episodes> = BTreeMap::new();
     for e in &eps {
         let entry = by_action.entry(e.action.name().to_string()).or_default();
@@ -817,6 +851,7 @@ pub fn analyze_table(flight: &Flight, df: &DataFrame, t: &Thresholds) -> Result<
         near_cbl,
         near_cbl_truth,
         corrections,
+        smoothness: crate::smoothness::smoothness(flight),
         latency,
         accuracy_theta,
         accuracy_d,
@@ -880,6 +915,24 @@ impl FlightMetrics {
             "yaw_reversals_per_min",
             self.corrections.yaw_reversals_per_min,
         );
+        let s = &self.smoothness;
+        put("action_changes_per_s", s.action_changes_per_s);
+        put("command_changes_per_s", s.command_changes_per_s);
+        put("roll_variation_per_s", s.roll_variation_per_s);
+        put("saturated_share", s.saturated_share);
+        if let Some(w) = &s.lateral_m {
+            put("lateral_rms_m", w.rms);
+            if let Some(p) = w.period_s {
+                put("lateral_swing_period_s", p);
+                put("lateral_swing_amplitude_m", w.amplitude);
+            }
+        }
+        if let Some(w) = &s.theta_deg
+            && let Some(p) = w.period_s
+        {
+            put("theta_swing_period_s", p);
+            put("theta_swing_amplitude_deg", w.amplitude);
+        }
         for (stage, q) in &self.latency {
             put(&format!("latency_{stage}_p50_ms"), q.p50_ms);
             put(&format!("latency_{stage}_p95_ms"), q.p95_ms);
@@ -924,6 +977,15 @@ pub fn scalar_names() -> Vec<String> {
         "corrections_per_min",
         "roll_reversals_per_min",
         "yaw_reversals_per_min",
+        "action_changes_per_s",
+        "command_changes_per_s",
+        "roll_variation_per_s",
+        "saturated_share",
+        "lateral_rms_m",
+        "lateral_swing_period_s",
+        "lateral_swing_amplitude_m",
+        "theta_swing_period_s",
+        "theta_swing_amplitude_deg",
     ]
     .map(String::from)
     .to_vec();
@@ -942,4 +1004,22 @@ pub fn scalar_names() -> Vec<String> {
         .map(String::from),
     );
     names
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn thresholds_follow_the_flight_controller() {
+        let t = Thresholds::for_controller(
+            "delta_theta_deg = 3.5\ndelta_d = 0.04\n[shaping]\nenabled = true\n",
+        );
+        assert_eq!((t.delta_theta_deg, t.delta_d), (3.5, 0.04));
+        assert_eq!(t.theta_min_deg, Thresholds::default().theta_min_deg);
+        assert_eq!(
+            Thresholds::for_controller("not toml ["),
+            Thresholds::default()
+        );
+    }
 }

@@ -178,6 +178,9 @@ pub struct Flight {
     pub events: Vec<Event>,
     /// A shadow flight's flown commands, in arrival order (empty otherwise).
     pub flown: Vec<Flown>,
+    /// Commands the ground station sent on its own (`header.frame_id` `ground_station`: a
+    /// live link's hover and land when the camera went silent), in time order.
+    pub station_commands: Vec<Command>,
     /// Start of the flight (takeoff, else the first capture), ns.
     pub start_ns: u64,
     /// End of the flight (the last event, else the last message), ns.
@@ -246,6 +249,7 @@ fn read(path: &Path, with_images: bool) -> Result<Flight> {
     frames.index.reserve(per_frame);
     let mut events = Vec::new();
     let mut flown = Vec::new();
+    let mut station_commands = Vec::new();
     let mut duplicates: BTreeMap<&'static str, (u64, u64)> = BTreeMap::new();
     let mut last_log_ns = 0u64;
     fn frame(frames: &mut Frames, seq: u64) -> &mut Frame {
@@ -298,6 +302,16 @@ fn read(path: &Path, with_images: bool) -> Result<Flight> {
                     distance_evaluated: m.distance_evaluated,
                     distance: m.distance,
                     log_ns: raw.log_time_ns,
+                });
+            }
+            Message::Command(m) if m.header.frame_id == GROUND_STATION_FRAME => {
+                station_commands.push(Command {
+                    action: m.action,
+                    pitch: m.pitch,
+                    roll: m.roll,
+                    yaw: m.yaw,
+                    out_of_bounds_s: m.out_of_bounds_s,
+                    decided_ns: m.header.stamp.as_ns(),
                 });
             }
             Message::Command(m) => {
@@ -432,6 +446,10 @@ fn read(path: &Path, with_images: bool) -> Result<Flight> {
         flown: {
             flown.sort_by_key(|f: &Flown| f.arrival_ns);
             flown
+        },
+        station_commands: {
+            station_commands.sort_by_key(|c: &Command| c.decided_ns);
+            station_commands
         },
         start_ns,
         end_ns,

@@ -154,6 +154,7 @@ mod tests {
             frames,
             events: Vec::new(),
             flown,
+            station_commands: Vec::new(),
             start_ns: 0,
             end_ns: 1_000_000_000,
             damage: Vec::new(),

@@ -74,6 +74,53 @@ pub fn latency_rows(m: &FlightMetrics) -> Vec<Vec<String>> {
         .collect()
 }
 
+/// Columns of [`smoothness_rows`].
+pub const SMOOTHNESS_HEADER: [&str; 2] = ["measure", "value"];
+
+/// The smoothness of the commands and the motion, one measure per row (`cbl analyze --help`
+/// defines them).
+pub fn smoothness_rows(m: &FlightMetrics) -> Vec<Vec<String>> {
+    let s = &m.smoothness;
+    let mut rows = vec![
+        vec![
+            "action changes".into(),
+            format!("{:.2} / s", s.action_changes_per_s),
+        ],
+        vec![
+            "command changes".into(),
+            format!("{:.2} / s", s.command_changes_per_s),
+        ],
+        vec![
+            "roll variation (Σ |Δroll|)".into(),
+            format!("{:.3} / s", s.roll_variation_per_s),
+        ],
+        vec![
+            "at the roll or yaw limit".into(),
+            percent(s.saturated_share),
+        ],
+    ];
+    let swing = |w: &crate::Swing, unit: &str, digits: usize| {
+        let mut text = format!(
+            "RMS {:.digits$}{unit}, peak {:.digits$}{unit}",
+            w.rms, w.peak
+        );
+        if let Some(p) = w.period_s {
+            text.push_str(&format!(
+                ", period {p:.1} s, amplitude {:.digits$}{unit}, periodicity {:.2}",
+                w.amplitude, w.periodicity
+            ));
+        }
+        text
+    };
+    if let Some(w) = &s.lateral_m {
+        rows.push(vec!["lateral swing y (truth)".into(), swing(w, " m", 3)]);
+    }
+    if let Some(w) = &s.theta_deg {
+        rows.push(vec!["θ − 90° swing (estimates)".into(), swing(w, "°", 2)]);
+    }
+    rows
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

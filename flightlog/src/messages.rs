@@ -179,7 +179,14 @@ impl Action {
     }
 }
 
-/// `cbl_msgs/msg/ControlCommand`: one decision of the controller.
+/// `header.frame_id` of a [`ControlCommand`] the ground station sent on its own, not decided
+/// on a frame: the hover when a live camera goes silent, the land when it stays silent or
+/// when a live flight ends without the vehicle landing. Its `frame_seq` is the last frame
+/// received before it; a decision's `frame_id` is `base_link`.
+pub const GROUND_STATION_FRAME: &str = "ground_station";
+
+/// `cbl_msgs/msg/ControlCommand`: one decision of the controller (or, with `header.frame_id`
+/// [`GROUND_STATION_FRAME`], a command the ground station sent on its own).
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
 pub struct ControlCommand {
     /// stamp = decision time.

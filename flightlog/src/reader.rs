@@ -20,8 +20,8 @@ use serde::de::DeserializeOwned;
 
 use crate::framing::{self, FOOTER_RECORD_BYTES, Found, SummaryInfo, opcode_name};
 use crate::messages::{
-    self, CblEstimate, CompressedImage, ControlCommand, FlightMessage, Message, StageTiming,
-    TruthState,
+    self, CblEstimate, CompressedImage, ControlCommand, FlightMessage, GROUND_STATION_FRAME,
+    Message, StageTiming, TruthState,
 };
 use crate::metadata::FlightMetadata;
 use crate::problem::{Problem, ProblemKind};
@@ -818,6 +818,8 @@ impl FlightLog {
             });
             let taken = match message {
                 Message::Estimate(m) => set_once(&mut row.estimate, raw.stamped(m)),
+                // A command the ground station sent on its own belongs to no frame.
+                Message::Command(m) if m.header.frame_id == GROUND_STATION_FRAME => true,
                 Message::Command(m) => set_once(&mut row.command, raw.stamped(m)),
                 Message::Timing(m) => set_once(&mut row.timing, raw.stamped(m)),
                 Message::Truth(m) => set_once(&mut row.truth, raw.stamped(m)),

@@ -58,6 +58,11 @@ pub trait FrameProcessor {
     /// Processes one frame, at flight time `capture_ns`; an error is the reason the frame could
     /// not be processed (recorded as a warning, the flight goes on).
     fn process(&mut self, frame: &SourceFrame) -> std::result::Result<Step, String>;
+    /// Whether it reads the frame's image (a source that makes images on demand skips making
+    /// them for a processor that does not).
+    fn needs_image(&self) -> bool {
+        true
+    }
 }
 
 impl FrameProcessor for Pilot {
@@ -330,7 +335,7 @@ pub fn fly(
                             source: &mut dyn Source,
                             processor: &mut dyn FrameProcessor|
      -> Busy {
-        let step = match on_demand {
+        let step = match on_demand && processor.needs_image() {
             true => match source.materialize(&mut frame) {
                 Ok(()) => {
                     if let Some(v) = &busy_times {
@@ -553,6 +558,10 @@ fn drain_source(
     for m in source.take_flown() {
         report.flown += 1;
         sink.flown(m.header.stamp.as_ns(), m);
+    }
+    for c in source.take_commands() {
+        *report.actions.entry(c.action.name()).or_default() += 1;
+        sink.command(c.header.stamp.as_ns(), c);
     }
     for e in source.take_events() {
         let t = e.header.stamp.as_ns();

@@ -8,7 +8,8 @@
 //! * [`SimSource`], [`BagSource`], [`FolderSource`]: the simulator closed loop, a ROS 2 bag or
 //!   a folder of images open loop;
 //! * [`sim_record`]: the `cbl.sim` record of a simulated flight, and the simulation rebuilt
-//!   from it.
+//!   from it;
+//! * [`TruthPilot`]: the controller on the simulator's exact θ and d, no networks.
 #![deny(missing_docs)]
 // Library code reads untrusted files and frames: no hidden panics (tests may unwrap).
 #![cfg_attr(
@@ -20,6 +21,7 @@ mod flight;
 pub mod sim_record;
 mod sources;
 mod speculate;
+mod truth;
 
 use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
@@ -31,6 +33,7 @@ pub use flight::{
 pub use sources::{
     BagSource, FolderSource, SimSource, Source, SourceFrame, SourceStatus, encode_jpeg,
 };
+pub use truth::{TRUTH_ENGINE, TruthPilot};
 
 /// Everything that can go wrong in a flight.
 #[derive(Debug, thiserror::Error)]

@@ -128,6 +128,17 @@ pub trait Source {
     fn take_flown(&mut self) -> Vec<messages::FlownCommand> {
         Vec::new()
     }
+    /// Commands the source sent the vehicle on its own since the last call, not decided on a
+    /// frame (a live link's hover when the camera goes silent, its land when the camera stays
+    /// silent), stamped on the flight clock with `header.frame_id`
+    /// [`messages::GROUND_STATION_FRAME`]; the loop records each on `/cbl/command`.
+    fn take_commands(&mut self) -> Vec<messages::ControlCommand> {
+        Vec::new()
+    }
+    /// The flight ends without the vehicle having landed, crashed or arrived (a time limit, a
+    /// signal, an error, a silent camera): a live source tells it to land, once, and keeps that
+    /// command for [`Source::take_commands`]. Nothing for other sources.
+    fn end_flight(&mut self) {}
 }
 
 /// JPEG bytes of an RGB frame, with the default encoder.

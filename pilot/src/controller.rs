@@ -23,6 +23,8 @@ use std::f64::consts::FRAC_PI_2;
 use flightlog::messages::Action;
 use serde::{Deserialize, Serialize};
 
+use crate::observer::{Observer, ObserverConfig};
+
 /// Controller configuration, as in `samples/configs/paper.toml`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -49,6 +51,8 @@ pub struct ControllerConfig {
     pub hysteresis: Hysteresis,
     /// Beyond the paper: setpoint shaping (lead, proportional roll, pitch while correcting).
     pub shaping: Shaping,
+    /// Beyond the paper: θ judged from a lateral observer that knows the commands sent.
+    pub observer: ObserverConfig,
 }
 
 /// Beyond the paper, off by default: how the setpoints are shaped. The actions are still
@@ -63,6 +67,12 @@ pub struct Shaping {
     pub lead_s: f64,
     /// Time constant of the exponential smoothing of θ's rate of change, s.
     pub rate_smoothing_s: f64,
+    /// θ smoothed over frames (0: the frame's θ, as before): the time constant, s, of Holt's
+    /// double exponential smoothing — a level that follows θ and a trend (its rate, smoothed
+    /// over `rate_smoothing_s`) that follows the level's change, each weighted by the time
+    /// between frames, so the same motion gives the same judged θ at any frame rate. The lead
+    /// extrapolates the level with the trend.
+    pub theta_smoothing_s: f64,
     /// Proportional roll: the roll setpoint is this times |θ − 90°| (in degrees, after the
     /// lead), between `roll_min` and the configuration's `roll` (0: always `roll`).
     pub roll_per_deg: f64,
@@ -78,6 +88,7 @@ impl Default for Shaping {
             enabled: false,
             lead_s: 0.0,
             rate_smoothing_s: 0.3,
+            theta_smoothing_s: 0.0,
             roll_per_deg: 0.0,
             roll_min: 0.02,
             pitch_while_correcting: 0.0,
@@ -97,6 +108,13 @@ pub struct Hysteresis {
     pub enter_delta_d: f64,
     /// An action is kept at least this long before another replaces it (LAND excepted), s.
     pub min_dwell_s: f64,
+    /// No reversal within this long (0: off), s: once a ROLL (YAW) correction ends, the
+    /// opposite one is held back for this long — the vehicle flies FORWARD meanwhile — unless
+    /// θ is judged more than `reverse_override_deg` off 90°. A correction that would flip
+    /// directly to the opposite one ends there instead.
+    pub reverse_hold_s: f64,
+    /// The error beyond which a reversal is never held back, degrees.
+    pub reverse_override_deg: f64,
 }
 
 impl Default for Hysteresis {
@@ -106,6 +124,8 @@ impl Default for Hysteresis {
             enter_delta_theta_deg: 3.0,
             enter_delta_d: 0.03,
             min_dwell_s: 0.0,
+            reverse_hold_s: 0.0,
+            reverse_override_deg: 10.0,
         }
     }
 }
@@ -124,6 +144,7 @@ impl Default for ControllerConfig {
             always_run_distance: false,
             hysteresis: Hysteresis::default(),
             shaping: Shaping::default(),
+            observer: ObserverConfig::default(),
         }
     }
 }
@@ -220,8 +241,11 @@ impl ControllerConfig {
             self.hysteresis.enter_delta_theta_deg,
             self.hysteresis.enter_delta_d,
             self.hysteresis.min_dwell_s,
+            self.hysteresis.reverse_hold_s,
+            self.hysteresis.reverse_override_deg,
             self.shaping.lead_s,
             self.shaping.rate_smoothing_s,
+            self.shaping.theta_smoothing_s,
             self.shaping.roll_per_deg,
             self.shaping.roll_min,
             self.shaping.pitch_while_correcting,
@@ -238,8 +262,15 @@ impl ControllerConfig {
         {
             return Err("need 0 ≤ theta_min_deg < theta_max_deg ≤ 180".into());
         }
-        if self.land_after_s < 0.0 || self.hysteresis.min_dwell_s < 0.0 {
-            return Err("land_after_s and min_dwell_s must not be negative".into());
+        if self.land_after_s < 0.0
+            || self.hysteresis.min_dwell_s < 0.0
+            || self.hysteresis.reverse_hold_s < 0.0
+            || self.hysteresis.reverse_override_deg < 0.0
+        {
+            return Err(
+                "land_after_s, min_dwell_s, reverse_hold_s and reverse_override_deg must not be negative"
+                    .into(),
+            );
         }
         for (name, v) in [
             ("pitch_forward", self.pitch_forward),
@@ -251,9 +282,14 @@ impl ControllerConfig {
             }
         }
         let sh = &self.shaping;
-        if sh.lead_s < 0.0 || sh.rate_smoothing_s < 0.0 || sh.roll_per_deg < 0.0 {
+        if sh.lead_s < 0.0
+            || sh.rate_smoothing_s < 0.0
+            || sh.theta_smoothing_s < 0.0
+            || sh.roll_per_deg < 0.0
+        {
             return Err(
-                "shaping.lead_s, rate_smoothing_s and roll_per_deg must not be negative".into(),
+                "shaping.lead_s, rate_smoothing_s, theta_smoothing_s and roll_per_deg must not be negative"
+                    .into(),
             );
         }
         for (name, v) in [
@@ -264,6 +300,7 @@ impl ControllerConfig {
                 return Err(format!("{name} = {v} is outside [0, 1]"));
             }
         }
+        self.observer.validate()?;
         let h = &self.hysteresis;
         if h.enabled
             && (h.enter_delta_theta_deg > self.delta_theta_deg || h.enter_delta_d > self.delta_d)
@@ -300,17 +337,22 @@ pub struct Controller {
     centred: bool,
     aligned: bool,
     current: Option<(Action, u64)>,
-    /// The last finite θ and when (shaping's rate estimate).
+    /// The last ROLL and YAW correction that ended, and when (the reversal hold).
+    ended: [Option<(Action, u64)>; 2],
+    /// The last finite θ and when (shaping's rate estimate); with θ smoothing, the level.
     last_angle: Option<(u64, f64)>,
     /// Smoothed dθ/dt, rad/s.
     angle_rate: f64,
     /// θ as judged for the last decision (after the lead), rad.
     judged_angle: f64,
+    /// The lateral observer (used when `observer.enabled`).
+    observer: Observer,
 }
 
 impl Controller {
     /// A controller at the start of a flight.
     pub fn new(config: ControllerConfig) -> Self {
+        let config_observer = config.observer.clone();
         Self {
             config,
             out_of_bounds_since_ns: None,
@@ -318,30 +360,58 @@ impl Controller {
             centred: false,
             aligned: false,
             current: None,
+            ended: [None, None],
             last_angle: None,
             angle_rate: 0.0,
             judged_angle: FRAC_PI_2,
+            observer: Observer::new(config_observer),
         }
     }
 
     /// θ as shaping judges it at `t_ns`: extrapolated `lead_s` ahead with the smoothed rate
     /// (the frame's θ when shaping or the lead is off, or θ is not finite).
     fn judge(&mut self, t_ns: u64, angle_rad: f64) -> f64 {
+        if self.config.observer.enabled && angle_rad.is_finite() {
+            // Where the vehicle will be when this frame's command acts, with shaping's lead on
+            // the observed velocity.
+            let (y, v) = self.observer.observe(t_ns, angle_rad);
+            let lead = if self.config.shaping.enabled {
+                self.config.shaping.lead_s
+            } else {
+                0.0
+            };
+            return self.observer.angle_of(y + lead * v);
+        }
         let s = &self.config.shaping;
         if !s.enabled || !angle_rad.is_finite() {
             return angle_rad;
+        }
+        let keep = |dt: f64, tau: f64| if tau > 0.0 { (-dt / tau).exp() } else { 0.0 };
+        if s.theta_smoothing_s > 0.0 {
+            // Holt: the level follows θ, the trend the level's change.
+            let level = match self.last_angle {
+                Some((t0, level)) if t_ns > t0 => {
+                    let dt = (t_ns - t0) as f64 * 1e-9;
+                    let predicted = level + self.angle_rate * dt;
+                    let k = keep(dt, s.theta_smoothing_s);
+                    let next = k * predicted + (1.0 - k) * angle_rad;
+                    let r = keep(dt, s.rate_smoothing_s);
+                    self.angle_rate = r * self.angle_rate + (1.0 - r) * (next - level) / dt;
+                    next
+                }
+                Some((_, level)) => level,
+                None => angle_rad,
+            };
+            self.last_angle = Some((t_ns, level));
+            return level + s.lead_s * self.angle_rate;
         }
         if let Some((t0, a0)) = self.last_angle
             && t_ns > t0
         {
             let dt = (t_ns - t0) as f64 * 1e-9;
             let rate = (angle_rad - a0) / dt;
-            let keep = if s.rate_smoothing_s > 0.0 {
-                (-dt / s.rate_smoothing_s).exp()
-            } else {
-                0.0
-            };
-            self.angle_rate = keep * self.angle_rate + (1.0 - keep) * rate;
+            let k = keep(dt, s.rate_smoothing_s);
+            self.angle_rate = k * self.angle_rate + (1.0 - k) * rate;
         }
         self.last_angle = Some((t_ns, angle_rad));
         angle_rad + s.lead_s * self.angle_rate
@@ -381,6 +451,12 @@ impl Controller {
             } else {
                 0.0
             };
+        // With the observer, the last judgement stands in for this frame's (made in `decide`).
+        let ahead = if self.config.observer.enabled {
+            self.judged_angle
+        } else {
+            ahead
+        };
         self.config.always_run_distance
             || (angle_rad.is_finite()
                 && !self.landed
@@ -445,6 +521,7 @@ impl Controller {
                 Action::RollLeft
             }
         };
+        let proposal = self.hold_reversal(proposal, t_ns, angle_rad);
         let action = match self.current {
             Some((current, since))
                 if current != proposal
@@ -458,7 +535,43 @@ impl Controller {
         self.finish(action, t_ns, out_of_bounds_s)
     }
 
+    /// `proposal`, or FORWARD where it would reverse a correction that ended less than
+    /// `reverse_hold_s` ago (or is still going) while θ is judged within
+    /// `reverse_override_deg` of 90°.
+    fn hold_reversal(&self, proposal: Action, t_ns: u64, angle_rad: f64) -> Action {
+        let h = &self.config.hysteresis;
+        let Some((axis, opposite)) = correction_axis(proposal) else {
+            return proposal;
+        };
+        if h.reverse_hold_s <= 0.0
+            || (angle_rad - FRAC_PI_2).abs() > h.reverse_override_deg.to_radians()
+        {
+            return proposal;
+        }
+        let flipping = self.current.is_some_and(|(a, _)| a == opposite);
+        let recent = self
+            .ended
+            .get(axis)
+            .copied()
+            .flatten()
+            .is_some_and(|(a, at)| {
+                a == opposite && t_ns.saturating_sub(at) < (h.reverse_hold_s * 1e9) as u64
+            });
+        if flipping || recent {
+            Action::Forward
+        } else {
+            proposal
+        }
+    }
+
     fn finish(&mut self, action: Action, t_ns: u64, out_of_bounds_s: f64) -> Decision {
+        if let Some((previous, _)) = self.current
+            && previous != action
+            && let Some((axis, _)) = correction_axis(previous)
+            && let Some(slot) = self.ended.get_mut(axis)
+        {
+            *slot = Some((previous, t_ns));
+        }
         if self.current.map(|(a, _)| a) != Some(action) {
             self.current = Some((action, t_ns));
         }
@@ -483,6 +596,9 @@ impl Controller {
             Action::RollRight => (along, -roll, 0.0),
             Action::Hover | Action::Land => (0.0, 0.0, 0.0),
         };
+        if c.observer.enabled {
+            self.observer.commanded(t_ns, roll);
+        }
         Decision {
             action,
             pitch,
@@ -490,6 +606,17 @@ impl Controller {
             yaw,
             out_of_bounds_s,
         }
+    }
+}
+
+/// The axis of a correction (0 roll, 1 yaw) and its opposite.
+fn correction_axis(action: Action) -> Option<(usize, Action)> {
+    match action {
+        Action::RollLeft => Some((0, Action::RollRight)),
+        Action::RollRight => Some((0, Action::RollLeft)),
+        Action::YawLeft => Some((1, Action::YawRight)),
+        Action::YawRight => Some((1, Action::YawLeft)),
+        _ => None,
     }
 }
 
@@ -656,6 +783,7 @@ mod tests {
                 enter_delta_theta_deg: 2.0,
                 enter_delta_d: 0.02,
                 min_dwell_s: 0.5,
+                ..Hysteresis::default()
             },
             ..ControllerConfig::default()
         };
@@ -714,12 +842,126 @@ mod tests {
         assert!(ControllerConfig::from_toml("theta_min_deg = 120\ntheta_max_deg = 60").is_err());
     }
 
+    #[test]
+    fn a_reversal_is_held_back_unless_the_error_is_large() {
+        let config = ControllerConfig {
+            hysteresis: Hysteresis {
+                reverse_hold_s: 1.0,
+                reverse_override_deg: 12.0,
+                ..Hysteresis::default()
+            },
+            ..ControllerConfig::default()
+        };
+        let mut c = Controller::new(config.clone());
+        assert_eq!(c.decide(0, deg(80.0), None).action, Action::RollRight);
+        // A direct flip to the other side ends the correction instead.
+        let flip = c.decide(S / 10, deg(98.0), None);
+        assert_eq!(
+            (flip.action, flip.roll, flip.pitch),
+            (Action::Forward, 0.0, 0.3)
+        );
+        assert_eq!(c.decide(S / 2, deg(98.0), None).action, Action::Forward);
+        // The same side again is never held back.
+        let mut same = Controller::new(config.clone());
+        same.decide(0, deg(80.0), None);
+        same.decide(S / 10, deg(90.0), Some(0.5));
+        assert_eq!(
+            same.decide(S / 5, deg(80.0), None).action,
+            Action::RollRight
+        );
+        // After the hold, the opposite correction comes.
+        assert_eq!(
+            c.decide(S + S / 10 + 1, deg(98.0), None).action,
+            Action::RollLeft
+        );
+        // A large error is corrected at once.
+        let mut big = Controller::new(config);
+        big.decide(0, deg(80.0), None);
+        assert_eq!(
+            big.decide(S / 10, deg(103.0), None).action,
+            Action::RollLeft
+        );
+        // Off (the default): the paper's immediate reversal.
+        let mut paper = paper();
+        paper.decide(0, deg(80.0), None);
+        assert_eq!(
+            paper.decide(S / 10, deg(98.0), None).action,
+            Action::RollLeft
+        );
+        assert!(ControllerConfig::from_toml("[hysteresis]\nreverse_hold_s = -1").is_err());
+    }
+
+    #[test]
+    fn smoothed_theta_is_judged_the_same_at_any_frame_rate() {
+        // The same swing of θ (±8° at a 3 s period) seen at 10, 20 and 30 frames/s: with θ
+        // smoothed over 0.15 s and its trend over 0.3 s, θ as judged 0.4 s ahead agrees at the
+        // instants the three share (every 0.1 s) once the filter has settled.
+        let mut config = shaped(0.4, 0.0, 0.3);
+        config.shaping.theta_smoothing_s = 0.15;
+        config.shaping.rate_smoothing_s = 0.3;
+        let swing = |t: f64| deg(90.0 + 8.0 * (std::f64::consts::TAU * t / 3.0).sin());
+        let judged_at = |hz: u64| {
+            let mut c = Controller::new(config.clone());
+            let mut out = std::collections::BTreeMap::new();
+            for k in 0..=6 * hz {
+                let t_ns = k * S / hz;
+                c.decide(t_ns, swing(t_ns as f64 * 1e-9), Some(0.5));
+                if (t_ns / 1_000_000).is_multiple_of(100) {
+                    out.insert(t_ns / 1_000_000, c.judged_angle.to_degrees());
+                }
+            }
+            out
+        };
+        let (ten, twenty, thirty) = (judged_at(10), judged_at(20), judged_at(30));
+        let mut compared = 0;
+        for (ms, a) in ten.iter().filter(|(ms, _)| **ms >= 2_000) {
+            for other in [&twenty, &thirty] {
+                let b = other[ms];
+                assert!((a - b).abs() < 0.5, "{ms} ms: {a:.2}° vs {b:.2}°");
+                compared += 1;
+            }
+        }
+        assert_eq!(compared, 2 * 41);
+        // And it leads: at the zero crossing of a rising θ, θ is judged above 90°.
+        assert!(ten[&3_000] > 91.0, "{}", ten[&3_000]);
+    }
+
+    #[test]
+    fn smoothing_quiets_a_noisy_estimate_at_the_band_edge() {
+        // θ hovering at the band's edge (5.2°) with ±1° of frame-to-frame noise at 30 frames/s:
+        // unsmoothed, the action flickers between FORWARD and ROLL; smoothed, it rarely does.
+        let noisy = |k: u64| {
+            let n = ((k.wrapping_mul(2654435761) % 1000) as f64 / 1000.0 - 0.5) * 2.0;
+            deg(95.2 + n)
+        };
+        let changes = |theta_smoothing_s: f64| {
+            let mut config = shaped(0.0, 0.0, 0.3);
+            config.shaping.theta_smoothing_s = theta_smoothing_s;
+            config.shaping.rate_smoothing_s = 0.3;
+            let mut c = Controller::new(config);
+            let mut last = None;
+            let mut n = 0;
+            for k in 0..300u64 {
+                let a = c.decide(k * S / 30, noisy(k), Some(0.5)).action;
+                if last.is_some_and(|l| l != a) {
+                    n += 1;
+                }
+                last = Some(a);
+            }
+            n
+        };
+        let (raw, smoothed) = (changes(0.0), changes(0.3));
+        assert!(raw > 40, "{raw}");
+        assert!(smoothed * 5 < raw, "{smoothed} vs {raw}");
+    }
+
     fn shaped(lead_s: f64, roll_per_deg: f64, pitch_while_correcting: f64) -> ControllerConfig {
         ControllerConfig {
             shaping: Shaping {
                 enabled: true,
                 lead_s,
                 rate_smoothing_s: 0.0,
+                theta_smoothing_s: 0.0,
                 roll_per_deg,
                 roll_min: 0.02,
                 pitch_while_correcting,

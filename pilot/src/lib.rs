@@ -40,12 +40,14 @@ mod controller;
 mod engine;
 pub mod evaluation;
 mod model;
+mod observer;
 mod preprocess;
 mod runtime;
 
 pub use controller::{Controller, ControllerConfig, Decision, Hysteresis, Shaping};
 pub use engine::{Engine, EngineKind, cpu_description, mlas_kernels, platform_here};
 pub use model::{Model, ModelInfo, Prediction, Role};
+pub use observer::{Observer, ObserverConfig};
 pub use preprocess::{ChannelOrder, Preprocessing, decode_image};
 pub use runtime::{ONNXRUNTIME_VERSION, Runtime, search_path};
 

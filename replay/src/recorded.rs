@@ -21,7 +21,7 @@ pub struct RecordedFlight {
     pub metadata: FlightMetadata,
     /// Estimates, in file order.
     pub estimates: Vec<Stamped<CblEstimate>>,
-    /// Commands, in file order.
+    /// Decisions, in file order (without the ground station's own commands).
     pub commands: Vec<Stamped<ControlCommand>>,
     /// Timings, in file order.
     pub timings: Vec<Stamped<StageTiming>>,
@@ -87,7 +87,11 @@ impl RecordedFlight {
             };
             match message {
                 Message::Estimate(m) => estimates.push(raw.stamped(m)),
-                Message::Command(m) => commands.push(raw.stamped(m)),
+                // The decisions; a command the ground station sent on its own is no pilot's.
+                Message::Command(m) if m.header.frame_id != GROUND_STATION_FRAME => {
+                    commands.push(raw.stamped(m))
+                }
+                Message::Command(_) => {}
                 Message::Timing(m) => timings.push(raw.stamped(m)),
                 Message::Event(m) => events.push(raw.stamped(m)),
                 Message::Truth(m) => {

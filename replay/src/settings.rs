@@ -199,6 +199,12 @@ pub fn resolve(
             }
             None => match original(&["angle", "angle+distance"]) {
                 Some(m) => find(m)?,
+                None if flown_on_truth(metadata) => {
+                    return Err(Error::Settings(format!(
+                        "{}: the flight was flown on the simulator's ground truth (cbl fly --estimates truth): it has no models to run again; pass --angle-model and --distance-model, or --reuse-estimates to run the controller on its exact estimates",
+                        flight_path.display()
+                    )));
+                }
                 None => {
                     return Err(Error::Settings(format!(
                         "{}: the flight names no angle model (no cbl.pilot record); pass --angle-model",
@@ -246,6 +252,16 @@ pub fn resolve(
         overrides: recorded,
         assumed,
     })
+}
+
+/// Whether the flight's estimates are the simulator's exact labels (`cbl fly --estimates
+/// truth`), not a model's.
+pub fn flown_on_truth(metadata: &FlightMetadata) -> bool {
+    metadata
+        .pilot
+        .as_ref()
+        .and_then(|p| p.inference.as_ref())
+        .is_some_and(|i| i.engine == flightloop::TRUTH_ENGINE)
 }
 
 /// The engine that computed a flight's estimates, when it is recorded.

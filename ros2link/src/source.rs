@@ -5,7 +5,8 @@ use std::collections::BTreeMap;
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
 use flightlog::messages::{
-    Action, CompressedImage, EventKind, FlightEvent, FlownCommand, Header, Image, Time, TruthState,
+    Action, CompressedImage, ControlCommand, EventKind, FlightEvent, FlownCommand,
+    GROUND_STATION_FRAME, Header, Image, Time, TruthState,
 };
 use flightlog::metadata::FlightInfo;
 use flightloop::{Source, SourceFrame, SourceStatus};
@@ -175,6 +176,8 @@ pub struct Ros2Source {
     status: SourceStatus,
     damage: Vec<String>,
     link_events: Vec<FlightEvent>,
+    /// Commands sent on the link's own account (hover, land), for `/cbl/command`.
+    own_commands: Vec<ControlCommand>,
     start_ns: u64,
 }
 
@@ -277,6 +280,7 @@ impl Ros2Source {
             status: SourceStatus::Flying,
             damage: Vec::new(),
             link_events: Vec::new(),
+            own_commands: Vec::new(),
             start_ns: 0,
             options,
         };
@@ -516,7 +520,21 @@ impl Ros2Source {
         // Best effort: the land that follows is the fallback.
         if let Commands::Sent { cmd, .. } = &self.commands {
             let _ = cmd.publish(Twist::default());
+            self.record_own(Action::Hover);
         }
+    }
+
+    /// Records a command this link sent on its own (not decided on a frame).
+    fn record_own(&mut self, action: Action) {
+        self.own_commands.push(ControlCommand {
+            header: Header::new(wall_ns(), GROUND_STATION_FRAME),
+            frame_seq: self.seq.saturating_sub(1),
+            action,
+            pitch: 0.0,
+            roll: 0.0,
+            yaw: 0.0,
+            out_of_bounds_s: 0.0,
+        });
     }
 }
 
@@ -667,6 +685,9 @@ impl Source for Ros2Source {
                     silent.as_secs_f64()
                 );
                 self.event(EventKind::Land, detail);
+                if !self.land_sent {
+                    self.record_own(Action::Land);
+                }
                 self.send(wall_ns(), &land_decision());
                 return Ok(None);
             }
@@ -758,6 +779,17 @@ impl Source for Ros2Source {
 
     fn take_events(&mut self) -> Vec<FlightEvent> {
         std::mem::take(&mut self.link_events)
+    }
+
+    fn take_commands(&mut self) -> Vec<ControlCommand> {
+        std::mem::take(&mut self.own_commands)
+    }
+
+    fn end_flight(&mut self) {
+        if matches!(self.commands, Commands::Sent { .. }) && !self.land_sent {
+            self.record_own(Action::Land);
+            self.send(wall_ns(), &land_decision());
+        }
     }
 }
 

@@ -25,6 +25,13 @@ Definitions (also in the JSON output, under \"definitions\"):
                   decision to the next different one; corrections are the ROLL_* and YAW_* ones
   reversal        a correction followed by the opposite one (left ↔ right) within
                   reversal_gap_s of other actions
+  smoothness      action changes/s (decisions whose action differs from the previous one);
+                  command changes/s (action, or a setpoint by more than 0.01); roll
+                  variation = Σ |Δroll| per second; saturated = share of time with the roll
+                  or yaw setpoint at the configuration's limit
+  swing           lateral offset y (truth, m) and θ − 90° (estimates, °): RMS and peak; the
+                  period and amplitude of the spectrum's largest component (0.5–20 s,
+                  resampled every 50 ms, Hann window); periodicity = its share of the variance
   latency         per stage from the stage stamps: transmission (capture → received), queue
                   (received → started), decode, preprocess, angle, distance, control, send;
                   end to end = capture → command sent; linear-interpolated quantiles
@@ -88,6 +95,34 @@ pub fn print_report(m: &FlightMetrics) {
         "  corrections {} episodes, {:.1}/min; reversals: roll {:.1}/min, yaw {:.1}/min",
         c.count, c.per_min, c.roll_reversals_per_min, c.yaw_reversals_per_min
     );
+    let s = &m.smoothness;
+    outln!(
+        "  smoothness  action changes {:.2}/s, command changes {:.2}/s, roll variation {:.3}/s, saturated {}",
+        s.action_changes_per_s,
+        s.command_changes_per_s,
+        s.roll_variation_per_s,
+        pct(s.saturated_share)
+    );
+    let swing = |label: &str, w: &analysis::Swing, unit: &str, digits: usize| {
+        outln!(
+            "  swing       {label:<10} RMS {:.digits$}{unit}, peak {:.digits$}{unit}, {}",
+            w.rms,
+            w.peak,
+            match w.period_s {
+                Some(p) => format!(
+                    "period {p:.1} s, amplitude {:.digits$}{unit} (periodicity {:.2})",
+                    w.amplitude, w.periodicity
+                ),
+                None => "too short for a period".to_string(),
+            }
+        )
+    };
+    if let Some(w) = &s.lateral_m {
+        swing("y (truth)", w, " m", 3);
+    }
+    if let Some(w) = &s.theta_deg {
+        swing("θ − 90°", w, "°", 2);
+    }
     let mut actions = table(&ACTION_HEADER);
     for row in action_rows(m) {
         actions.add_row(row);

@@ -55,7 +55,7 @@ fn print_comparison(c: &Comparison) {
         outln!("(the two runs are not of the same flight: frame alignment may mean little)");
     }
     // The figures a reviewer reads first; `--json` has every one.
-    const SHOWN: [&str; 17] = [
+    const SHOWN: [&str; 21] = [
         "success",
         "crashed",
         "landed",
@@ -66,6 +66,10 @@ fn print_comparison(c: &Comparison) {
         "corrections_per_min",
         "roll_reversals_per_min",
         "yaw_reversals_per_min",
+        "action_changes_per_s",
+        "roll_variation_per_s",
+        "saturated_share",
+        "lateral_swing_amplitude_m",
         "frames_processed",
         "decision_rate_hz",
         "latency_end_to_end_p50_ms",

@@ -216,6 +216,8 @@ fn print_groups(groups: &[BTreeMap<String, Cell>], known_configs: &BTreeMap<Stri
         "near CBL (truth)",
         "corrections/min",
         "roll rev/min",
+        "action changes/s",
+        "swing m",
         "speed m/s",
     ]);
     for row in groups {
@@ -254,6 +256,8 @@ fn print_groups(groups: &[BTreeMap<String, Cell>], known_configs: &BTreeMap<Stri
             share("truth_time_near_cbl_share"),
             pm("corrections_per_min", 1),
             pm("roll_reversals_per_min", 1),
+            pm("action_changes_per_s", 2),
+            pm("lateral_swing_amplitude_m", 3),
             pm("speed_mps", 2),
         ]);
     }

@@ -52,6 +52,12 @@ pub struct Args {
     /// Controller configuration (TOML).
     #[arg(long, value_name = "TOML")]
     config: Option<PathBuf>,
+    /// Where the pilot's θ and d come from: `models` (the networks on each frame) or `truth`
+    /// (sim only: the simulator's exact labels, no networks and, with --no-images, no
+    /// rendering — the controller alone, to tell what it does from what the estimates' noise
+    /// does; the flight records `inference.engine` = ground-truth and no models).
+    #[arg(long, value_enum, default_value_t = EstimatesArg::Models)]
+    estimates: EstimatesArg,
     /// `virtual`: modelled compute time, deterministic; `measured`: this machine's.
     #[arg(long, value_enum, default_value_t = Mode::Virtual)]
     time_mode: Mode,
@@ -173,6 +179,18 @@ impl Ros2Args {
     }
 }
 
+/// What flies: the pilot with its networks, or the controller on the ground truth.
+enum Navigator {
+    Models(Box<Pilot>),
+    Truth(Box<flightloop::TruthPilot>),
+}
+
+#[derive(Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+enum EstimatesArg {
+    Models,
+    Truth,
+}
+
 #[derive(Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 enum Mode {
     Virtual,
@@ -193,12 +211,23 @@ pub fn run(args: Args) -> Result<Outcome> {
         None => sample_model("distance_v1.onnx")?,
     };
     let controller = controller_config(args.config.as_deref())?;
-    let mut pilot = Pilot::load(
-        args.engine.open()?,
-        &angle_model,
-        Some(&distance_model),
-        controller,
-    )?;
+    let truth_estimates = args.estimates == EstimatesArg::Truth;
+    if truth_estimates && args.source != "sim" {
+        bail!("--estimates truth needs the simulator's ground truth: --source sim");
+    }
+    if truth_estimates && (args.angle_model.is_some() || args.distance_model.is_some()) {
+        bail!("--estimates truth runs no models: leave out --angle-model and --distance-model");
+    }
+    let mut navigator = if truth_estimates {
+        Navigator::Truth(Box::new(flightloop::TruthPilot::new(controller)))
+    } else {
+        Navigator::Models(Box::new(Pilot::load(
+            args.engine.open()?,
+            &angle_model,
+            Some(&distance_model),
+            controller,
+        )?))
+    };
 
     let mut sim_setup = None;
     let live = args.source.starts_with("ros2:");
@@ -216,7 +245,11 @@ pub fn run(args: Args) -> Result<Outcome> {
         let mut source = SimSource::from_setup(&setup);
         // --no-images in virtual time: the next frame is made on a second thread while the
         // pilot works (the same flight, byte for byte), where a core is free.
-        if args.no_images && time_mode == Mode::Virtual && replay::pipeline_pays(1) {
+        if let Navigator::Models(pilot) = &navigator
+            && args.no_images
+            && time_mode == Mode::Virtual
+            && replay::pipeline_pays(1)
+        {
             source.speculate(Some(pilot.preparer()));
         }
         sim_setup = Some(setup);
@@ -286,12 +319,18 @@ pub fn run(args: Args) -> Result<Outcome> {
         flight.compute = Some(*compute);
     }
     flight.duration_limit_ns = Some(fly_options.max_duration_ns);
-    let mut pilot_info = pilot.metadata();
-    // A measured flight depends on its host anyway: it names the CPU that computed it (a
-    // virtual flight keeps only what its estimates' bits depend on).
-    if !virtual_mode || args.record_measured {
-        pilot_info.inference = Some(pilot.engine().platform_with_host());
-    }
+    let pilot_info = match &navigator {
+        Navigator::Models(pilot) => {
+            let mut info = pilot.metadata();
+            // A measured flight depends on its host anyway: it names the CPU that computed it
+            // (a virtual flight keeps only what its estimates' bits depend on).
+            if !virtual_mode || args.record_measured {
+                info.inference = Some(pilot.engine().platform_with_host());
+            }
+            info
+        }
+        Navigator::Truth(truth) => truth.metadata(),
+    };
     let metadata = FlightMetadata {
         flight,
         pilot: Some(pilot_info),
@@ -315,9 +354,13 @@ pub fn run(args: Args) -> Result<Outcome> {
 
     let bar = spinner();
     let mut last_draw = std::time::Instant::now();
+    let processor: &mut dyn flightloop::FrameProcessor = match &mut navigator {
+        Navigator::Models(pilot) => pilot.as_mut(),
+        Navigator::Truth(truth) => truth.as_mut(),
+    };
     let report = flightloop::fly(
         source.as_mut(),
-        &mut pilot,
+        processor,
         sink.as_mut(),
         &fly_options,
         &stop,
@@ -354,16 +397,10 @@ pub fn run(args: Args) -> Result<Outcome> {
         )
     );
     if source.live() && !source.shadow() && !ended_by_vehicle {
-        source.send(
-            source.now_ns(),
-            &pilot::Decision {
-                action: flightlog::messages::Action::Land,
-                pitch: 0.0,
-                roll: 0.0,
-                yaw: 0.0,
-                out_of_bounds_s: 0.0,
-            },
-        );
+        source.end_flight();
+        for c in source.take_commands() {
+            sink.command(c.header.stamp.as_ns(), c);
+        }
         let why = match &report {
             _ if interrupted => "interrupted".to_string(),
             Ok(r) => r.ending.describe(),

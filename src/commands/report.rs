@@ -9,7 +9,9 @@
 
 use std::path::{Path, PathBuf};
 
-use analysis::tables::{ACTION_HEADER, LATENCY_HEADER, action_rows, latency_rows};
+use analysis::tables::{
+    ACTION_HEADER, LATENCY_HEADER, SMOOTHNESS_HEADER, action_rows, latency_rows, smoothness_rows,
+};
 use analysis::{Comparison, Flight, FlightMetrics, Severity};
 use anyhow::{Context, Result, bail};
 use base64::Engine as _;
@@ -186,6 +188,11 @@ const KEY_METRICS: &[&str] = &[
     "time_near_cbl_share",
     "corrections_per_min",
     "roll_reversals_per_min",
+    "action_changes_per_s",
+    "roll_variation_per_s",
+    "saturated_share",
+    "lateral_swing_amplitude_m",
+    "lateral_swing_period_s",
     "theta_mae_deg",
     "theta_wrong_side_share",
     "latency_end_to_end_p50_ms",
@@ -508,6 +515,8 @@ fn flight_section(label: &str, flight: &Flight, m: &FlightMetrics, plots: &[Plot
                 " dropped, " (m.frames.undecodable) " undecodable; "
                 (number(m.frames.decision_rate_hz, 1)) " decisions/s."
             }
+            h3 { "Smoothness of the commands and the motion" }
+            (table(&SMOOTHNESS_HEADER, &smoothness_rows(m), 1))
 
             h3 { "Latency per stage (ms)" }
             (table(&LATENCY_HEADER, &latency_rows(m), 1))

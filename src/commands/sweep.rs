@@ -218,6 +218,7 @@ pub fn run(args: Args) -> Result<Outcome> {
         "corrections_per_min",
         "roll_reversals_per_min",
         "yaw_reversals_per_min",
+        "action_changes_per_s",
         "landed",
         "crashed",
     ];

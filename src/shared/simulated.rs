@@ -29,6 +29,11 @@ pub struct SimArgs {
     /// Start yaw, degrees, > 0 turned left (sim).
     #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
     pub start_yaw_deg: f64,
+    /// Camera frame rate, frames per second (sim; recorded in `cbl.sim`, which a re-fly
+    /// follows). With the modelled compute time (`--compute`) it sets the decision rate: the
+    /// pilot takes the newest frame whenever it is free.
+    #[arg(long, default_value_t = 30.0, value_name = "FPS")]
+    pub camera_fps: f64,
     /// JPEG encoder of the camera frames (sim; recorded in `cbl.sim`, which a re-fly follows).
     #[arg(long, value_enum, default_value_t = JpegEncoderArg::LibjpegTurbo)]
     pub jpeg_encoder: JpegEncoderArg,
@@ -70,6 +75,13 @@ impl SimArgs {
                 corridor.length_m
             );
         }
+        if !(1.0..=240.0).contains(&self.camera_fps) {
+            bail!(
+                "--camera-fps {}: a frame rate from 1 to 240 is expected",
+                self.camera_fps
+            );
+        }
+        setup.config.fps = self.camera_fps;
         setup.jpeg_encoder = match self.jpeg_encoder {
             JpegEncoderArg::LibjpegTurbo => sim::JpegEncoder::LibjpegTurbo,
             JpegEncoderArg::Image => sim::JpegEncoder::Image,

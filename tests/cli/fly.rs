@@ -441,3 +441,96 @@ fn a_bag_with_a_damaged_chunk_flies_the_rest_and_says_what_was_lost() {
         .collect();
     assert_eq!(warnings.len(), 1, "the loss is in the flight's own log");
 }
+
+#[test]
+fn a_flight_on_the_ground_truth_runs_no_model_and_says_so() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("truth.mcap");
+    let output = cbl([
+        "fly",
+        "--estimates",
+        "truth",
+        "--no-images",
+        "--duration",
+        "6",
+        "--camera-fps",
+        "10",
+        "--compute",
+        "0.025",
+        "-o",
+        out.to_str().unwrap(),
+        "--json",
+    ]);
+    assert!(output.status.success(), "{}", stderr(&output));
+    let log = FlightLog::open(&out).unwrap();
+    let meta = log.metadata();
+    let pilot = meta.pilot.unwrap();
+    assert!(pilot.models.is_empty());
+    assert_eq!(pilot.inference.unwrap().engine, "ground-truth");
+    // The camera's rate is the flight's, in cbl.sim, and the pilot takes every frame.
+    assert_eq!(meta.sim.unwrap().fps, "10");
+    let (rows, _) = log.frames(true).unwrap();
+    let decided: Vec<_> = rows.iter().filter(|r| r.estimate.is_some()).collect();
+    assert!(
+        (55..=61).contains(&decided.len()),
+        "10 decisions/s for 6 s: {}",
+        decided.len()
+    );
+    // Each estimate is its frame's exact label.
+    for r in &decided {
+        let (e, t) = (
+            &r.estimate.as_ref().unwrap().message,
+            &r.truth.as_ref().unwrap().message,
+        );
+        assert_eq!(e.angle_rad.to_bits(), t.angle_rad.to_bits());
+        if e.distance_evaluated {
+            assert_eq!(e.distance.to_bits(), t.distance.to_bits());
+        }
+    }
+    // Analysed as any flight: θ exact, the smoothness measures there.
+    let analysed = cbl(["analyze", out.to_str().unwrap(), "--json"]);
+    assert!(analysed.status.success(), "{}", stderr(&analysed));
+    let v: serde_json::Value = serde_json::from_slice(&analysed.stdout).unwrap();
+    let f = &v["flights"][0];
+    assert_eq!(f["accuracy_theta"]["mae"], 0.0);
+    assert!(f["smoothness"]["action_changes_per_s"].is_number());
+    assert!(f["smoothness"]["lateral_m"]["rms"].is_number());
+    assert!(f["scalars"]["lateral_rms_m"].is_number());
+    assert!(v["definitions"]["swing"].as_str().unwrap().contains("Hann"));
+    // Re-flying it needs models: said in one line.
+    let refly = cbl([
+        "refly",
+        out.to_str().unwrap(),
+        "-o",
+        dir.path().join("r.mcap").to_str().unwrap(),
+    ]);
+    assert_eq!(refly.status.code(), Some(1));
+    assert!(
+        stderr(&refly).contains("ground truth"),
+        "{}",
+        stderr(&refly)
+    );
+    // The ground truth is the simulator's.
+    let images = cbl([
+        "fly",
+        "--estimates",
+        "truth",
+        "--source",
+        "images:/nonexistent",
+    ]);
+    assert_eq!(images.status.code(), Some(1));
+    assert!(
+        stderr(&images).contains("--source sim"),
+        "{}",
+        stderr(&images)
+    );
+    let rate = cbl([
+        "fly",
+        "--camera-fps",
+        "0",
+        "-o",
+        dir.path().join("x.mcap").to_str().unwrap(),
+    ]);
+    assert_eq!(rate.status.code(), Some(1));
+    assert!(stderr(&rate).contains("--camera-fps"), "{}", stderr(&rate));
+}

@@ -74,8 +74,14 @@ def test_a_cyclone_dds_camera_is_flown_and_its_vehicle_gets_every_command(cbl_bi
     assert recorded == report["published"], "every published frame is recorded, in order"
     assert summary["frames"] == len(report["published"]) == 60
 
-    commands = [m["message"] for m in messages if m["topic"] == "/cbl/command"]
+    all_commands = [m["message"] for m in messages if m["topic"] == "/cbl/command"]
+    commands = [c for c in all_commands if c["header"]["frame_id"] == "base_link"]
     assert len(commands) == summary["processed"] > 0
+    # The ground station's own commands are in the command log too, after the decisions:
+    # the hover of the silent camera, then the land (HOVER = 0, LAND = 6).
+    station = [c for c in all_commands if c["header"]["frame_id"] == "ground_station"]
+    assert [c["action"] for c in station] == [0, 6], station
+    assert all_commands[-2:] == station
     twists = report["twists"]
     # One Twist per decision, in order, with the decision's setpoints (recorded as float32);
     # then the hover of the silent camera and the zero Twist that goes with the land.
