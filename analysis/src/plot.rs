@@ -130,6 +130,10 @@ fn series(flight: &Flight, label: &str, colour: RGBColor) -> Series {
             out.actions.push((s(c.decided_ns), c.action));
         }
     }
+    // The ground station's own commands (a silent camera's hover and land) flew too.
+    for c in &flight.station_commands {
+        out.actions.push((s(c.decided_ns), c.action));
+    }
     out.actions.sort_by(|a, b| a.0.total_cmp(&b.0));
     out
 }

@@ -516,7 +516,8 @@ fn flight_section(label: &str, flight: &Flight, m: &FlightMetrics, plots: &[Plot
                 (number(m.frames.decision_rate_hz, 1)) " decisions/s."
             }
             h3 { "Smoothness of the commands and the motion" }
-            (table(&SMOOTHNESS_HEADER, &smoothness_rows(m), 1))
+            // Values with words in them (the swings): read left to right, not as numbers.
+            (table(&SMOOTHNESS_HEADER, &smoothness_rows(m), 2))
 
             h3 { "Latency per stage (ms)" }
             (table(&LATENCY_HEADER, &latency_rows(m), 1))
