@@ -65,14 +65,7 @@ impl Thresholds {
     /// The defaults with δθ, δd and the angle bounds of the flight's `cbl.pilot`
     /// configuration.
     pub fn for_flight(flight: &Flight) -> Self {
-        Self::for_controller(
-            flight
-                .metadata
-                .pilot
-                .as_ref()
-                .map(|p| p.controller_toml.as_str())
-                .unwrap_or_default(),
-        )
+        Self::for_controller(flight.controller_toml())
     }
 
     /// The defaults with δθ, δd and the angle bounds of a controller configuration (TOML, as

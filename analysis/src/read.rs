@@ -41,6 +41,19 @@ pub struct Command {
     pub decided_ns: u64,
 }
 
+impl From<&ControlCommand> for Command {
+    fn from(m: &ControlCommand) -> Self {
+        Self {
+            action: m.action,
+            pitch: m.pitch,
+            roll: m.roll,
+            yaw: m.yaw,
+            out_of_bounds_s: m.out_of_bounds_s,
+            decided_ns: m.header.stamp.as_ns(),
+        }
+    }
+}
+
 /// A frame's stage stamps (flight clock ns, −1 when the stage did not run).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Timing {
@@ -197,6 +210,16 @@ impl Flight {
         self.end_ns.saturating_sub(self.start_ns) as f64 * 1e-9
     }
 
+    /// The controller configuration it was flown with (TOML, from `cbl.pilot`; empty when
+    /// the flight does not record one).
+    pub fn controller_toml(&self) -> &str {
+        self.metadata
+            .pilot
+            .as_ref()
+            .map(|p| p.controller_toml.as_str())
+            .unwrap_or_default()
+    }
+
     /// Whether any frame has ground truth.
     pub fn has_truth(&self) -> bool {
         self.frames.iter().any(|f| f.truth.is_some())
@@ -305,14 +328,7 @@ fn read(path: &Path, with_images: bool) -> Result<Flight> {
                 });
             }
             Message::Command(m) if m.header.frame_id == GROUND_STATION_FRAME => {
-                station_commands.push(Command {
-                    action: m.action,
-                    pitch: m.pitch,
-                    roll: m.roll,
-                    yaw: m.yaw,
-                    out_of_bounds_s: m.out_of_bounds_s,
-                    decided_ns: m.header.stamp.as_ns(),
-                });
+                station_commands.push(Command::from(&m));
             }
             Message::Command(m) => {
                 let f = frame(&mut frames, m.frame_seq);
@@ -320,14 +336,7 @@ fn read(path: &Path, with_images: bool) -> Result<Flight> {
                     duplicate(&mut duplicates, TOPIC_COMMAND, m.frame_seq);
                     continue;
                 }
-                f.command = Some(Command {
-                    action: m.action,
-                    pitch: m.pitch,
-                    roll: m.roll,
-                    yaw: m.yaw,
-                    out_of_bounds_s: m.out_of_bounds_s,
-                    decided_ns: m.header.stamp.as_ns(),
-                });
+                f.command = Some(Command::from(&m));
             }
             Message::Timing(m) => {
                 let f = frame(&mut frames, m.frame_seq);

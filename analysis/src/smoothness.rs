@@ -82,14 +82,7 @@ pub fn smoothness(flight: &Flight) -> Smoothness {
             0.0
         }
     };
-    let (roll_limit, yaw_limit) = setpoint_limits(
-        flight
-            .metadata
-            .pilot
-            .as_ref()
-            .map(|p| p.controller_toml.as_str())
-            .unwrap_or_default(),
-    );
+    let (roll_limit, yaw_limit) = setpoint_limits(flight.controller_toml());
     // Every command the vehicle was sent: the decisions and the ground station's own.
     let mut commands: Vec<_> = flight.frames.iter().filter_map(|f| f.command).collect();
     commands.extend_from_slice(&flight.station_commands);
@@ -234,19 +227,23 @@ pub fn swing(samples: &[(f64, f64)]) -> Option<Swing> {
     if first > last {
         return Some(out);
     }
-    let spectrum: Vec<f64> = (0..=m / 2).map(power).collect();
-    let Some((best, best_power)) = (first..=last)
-        .filter_map(|b| spectrum.get(b).map(|p| (b, *p)))
+    // Only the searched bins and their neighbours are transformed (a tenth of the spectrum).
+    let lo = first.saturating_sub(1).max(1);
+    let spectrum: Vec<(usize, f64)> = (lo..=last + 1).map(|b| (b, power(b))).collect();
+    let Some(&(best, best_power)) = spectrum
+        .iter()
+        .filter(|(b, _)| (first..=last).contains(b))
         .max_by(|a, b| a.1.total_cmp(&b.1))
     else {
         return Some(out);
     };
-    // Parseval over the one-sided spectrum (bins 1..m/2 count twice).
-    let total: f64 = spectrum.iter().skip(1).map(|p| 2.0 * p).sum();
-    let near: f64 = (best.saturating_sub(1)..=best + 1)
-        .filter(|b| *b >= 1)
-        .filter_map(|b| spectrum.get(b))
-        .map(|p| 2.0 * p)
+    // Parseval: Σ over all bins of |X_k|² = m Σ x², less the mean bin 0; a bin k and its
+    // mirror m − k carry the same power, so a one-sided bin counts twice.
+    let total = m as f64 * x.iter().map(|v| v * v).sum::<f64>() - power(0);
+    let near: f64 = spectrum
+        .iter()
+        .filter(|(b, _)| b.abs_diff(best) <= 1)
+        .map(|(_, p)| 2.0 * p)
         .sum();
     out.period_s = Some(length_s / best as f64);
     out.amplitude = 2.0 * best_power.sqrt() / gain;

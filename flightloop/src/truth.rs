@@ -5,7 +5,7 @@
 use std::collections::BTreeMap;
 
 use flightlog::metadata::{InferenceInfo, PilotInfo};
-use pilot::{Controller, ControllerConfig, MeasuredStages, Step};
+use pilot::{Controller, ControllerConfig, Step};
 
 use crate::flight::FrameProcessor;
 use crate::sources::SourceFrame;
@@ -55,25 +55,14 @@ impl FrameProcessor for TruthPilot {
                 frame.seq
             )
         })?;
-        let angle_rad = truth.angle_rad;
-        let distance = self
-            .controller
-            .wants_distance(angle_rad)
-            .then_some(truth.distance);
-        let decision = self
-            .controller
-            .decide(frame.capture_ns, angle_rad, distance);
-        Ok(Step {
-            angle_rad,
-            distance,
-            decision,
-            // The modelled compute time applies as to the networks (virtual time): only the
-            // estimates differ from a flight of models.
-            measured: MeasuredStages {
-                distance_ns: distance.map(|_| 0),
-                ..MeasuredStages::default()
-            },
-        })
+        // The modelled compute time applies as to the networks (virtual time): only the
+        // estimates differ from a flight of models.
+        Ok(Step::on_estimates(
+            &mut self.controller,
+            frame.capture_ns,
+            truth.angle_rad,
+            Some(truth.distance),
+        ))
     }
 
     fn needs_image(&self) -> bool {

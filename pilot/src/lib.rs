@@ -155,6 +155,29 @@ pub struct Step {
     pub measured: MeasuredStages,
 }
 
+impl Step {
+    /// The controller's step on estimates that are given, not computed (a recorded flight's,
+    /// or the simulator's exact labels): `distance` is used where the controller wants it,
+    /// and the stage timings are those of a step without networks.
+    pub fn on_estimates(
+        controller: &mut Controller,
+        t_ns: u64,
+        angle_rad: f64,
+        distance: Option<f64>,
+    ) -> Self {
+        let distance = distance.filter(|_| controller.wants_distance(angle_rad));
+        Self {
+            angle_rad,
+            distance,
+            decision: controller.decide(t_ns, angle_rad, distance),
+            measured: MeasuredStages {
+                distance_ns: distance.map(|_| 0),
+                ..MeasuredStages::default()
+            },
+        }
+    }
+}
+
 /// Where the distance model's input comes from.
 enum DistanceInput<'a> {
     /// Made from the decoded frame when the distance model runs (its preprocessing differs).

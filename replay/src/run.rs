@@ -11,7 +11,7 @@ use flightloop::sim_record::SimSetup;
 use flightloop::{
     FlightReport, FlyOptions, FrameProcessor, Progress, Selection, SimSource, SourceFrame, TimeMode,
 };
-use pilot::{Controller, ControllerConfig, Engine, MeasuredStages, Pilot, Step};
+use pilot::{Controller, ControllerConfig, Engine, Pilot, Step};
 use recorder::{DirectRecorder, RecorderOptions};
 
 use crate::ahead::{self, Wanted};
@@ -144,19 +144,12 @@ impl FrameProcessor for ReuseEstimates {
         if wants && recorded.is_none() {
             self.distance_missing += 1;
         }
-        let distance = recorded.filter(|_| wants);
-        let decision = self
-            .controller
-            .decide(frame.capture_ns, angle_rad, distance);
-        Ok(Step {
+        Ok(Step::on_estimates(
+            &mut self.controller,
+            frame.capture_ns,
             angle_rad,
-            distance,
-            decision,
-            measured: MeasuredStages {
-                distance_ns: distance.map(|_| 0),
-                ..MeasuredStages::default()
-            },
-        })
+            recorded,
+        ))
     }
 }
 
