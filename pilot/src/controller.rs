@@ -386,7 +386,8 @@ impl Controller {
         if !s.enabled || !angle_rad.is_finite() {
             return angle_rad;
         }
-        let keep = |dt: f64, tau: f64| if tau > 0.0 { (-dt / tau).exp() } else { 0.0 };
+        // libm, not the platform's exp: the same bits on every CPU (docs/DETERMINISM.md).
+        let keep = |dt: f64, tau: f64| if tau > 0.0 { libm::exp(-dt / tau) } else { 0.0 };
         if s.theta_smoothing_s > 0.0 {
             // Holt: the level follows θ, the trend the level's change.
             let level = match self.last_angle {

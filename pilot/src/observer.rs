@@ -11,7 +11,8 @@
 //! prediction, not left for a counter-command to undo.
 //!
 //! Lateral offset from θ: the camera `height_m` above the floor sees the CBL at
-//! θ = atan2(h, y) (yaw left out), so y = h / tan θ, y > 0 left of the CBL.
+//! θ = atan2(h, y) (yaw left out), so y = h / tan θ, y > 0 left of the CBL. Every transcendental
+//! function is `libm`'s, so a flight's decisions are the same bits on every CPU.
 
 use std::collections::VecDeque;
 
@@ -132,12 +133,12 @@ impl Observer {
             let dt = step_ns as f64 * 1e-9;
             let target = self.roll_at(t);
             let tilt = if c.tilt_lag_s > 0.0 {
-                1.0 - (-dt / c.tilt_lag_s).exp()
+                1.0 - libm::exp(-dt / c.tilt_lag_s)
             } else {
                 1.0
             };
             s.roll += (target - s.roll) * tilt;
-            let drag = 1.0 - (-dt * c.drag_per_s).exp();
+            let drag = 1.0 - libm::exp(-dt * c.drag_per_s);
             s.v += (c.speed_per_roll_mps * s.roll - s.v) * drag + s.push * dt;
             s.y += s.v * dt;
             t += step_ns;
@@ -149,10 +150,10 @@ impl Observer {
     /// velocity when the command decided on it will act: `(y, v)`, m and m/s. A non-finite θ
     /// moves the model on without correcting it.
     pub fn observe(&mut self, t_ns: u64, angle_rad: f64) -> (f64, f64) {
-        let c = self.config.clone();
+        let c = self.config.clone(); // a few numbers; `propagate` borrows `self`
         let measured =
             (angle_rad.is_finite() && angle_rad > 0.0 && angle_rad < std::f64::consts::PI)
-                .then(|| c.height_m / angle_rad.tan());
+                .then(|| c.height_m / libm::tan(angle_rad));
         let state = match (self.state, measured) {
             (None, Some(y)) => State {
                 y,
@@ -167,7 +168,7 @@ impl Observer {
                     let dt = t_ns.saturating_sub(at) as f64 * 1e-9;
                     let error = y - s.y;
                     let w = 1.0 / c.settle_s;
-                    s.y += error * (1.0 - (-3.0 * w * dt).exp());
+                    s.y += error * (1.0 - libm::exp(-3.0 * w * dt));
                     s.v += error * (3.0 * w * w * dt).min(3.0 * w);
                     s.push += error * (w * w * w * dt).min(w * w);
                 }
@@ -198,7 +199,7 @@ impl Observer {
 
     /// θ of a lateral offset `y` (m) as the camera sees it, rad.
     pub fn angle_of(&self, y: f64) -> f64 {
-        self.config.height_m.atan2(y)
+        libm::atan2(self.config.height_m, y)
     }
 }
 
