@@ -42,6 +42,12 @@ if ! command -v slurmctld > /dev/null && [[ $(id -u) -eq 0 ]]; then
   apt-get install -y --no-install-recommends "${slurm[@]}" > /dev/null \
     || { apt-get update > /dev/null && apt-get install -y --no-install-recommends "${slurm[@]}" > /dev/null; }
 fi
+# Foxglove's own TypeScript decoders for tests/interop/test_foxglove.py: the versions pinned in
+# tests/interop/foxglove/package-lock.json, from the npm registry (Node.js is on the machine).
+if [[ ! -d "$root/tests/interop/foxglove/node_modules" ]]; then
+  echo "test: installing Foxglove's decoders (npm ci in tests/interop/foxglove)" >&2
+  (cd "$root/tests/interop/foxglove" && npm ci --no-audit --no-fund > /dev/null)
+fi
 target="${CARGO_TARGET_DIR:-$root/target}"
 
 cargo build --release --workspace --all-targets

@@ -44,6 +44,7 @@ commands! {
     Info => info,
     Cat => cat,
     Recover => recover,
+    Annotate => annotate,
     Sim => sim,
     Predict => predict,
     Fly => fly,

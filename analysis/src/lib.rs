@@ -46,7 +46,7 @@ pub use metrics::{
 /// The table type of every table here (polars).
 pub use polars::prelude::DataFrame;
 pub use read::{
-    Command, Estimate, Event, Flight, Flown, Frame, Timing, Truth, read_flight,
+    Command, Estimate, Event, Flight, FlightBuilder, Flown, Frame, Timing, Truth, read_flight,
     read_flight_with_images,
 };
 pub use smoothness::{Smoothness, Swing};

@@ -121,7 +121,7 @@ pub struct Frame {
 }
 
 /// Frames as they are met: a vector (frames come nearly in order) and where each sits.
-#[derive(Default)]
+#[derive(Default, Clone)]
 struct Frames {
     rows: Vec<Frame>,
     index: std::collections::HashMap<u64, usize>,
@@ -256,11 +256,13 @@ pub fn read_flight_with_images(path: &Path) -> Result<Flight> {
 fn read(path: &Path, with_images: bool) -> Result<Flight> {
     let log = FlightLog::open(path)?;
     let metadata = log.metadata();
-    let mut damage: Vec<String> = log.problems().iter().map(|p| p.to_string()).collect();
-    if !log.integrity().is_complete() && damage.is_empty() {
-        damage.push(log.integrity().to_string());
+    let mut builder = FlightBuilder {
+        damage: log.problems().iter().map(|p| p.to_string()).collect(),
+        ..FlightBuilder::default()
+    };
+    if !log.integrity().is_complete() && builder.damage.is_empty() {
+        builder.damage.push(log.integrity().to_string());
     }
-    let mut frames = Frames::default();
     let per_frame = log
         .message_counts()
         .values()
@@ -268,16 +270,8 @@ fn read(path: &Path, with_images: bool) -> Result<Flight> {
         .max()
         .unwrap_or(0)
         .min(1 << 24) as usize;
-    frames.rows.reserve(per_frame);
-    frames.index.reserve(per_frame);
-    let mut events = Vec::new();
-    let mut flown = Vec::new();
-    let mut station_commands = Vec::new();
-    let mut duplicates: BTreeMap<&'static str, (u64, u64)> = BTreeMap::new();
-    let mut last_log_ns = 0u64;
-    fn frame(frames: &mut Frames, seq: u64) -> &mut Frame {
-        frames.get(seq)
-    }
+    builder.frames.rows.reserve(per_frame);
+    builder.frames.index.reserve(per_frame);
     let truth_count = log
         .our_channel(TOPIC_TRUTH)
         .and_then(|c| log.message_counts().get(&c.id).copied())
@@ -292,57 +286,77 @@ fn read(path: &Path, with_images: bool) -> Result<Flight> {
     ];
     let topics: Option<&[&str]> = (!with_images && truth_count > 0).then_some(&telemetry);
     for item in log.decoded(topics)? {
-        let Decoded { raw, message } = match item {
-            Ok(decoded) => decoded,
-            Err(e) if e.problem().is_some() => {
-                damage.push(e.to_string());
-                continue;
-            }
+        match item {
+            Ok(Decoded { raw, message }) => builder.push(raw.log_time_ns, raw.sequence, message),
+            Err(e) if e.problem().is_some() => builder.damage.push(e.to_string()),
             Err(e) => return Err(e.into()),
-        };
-        last_log_ns = last_log_ns.max(raw.log_time_ns);
+        }
+    }
+    Ok(builder.finish(path, metadata))
+}
+
+/// A [`Flight`] put together message by message, as [`read_flight`] does from a file: what a
+/// live view analyses while the flight is still going (`snapshot`) and the reader finishes.
+#[derive(Default, Clone)]
+pub struct FlightBuilder {
+    frames: Frames,
+    events: Vec<Event>,
+    flown: Vec<Flown>,
+    station_commands: Vec<Command>,
+    duplicates: BTreeMap<&'static str, (u64, u64)>,
+    last_log_ns: u64,
+    damage: Vec<String>,
+}
+
+impl FlightBuilder {
+    /// Takes one message logged at `log_time_ns` (`sequence`: the record's, the frame number
+    /// of an image). An image's bytes are only counted.
+    pub fn push(&mut self, log_time_ns: u64, sequence: u32, message: Message) {
+        let frames = &mut self.frames;
+        let duplicates = &mut self.duplicates;
+        self.last_log_ns = self.last_log_ns.max(log_time_ns);
         match message {
             Message::Image(image) => {
-                let f = frame(&mut frames, u64::from(raw.sequence));
+                let f = frames.get(u64::from(sequence));
                 if f.image_bytes.is_some() {
-                    duplicate(&mut duplicates, TOPIC_IMAGE, f.frame_seq);
-                    continue;
+                    duplicate(duplicates, TOPIC_IMAGE, f.frame_seq);
+                    return;
                 }
                 f.image_bytes = Some(image.data.len() as u64);
                 let stamp = image.header.stamp.as_ns();
                 f.capture_ns = Some(stamp).filter(|t| *t > 0).or(f.capture_ns);
-                f.arrival_ns = Some(raw.log_time_ns);
+                f.arrival_ns = Some(log_time_ns);
             }
             Message::Estimate(m) => {
-                let f = frame(&mut frames, m.frame_seq);
+                let f = frames.get(m.frame_seq);
                 if f.estimate.is_some() {
-                    duplicate(&mut duplicates, TOPIC_ESTIMATE, m.frame_seq);
-                    continue;
+                    duplicate(duplicates, TOPIC_ESTIMATE, m.frame_seq);
+                    return;
                 }
                 f.capture_ns = f.capture_ns.or(Some(m.header.stamp.as_ns()));
                 f.estimate = Some(Estimate {
                     angle_rad: m.angle_rad,
                     distance_evaluated: m.distance_evaluated,
                     distance: m.distance,
-                    log_ns: raw.log_time_ns,
+                    log_ns: log_time_ns,
                 });
             }
             Message::Command(m) if m.header.frame_id == GROUND_STATION_FRAME => {
-                station_commands.push(Command::from(&m));
+                self.station_commands.push(Command::from(&m));
             }
             Message::Command(m) => {
-                let f = frame(&mut frames, m.frame_seq);
+                let f = frames.get(m.frame_seq);
                 if f.command.is_some() {
-                    duplicate(&mut duplicates, TOPIC_COMMAND, m.frame_seq);
-                    continue;
+                    duplicate(duplicates, TOPIC_COMMAND, m.frame_seq);
+                    return;
                 }
                 f.command = Some(Command::from(&m));
             }
             Message::Timing(m) => {
-                let f = frame(&mut frames, m.frame_seq);
+                let f = frames.get(m.frame_seq);
                 if f.timing.is_some() {
-                    duplicate(&mut duplicates, TOPIC_TIMING, m.frame_seq);
-                    continue;
+                    duplicate(duplicates, TOPIC_TIMING, m.frame_seq);
+                    return;
                 }
                 f.arrival_ns = f.arrival_ns.or(u64::try_from(m.receive_ns).ok());
                 f.timing = Some(Timing {
@@ -358,14 +372,14 @@ fn read(path: &Path, with_images: bool) -> Result<Flight> {
                 });
             }
             Message::Truth(m) => {
-                let f = frame(&mut frames, m.frame_seq);
+                let f = frames.get(m.frame_seq);
                 if f.truth.is_some() {
-                    duplicate(&mut duplicates, TOPIC_TRUTH, m.frame_seq);
-                    continue;
+                    duplicate(duplicates, TOPIC_TRUTH, m.frame_seq);
+                    return;
                 }
                 if f.image_bytes.is_none() {
                     f.capture_ns = Some(m.header.stamp.as_ns());
-                    f.arrival_ns = Some(raw.log_time_ns);
+                    f.arrival_ns = Some(log_time_ns);
                 }
                 f.truth = Some(Truth {
                     x_m: m.x_m,
@@ -380,21 +394,21 @@ fn read(path: &Path, with_images: bool) -> Result<Flight> {
                 let seq = m.has_frame_seq.then_some(m.frame_seq);
                 if let Some(seq) = seq {
                     match m.kind {
-                        EventKind::FrameDropped => frame(&mut frames, seq).dropped = true,
+                        EventKind::FrameDropped => frames.get(seq).dropped = true,
                         EventKind::Warning if m.detail.starts_with("frame not processed") => {
-                            frame(&mut frames, seq).undecodable = true
+                            frames.get(seq).undecodable = true
                         }
                         _ => {}
                     }
                 }
-                events.push(Event {
-                    t_ns: raw.log_time_ns,
+                self.events.push(Event {
+                    t_ns: log_time_ns,
                     kind: m.kind,
                     frame_seq: seq,
                     detail: m.detail,
                 });
             }
-            Message::Flown(m) => flown.push(Flown {
+            Message::Flown(m) => self.flown.push(Flown {
                 arrival_ns: m.header.stamp.as_ns(),
                 land: m.land,
                 pitch: m.twist.linear.x,
@@ -404,65 +418,90 @@ fn read(path: &Path, with_images: bool) -> Result<Flight> {
             }),
         }
     }
-    let mut anomalies: Vec<String> = duplicates
-        .iter()
-        .map(|(topic, (n, first))| {
-            format!(
-                "{n} duplicate {topic} records (first for frame {first}); the first of each kept"
-            )
-        })
-        .collect();
-    let has_frames = frames
-        .rows
-        .iter()
-        .any(|f| f.image_bytes.is_some() || f.truth.is_some());
-    if has_frames {
-        let orphans: Vec<u64> = frames
+
+    /// The frame `frame_seq` as put together so far.
+    pub fn frame(&self, frame_seq: u64) -> Option<&Frame> {
+        self.frames
+            .index
+            .get(&frame_seq)
+            .and_then(|&i| self.frames.rows.get(i))
+    }
+
+    /// The flight so far, named `path` (the builder goes on taking messages).
+    pub fn snapshot(&self, path: &Path, metadata: FlightMetadata) -> Flight {
+        self.clone().finish(path, metadata)
+    }
+
+    /// The flight, named `path`.
+    pub fn finish(self, path: &Path, metadata: FlightMetadata) -> Flight {
+        let FlightBuilder {
+            frames,
+            events,
+            mut flown,
+            mut station_commands,
+            duplicates,
+            last_log_ns,
+            mut damage,
+        } = self;
+        let mut anomalies: Vec<String> = duplicates
+            .iter()
+            .map(|(topic, (n, first))| {
+                format!(
+                    "{n} duplicate {topic} records (first for frame {first}); the first of each kept"
+                )
+            })
+            .collect();
+        let has_frames = frames
             .rows
             .iter()
-            .filter(|f| {
-                f.image_bytes.is_none() && f.truth.is_none() && !f.dropped && f.estimate.is_some()
-            })
-            .map(|f| f.frame_seq)
-            .collect();
-        if let Some(first) = orphans.first() {
-            anomalies.push(format!(
-                "{} estimates for frames with neither image nor truth (first: frame {first})",
-                orphans.len()
-            ));
+            .any(|f| f.image_bytes.is_some() || f.truth.is_some());
+        if has_frames {
+            let orphans: Vec<u64> = frames
+                .rows
+                .iter()
+                .filter(|f| {
+                    f.image_bytes.is_none()
+                        && f.truth.is_none()
+                        && !f.dropped
+                        && f.estimate.is_some()
+                })
+                .map(|f| f.frame_seq)
+                .collect();
+            if let Some(first) = orphans.first() {
+                anomalies.push(format!(
+                    "{} estimates for frames with neither image nor truth (first: frame {first})",
+                    orphans.len()
+                ));
+            }
+        }
+        let start_ns = events
+            .iter()
+            .find(|e| e.kind == EventKind::Takeoff)
+            .map(|e| e.t_ns)
+            .or_else(|| frames.rows.iter().filter_map(|f| f.capture_ns).min())
+            .unwrap_or(metadata.flight.start_time_ns);
+        let end_ns = events
+            .iter()
+            .map(|e| e.t_ns)
+            .max()
+            .unwrap_or(0)
+            .max(last_log_ns)
+            .max(start_ns);
+        damage.sort();
+        damage.dedup();
+        flown.sort_by_key(|f: &Flown| f.arrival_ns);
+        station_commands.sort_by_key(|c: &Command| c.decided_ns);
+        Flight {
+            path: path.to_path_buf(),
+            metadata,
+            frames: frames.into_sorted(),
+            events,
+            flown,
+            station_commands,
+            start_ns,
+            end_ns,
+            damage,
+            anomalies,
         }
     }
-    let start_ns = events
-        .iter()
-        .find(|e| e.kind == EventKind::Takeoff)
-        .map(|e| e.t_ns)
-        .or_else(|| frames.rows.iter().filter_map(|f| f.capture_ns).min())
-        .unwrap_or(metadata.flight.start_time_ns);
-    let end_ns = events
-        .iter()
-        .map(|e| e.t_ns)
-        .max()
-        .unwrap_or(0)
-        .max(last_log_ns)
-        .max(start_ns);
-    damage.sort();
-    damage.dedup();
-    Ok(Flight {
-        path: path.to_path_buf(),
-        metadata,
-        frames: frames.into_sorted(),
-        events,
-        flown: {
-            flown.sort_by_key(|f: &Flown| f.arrival_ns);
-            flown
-        },
-        station_commands: {
-            station_commands.sort_by_key(|c: &Command| c.decided_ns);
-            station_commands
-        },
-        start_ns,
-        end_ns,
-        damage,
-        anomalies,
-    })
 }

@@ -170,6 +170,7 @@ fn run_item(
                 // A shard replays one item at a time: a second core, when the scheduler gave
                 // it one, decodes ahead.
                 pipeline: replay::pipeline_pays(1),
+                ..ReplayOptions::default()
             };
             replay::replay(&flight.path, &out, &options, &mut quiet)
         }
@@ -179,6 +180,7 @@ fn run_item(
                 recorder: recorder.clone(),
                 no_images: true,
                 pipeline: replay::pipeline_pays(1),
+                ..ReflyOptions::default()
             };
             replay::refly(&flight.path, &out, &options, &mut quiet)
         }

@@ -40,6 +40,7 @@
 use std::path::PathBuf;
 
 pub mod clock;
+pub mod foxglove;
 mod framing;
 pub mod messages;
 pub mod metadata;

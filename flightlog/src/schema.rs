@@ -50,6 +50,30 @@ const DEFINITIONS: &[(&str, &str)] = &[
         "cbl_msgs/FlownCommand",
         include_str!("../msg/FlownCommand.msg"),
     ),
+    (
+        "foxglove_msgs/Point2",
+        include_str!("../ros2/foxglove_msgs__Point2.msg"),
+    ),
+    (
+        "foxglove_msgs/Color",
+        include_str!("../ros2/foxglove_msgs__Color.msg"),
+    ),
+    (
+        "foxglove_msgs/CircleAnnotation",
+        include_str!("../ros2/foxglove_msgs__CircleAnnotation.msg"),
+    ),
+    (
+        "foxglove_msgs/PointsAnnotation",
+        include_str!("../ros2/foxglove_msgs__PointsAnnotation.msg"),
+    ),
+    (
+        "foxglove_msgs/TextAnnotation",
+        include_str!("../ros2/foxglove_msgs__TextAnnotation.msg"),
+    ),
+    (
+        "foxglove_msgs/ImageAnnotations",
+        include_str!("../ros2/foxglove_msgs__ImageAnnotations.msg"),
+    ),
 ];
 
 /// The schema encoding name MCAP uses for this form.

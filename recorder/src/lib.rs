@@ -46,9 +46,11 @@ use flightlog::{FlightWriter, WriteSummary, WriterOptions};
 
 mod direct;
 mod sink;
+mod tap;
 
 pub use direct::DirectRecorder;
 pub use sink::FlightSink;
+pub use tap::{FlightTap, TappedSink};
 
 /// Everything that can go wrong recording a flight.
 #[derive(Debug, thiserror::Error)]

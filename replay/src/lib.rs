@@ -39,8 +39,8 @@ pub mod sweep;
 pub use recorded::{RecordedFlight, RecordedSource};
 pub use reproduce::{DISTANCE_TOLERANCE, Divergence, Reproduction, THETA_TOLERANCE_RAD, Verdict};
 pub use run::{
-    FrameSelection, ReflyOptions, ReplayOptions, ReplayOutcome, decide_all, pipeline_pays, refly,
-    replay, replay_flight, sim_setup,
+    FrameSelection, ReflyOptions, ReplayOptions, ReplayOutcome, Watch, decide_all, pipeline_pays,
+    refly, replay, replay_flight, sim_setup,
 };
 pub use settings::{Overrides, Resolved};
 

@@ -29,6 +29,8 @@ pub struct RecordedFlight {
     pub events: Vec<Stamped<FlightEvent>>,
     /// Truth by frame, with its log time (the frame's arrival).
     pub truth: BTreeMap<u64, Stamped<TruthState>>,
+    /// A shadow flight's flown commands (`/cbl/flown_command`), in file order.
+    pub flown: Vec<Stamped<FlownCommand>>,
     /// Frames with an image in the file.
     pub image_count: u64,
     /// What was found damaged (the flight is read as far as it goes).
@@ -65,16 +67,17 @@ impl RecordedFlight {
             problems.push(log.integrity().to_string());
         }
         let metadata = log.metadata();
-        let (mut estimates, mut commands, mut timings, mut events) =
-            (vec![], vec![], vec![], vec![]);
+        let (mut estimates, mut commands, mut timings, mut events, mut flown) =
+            (vec![], vec![], vec![], vec![], vec![]);
         let mut truth = BTreeMap::new();
-        // One pass over the five small topics (their chunks hold the images too).
+        // One pass over the small topics (their chunks hold the images too).
         let topics = [
             TOPIC_ESTIMATE,
             TOPIC_COMMAND,
             TOPIC_TIMING,
             TOPIC_EVENT,
             TOPIC_TRUTH,
+            TOPIC_FLOWN_COMMAND,
         ];
         for item in log.decoded(Some(&topics))? {
             let Decoded { raw, message } = match item {
@@ -97,7 +100,8 @@ impl RecordedFlight {
                 Message::Truth(m) => {
                     truth.entry(m.frame_seq).or_insert(raw.stamped(m));
                 }
-                Message::Image(_) | Message::Flown(_) => {}
+                Message::Flown(m) => flown.push(raw.stamped(m)),
+                Message::Image(_) => {}
             }
         }
         let image_count = log
@@ -115,6 +119,7 @@ impl RecordedFlight {
             timings,
             events,
             truth,
+            flown,
             image_count,
             problems,
             log,
@@ -226,6 +231,9 @@ impl RecordedFlight {
             endings,
             status: SourceStatus::Flying,
             problems: Vec::new(),
+            flown_next: 0,
+            last_arrival_ns: 0,
+            ended: false,
         })
     }
 }
@@ -242,6 +250,12 @@ pub struct RecordedSource<'a> {
     status: SourceStatus,
     /// Damage met while streaming images.
     pub problems: Vec<String>,
+    /// The first flown command not handed out yet.
+    flown_next: usize,
+    /// The newest frame's arrival.
+    last_arrival_ns: u64,
+    /// Every frame was handed out.
+    ended: bool,
 }
 
 impl RecordedSource<'_> {
@@ -306,8 +320,12 @@ impl Source for RecordedSource<'_> {
         let frame = self
             .next_image()
             .map_err(|e| flightloop::Error::Source(e.to_string()))?;
+        if frame.is_none() {
+            self.ended = true;
+        }
         if let Some(f) = &frame {
             self.seen.insert(f.seq);
+            self.last_arrival_ns = self.last_arrival_ns.max(f.arrival_ns);
             if let Some(t) = &f.truth {
                 self.last_x_m = Some(t.x_m);
             }
@@ -329,6 +347,20 @@ impl Source for RecordedSource<'_> {
             .events
             .iter()
             .any(|e| e.message.kind == EventKind::Timeout)
+    }
+
+    /// A shadow flight's flown commands, each once the frames that arrived before it were
+    /// handed out (the rest when the frames end): the replay keeps them beside its own.
+    fn take_flown(&mut self) -> Vec<FlownCommand> {
+        let up_to = if self.ended {
+            u64::MAX
+        } else {
+            self.last_arrival_ns
+        };
+        let rest = self.flight.flown.get(self.flown_next..).unwrap_or_default();
+        let n = rest.iter().take_while(|f| f.log_time_ns <= up_to).count();
+        self.flown_next += n;
+        rest.iter().take(n).map(|f| f.message.clone()).collect()
     }
 
     fn distance_flown_m(&self) -> Option<f64> {

@@ -12,7 +12,7 @@ use flightloop::{
     FlightReport, FlyOptions, FrameProcessor, Progress, Selection, SimSource, SourceFrame, TimeMode,
 };
 use pilot::{Controller, ControllerConfig, Engine, Pilot, Step};
-use recorder::{DirectRecorder, RecorderOptions};
+use recorder::{DirectRecorder, FlightTap, RecorderOptions, TappedSink};
 
 use crate::ahead::{self, Wanted};
 use crate::recorded::RecordedFlight;
@@ -44,6 +44,41 @@ impl FrameSelection {
     }
 }
 
+/// What watches a run's output as it is written (a live view): given the output's path and
+/// metadata before the first message, it returns the taps that will see every message. The
+/// output is the same with or without them.
+#[derive(Clone, Default)]
+pub struct Watch(Option<WatchFn>);
+
+type WatchFn =
+    std::sync::Arc<dyn Fn(&Path, &FlightMetadata) -> Vec<Box<dyn FlightTap>> + Send + Sync>;
+
+impl Watch {
+    /// Watched by the taps `f` makes.
+    pub fn new(
+        f: impl Fn(&Path, &FlightMetadata) -> Vec<Box<dyn FlightTap>> + Send + Sync + 'static,
+    ) -> Self {
+        Self(Some(std::sync::Arc::new(f)))
+    }
+
+    fn taps(&self, output: &Path, metadata: &FlightMetadata) -> Vec<Box<dyn FlightTap>> {
+        self.0
+            .as_ref()
+            .map(|f| f(output, metadata))
+            .unwrap_or_default()
+    }
+}
+
+impl std::fmt::Debug for Watch {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(if self.0.is_some() {
+            "Watch(on)"
+        } else {
+            "Watch(off)"
+        })
+    }
+}
+
 /// How to replay.
 #[derive(Debug, Clone, Default)]
 pub struct ReplayOptions {
@@ -60,6 +95,8 @@ pub struct ReplayOptions {
     /// Read, decode and preprocess the frames to process on a second thread while the models
     /// run on this one (the output is the same either way; worth it when a core is free).
     pub pipeline: bool,
+    /// What watches the output as it is written (a live view).
+    pub watch: Watch,
 }
 
 /// Whether [`ReplayOptions::pipeline`] pays with `concurrent` replays running at once in this
@@ -322,6 +359,7 @@ pub fn replay_flight(
     if !include_frames {
         sink = sink.without_images();
     }
+    let mut sink = TappedSink::new(sink, options.watch.taps(output, &metadata));
     let mut source = flight.source(needs_models)?;
     let wanted = match options.selection {
         FrameSelection::Recorded => Wanted::Only(starts.keys().copied().collect()),
@@ -346,7 +384,7 @@ pub fn replay_flight(
             progress,
         )
     });
-    let (report, summary) = finish(sink, output, report)?;
+    let (report, summary) = finish(sink.into_inner(), output, report)?;
     let mut source_problems = flight.problems.clone();
     source_problems.extend(source.problems.iter().cloned());
     // Frames the original processed, up to the last frame this run saw, that never arrived
@@ -415,6 +453,8 @@ pub struct ReflyOptions {
     /// (`flightloop::SimSource::speculate`; the same output). Worth it where a core is free
     /// ([`pipeline_pays`]).
     pub pipeline: bool,
+    /// What watches the output as it is written (a live view).
+    pub watch: Watch,
 }
 
 /// The simulated set-up of a flight: its `cbl.sim` record, or for flights recorded before it
@@ -535,7 +575,8 @@ pub fn refly(
     if options.pipeline && options.no_images {
         source.speculate(Some(pilot.preparer()));
     }
-    let mut sink = DirectRecorder::create(output, &metadata, &writer_options())?;
+    let sink = DirectRecorder::create(output, &metadata, &writer_options())?;
+    let mut sink = TappedSink::new(sink, options.watch.taps(output, &metadata));
     let report = flightloop::fly(
         &mut source,
         &mut pilot,
@@ -544,7 +585,7 @@ pub fn refly(
         &AtomicBool::new(false),
         progress,
     );
-    let (report, summary) = finish(sink, output, report)?;
+    let (report, summary) = finish(sink.into_inner(), output, report)?;
     let reproduction = if resolved.reproduces_the_pilot() {
         let reflown = RecordedFlight::open(&summary.file.path)?;
         Some(crate::reproduce::compare(

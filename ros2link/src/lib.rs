@@ -6,6 +6,8 @@
 //!   topic; frames out of order, duplicated, stamped in the future, too big or undecodable
 //!   are reported, never processed; a silent camera makes the vehicle hover, then land;
 //! * [`serve()`]: the simulator as a ROS 2 drone (`cbl sim serve`);
+//! * [`state`]: the navigator's estimates, decisions, the CBL as Foxglove image annotations
+//!   and `/diagnostics` on the graph during a live flight;
 //! * [`wire`]: the participant (domain, loopback-only discovery), rmw's QoS profiles, the
 //!   message types the flight log does not define.
 //!
@@ -19,10 +21,12 @@
 
 pub mod serve;
 pub mod source;
+pub mod state;
 pub mod wire;
 
 pub use serve::{ServeOptions, ServeReport, serve};
 pub use source::{CameraType, LinkOptions, Ros2Source};
+pub use state::{StateOptions, StatePublisher, StateSummary, StateTap};
 pub use wire::{CameraQos, WireOptions};
 
 /// The topic `cbl sim serve` publishes its ground truth on (`cbl_msgs/msg/TruthState`).

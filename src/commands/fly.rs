@@ -16,6 +16,7 @@ use serde_json::json;
 
 use crate::shared::Outcome;
 use crate::shared::inputs::{safe_file_name, sample_model};
+use crate::shared::live::{self, LiveArgs};
 use crate::shared::output::{bytes, print_json, spinner};
 use crate::shared::piloting::{EngineArgs, controller_config, toolkit};
 use crate::shared::ros2::WireArgs;
@@ -89,6 +90,8 @@ pub struct Args {
     /// Also write the Rerun timeline beside the flight (NAME.rrd).
     #[arg(long)]
     rerun: bool,
+    #[command(flatten)]
+    live_view: LiveArgs,
     /// Print the summary as JSON.
     #[arg(long)]
     json: bool,
@@ -133,6 +136,19 @@ struct Ros2Args {
     /// The velocity commands a shadow flight watches (default: --cmd-topic).
     #[arg(long, value_name = "TOPIC", requires = "shadow")]
     shadow_cmd_topic: Option<String>,
+    /// Do not publish the navigator's state on the graph. By default a live flight publishes,
+    /// on a node of its own (/cbl_state), its estimates (/cbl/estimate,
+    /// cbl_msgs/msg/CblEstimate, stamped with the frame's header), its decisions
+    /// (/cbl/command, cbl_msgs/msg/ControlCommand), the CBL over the camera image
+    /// (/cbl/image_annotations, foxglove_msgs/msg/ImageAnnotations) and once a second
+    /// /diagnostics (diagnostic_msgs/msg/DiagnosticArray: frame and decision rates, latency,
+    /// link, frames lost); all reliable, keep last 10.
+    #[arg(long, conflicts_with = "publish_state")]
+    no_publish_state: bool,
+    /// Publish the navigator's state in a shadow flight too (off there by default: a shadow
+    /// publishes nothing unless asked).
+    #[arg(long, requires = "shadow")]
+    publish_state: bool,
 }
 
 #[derive(Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -211,6 +227,7 @@ pub fn run(args: Args) -> Result<Outcome> {
         None => sample_model("distance_v1.onnx")?,
     };
     let controller = controller_config(args.config.as_deref())?;
+    let delta_theta_deg = controller.delta_theta_deg;
     let truth_estimates = args.estimates == EstimatesArg::Truth;
     if truth_estimates && args.source != "sim" {
         bail!("--estimates truth needs the simulator's ground truth: --source sim");
@@ -230,6 +247,7 @@ pub fn run(args: Args) -> Result<Outcome> {
     };
 
     let mut sim_setup = None;
+    let mut state: Option<ros2link::StatePublisher> = None;
     let live = args.source.starts_with("ros2:");
     if args.ros2.shadow && !live {
         bail!("--shadow watches a live vehicle: it needs --source ros2:TOPIC");
@@ -256,6 +274,10 @@ pub fn run(args: Args) -> Result<Outcome> {
         (Box::new(source), id)
     } else if let Some(topic) = args.source.strip_prefix("ros2:") {
         let link = args.ros2.link(topic)?;
+        if !args.ros2.no_publish_state && (!args.ros2.shadow || args.ros2.publish_state) {
+            let options = ros2link::StateOptions::new(link.wire.clone(), topic, delta_theta_deg);
+            state = Some(ros2link::StatePublisher::start(options)?);
+        }
         let source = ros2link::Ros2Source::connect(link)?;
         let started = source.describe().start_time_ns / 1_000_000_000;
         // A shadow records beside the navigator that flies: never the same default name.
@@ -345,11 +367,20 @@ pub fn run(args: Args) -> Result<Outcome> {
         wall_clock_flush: !virtual_mode,
         ..RecorderOptions::default()
     };
-    let mut sink: Box<dyn FlightSink> = if direct {
+    let sink: Box<dyn FlightSink> = if direct {
         Box::new(DirectRecorder::create(&output, &metadata, &options)?)
     } else {
         Box::new(Recorder::start(&output, &metadata, options)?)
     };
+    let live_view = args.live_view.start(&output, &metadata)?;
+    let mut taps: Vec<Box<dyn recorder::FlightTap>> = Vec::new();
+    if let Some(view) = &live_view {
+        taps.push(Box::new(view.tap()));
+    }
+    if let Some(state) = &state {
+        taps.push(Box::new(state.tap()));
+    }
+    let mut sink: Box<dyn FlightSink> = Box::new(recorder::TappedSink::new(sink, taps));
     let stop = flightloop::stop_on_signals()?;
 
     let bar = spinner();
@@ -412,7 +443,24 @@ pub fn run(args: Args) -> Result<Outcome> {
         }
     }
     // Finish the file whatever happened in the loop, then report the loop's error if any.
-    let summary = sink.close().context("finishing the flight log")?;
+    let summary = sink.close().context("finishing the flight log");
+    let live_view = live::finish(live_view);
+    let state = state.map(|s| {
+        let summary = s.finish(std::time::Duration::from_secs(2));
+        errln!(
+            "cbl: navigator state on the graph: {} messages published ({} /diagnostics), {} dropped{}",
+            summary.published,
+            summary.diagnostics,
+            summary.dropped,
+            summary
+                .error
+                .as_ref()
+                .map(|e| format!("; {}", escape(e)))
+                .unwrap_or_default()
+        );
+        summary
+    });
+    let summary = summary?;
     let report = report?;
 
     if args.json {
@@ -437,6 +485,13 @@ pub fn run(args: Args) -> Result<Outcome> {
             "flown_commands": report.flown,
             "messages": summary.messages,
             "file_bytes": summary.file.file_bytes,
+            "live_view": live::to_json(&live_view),
+            "state_published": state.as_ref().map(|s| json!({
+                "published": s.published,
+                "diagnostics": s.diagnostics,
+                "dropped": s.dropped,
+                "error": s.error,
+            })),
         }))?;
     } else {
         outln!("{}", summary.file.path.display());

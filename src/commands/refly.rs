@@ -6,6 +6,7 @@ use anyhow::{Context, Result};
 use replay::ReflyOptions;
 
 use crate::shared::Outcome;
+use crate::shared::live::ConnectArgs;
 use crate::shared::piloting::{OverrideArgs, toolkit};
 use crate::shared::replays::{advance, output_for, run_all, sources_and_outputs};
 
@@ -40,6 +41,8 @@ pub struct Args {
     /// Print the results as JSON.
     #[arg(long)]
     json: bool,
+    #[command(flatten)]
+    live_view: ConnectArgs,
 }
 
 /// Runs `cbl refly`.
@@ -50,10 +53,18 @@ pub fn run(args: Args) -> Result<Outcome> {
         recorder: toolkit(),
         no_images: args.no_images,
         pipeline: replay::pipeline_pays((args.jobs as usize).min(inputs.len())),
+        watch: replay::Watch::default(),
     };
+    let live = args.live_view.live_run()?;
     run_all(&inputs, args.jobs, args.json, "refly", &|input, bar| {
         let output = output_for(input, args.output.as_ref(), args.out_dir.as_ref(), "refly");
-        replay::refly(input, &output, &options, &mut advance(bar))
-            .with_context(|| format!("{}: re-fly failed", input.display()))
+        let live = live.for_run();
+        let options = ReflyOptions {
+            watch: live.watch(),
+            ..options.clone()
+        };
+        let done = replay::refly(input, &output, &options, &mut advance(bar));
+        live.finish();
+        done.with_context(|| format!("{}: re-fly failed", input.display()))
     })
 }

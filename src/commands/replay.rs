@@ -6,6 +6,7 @@ use anyhow::{Context, Result};
 use replay::{FrameSelection, ReplayOptions};
 
 use crate::shared::Outcome;
+use crate::shared::live::ConnectArgs;
 use crate::shared::piloting::{OverrideArgs, toolkit};
 use crate::shared::replays::{advance, output_for, run_all, sources_and_outputs};
 use crate::shared::terminal::lines;
@@ -56,6 +57,8 @@ pub struct Args {
     /// Print the results as JSON.
     #[arg(long)]
     json: bool,
+    #[command(flatten)]
+    live_view: ConnectArgs,
 }
 
 /// Runs `cbl replay`.
@@ -75,7 +78,9 @@ pub fn run(args: Args) -> Result<Outcome> {
         include_frames: !args.no_frames,
         recorder: toolkit(),
         pipeline: replay::pipeline_pays((args.jobs as usize).min(inputs.len())),
+        watch: replay::Watch::default(),
     };
+    let live = args.live_view.live_run()?;
     let suffix = if args.reuse_estimates {
         "controller"
     } else {
@@ -83,8 +88,14 @@ pub fn run(args: Args) -> Result<Outcome> {
     };
     run_all(&inputs, args.jobs, args.json, "replay", &|input, bar| {
         let output = output_for(input, args.output.as_ref(), args.out_dir.as_ref(), suffix);
-        let done = replay::replay(input, &output, &options, &mut advance(bar))
-            .with_context(|| format!("{}: replay failed", input.display()))?;
+        let live = live.for_run();
+        let options = replay::ReplayOptions {
+            watch: live.watch(),
+            ..options.clone()
+        };
+        let done = replay::replay(input, &output, &options, &mut advance(bar));
+        live.finish();
+        let done = done.with_context(|| format!("{}: replay failed", input.display()))?;
         if args.rerun {
             let rrd = timeline::write_overlay(&done.output, input)?;
             bar.println(lines(&format!("cbl: wrote {}", rrd.display())));

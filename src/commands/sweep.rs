@@ -108,6 +108,7 @@ pub fn run(args: Args) -> Result<Outcome> {
                 include_frames: false,
                 recorder: toolkit(),
                 pipeline: replay::pipeline_pays((args.jobs as usize).min(runs.len())),
+                ..ReplayOptions::default()
             };
             let out = scratch.path().join(format!("run-{f}-{c}.mcap"));
             let r = (|| -> Result<(FlightMetrics, String)> {

@@ -7,6 +7,8 @@
 //! * [`analysed`]: the `--set` thresholds of the analysis commands, damage warnings;
 //! * [`piloting`]: models, controller configuration and `--set` overrides of the commands that
 //!   run the pilot; the `cbl.recorder` record of this build;
+//! * [`live`]: the live Rerun view (`--rerun-connect`, `--rerun-serve`) of the commands
+//!   that fly or re-run a flight;
 //! * [`replays`]: inputs, output names, progress and results of `replay` and `refly`;
 //! * [`simulated`]: the simulated flight of `fly` and `sim serve` (corridor, wind, start);
 //! * [`ros2`]: the ROS 2 domain and network of `fly --source ros2:…` and `sim serve`;
@@ -17,6 +19,7 @@
 
 pub mod analysed;
 pub mod inputs;
+pub mod live;
 pub mod outcome;
 pub mod output;
 pub mod parallel;

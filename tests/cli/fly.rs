@@ -534,3 +534,83 @@ fn a_flight_on_the_ground_truth_runs_no_model_and_says_so() {
     assert_eq!(rate.status.code(), Some(1));
     assert!(stderr(&rate).contains("--camera-fps"), "{}", stderr(&rate));
 }
+
+/// A port nothing listens on (bound, read, closed).
+fn closed_port() -> u16 {
+    let listener = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    listener.local_addr().unwrap().port()
+}
+
+#[test]
+fn a_live_viewer_that_never_comes_changes_nothing() {
+    let dir = tempfile::tempdir().unwrap();
+    let config = straight_config(dir.path());
+    let plain = dir.path().join("plain.mcap");
+    let watched = dir.path().join("watched.mcap");
+    let common = ["--duration", "3", "--seed", "4", "--config", &config];
+    let out = cbl(fly_args(&plain, &common));
+    assert!(out.status.success(), "{}", stderr(&out));
+    let url = format!("rerun+http://127.0.0.1:{}/proxy", closed_port());
+    let mut args = fly_args(&watched, &common);
+    args.extend(["--rerun-connect".to_string(), url.clone(), "--json".into()]);
+    let started = Instant::now();
+    let out = cbl(args);
+    assert!(out.status.success(), "{}", stderr(&out));
+    assert!(started.elapsed() < Duration::from_secs(30));
+    assert_eq!(
+        flightlog::sha256_file(&plain).unwrap(),
+        flightlog::sha256_file(&watched).unwrap(),
+        "the flight file is the same with a live view"
+    );
+    let err = stderr(&out);
+    assert!(err.contains(&format!("cbl: live view: {url}")), "{err}");
+    assert!(err.contains("not delivered"), "{err}");
+    let json: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert!(json["live_view"]["sent"].as_u64().unwrap() > 0, "{json}");
+    assert!(
+        json["live_view"]["viewer"]
+            .as_str()
+            .unwrap()
+            .starts_with("not delivered"),
+        "{json}"
+    );
+}
+
+#[test]
+fn live_view_arguments_are_checked_before_the_flight() {
+    let dir = tempfile::tempdir().unwrap();
+    let out_path = dir.path().join("f.mcap");
+    let cases: [(&[&str], &str); 3] = [
+        (
+            &["--rerun-connect", "http://127.0.0.1:9876"],
+            "a Rerun gRPC URL ends in /proxy",
+        ),
+        (
+            &["--rerun-serve", "127.0.0.1:port"],
+            "the port is not a number",
+        ),
+        (&["--rerun-serve", "nowhere"], "give HOST:PORT"),
+    ];
+    for (extra, message) in cases {
+        let out = cbl(fly_args(&out_path, extra));
+        assert_eq!(out.status.code(), Some(1), "{extra:?}: {}", stderr(&out));
+        assert!(
+            stderr(&out).contains(message),
+            "{extra:?}: {}",
+            stderr(&out)
+        );
+        assert_eq!(stderr(&out).lines().count(), 1, "{}", stderr(&out));
+        assert!(!out_path.exists());
+    }
+    // A port already taken: one line naming it, no flight.
+    let taken = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    let addr = taken.local_addr().unwrap().to_string();
+    let out = cbl(fly_args(&out_path, &["--rerun-serve", &addr]));
+    assert_eq!(out.status.code(), Some(1), "{}", stderr(&out));
+    assert!(
+        stderr(&out).contains(&format!("cannot serve the live view on {addr}")),
+        "{}",
+        stderr(&out)
+    );
+    assert!(!out_path.exists());
+}

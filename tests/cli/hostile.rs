@@ -68,6 +68,11 @@ fn cases() -> Vec<Case> {
             output: Some("recovered.mcap"),
         },
         Case {
+            name: "annotate",
+            args: |f, _, o| os(&["annotate", f, "-o", &out(o, "annotated.mcap")]),
+            output: Some("annotated.mcap"),
+        },
+        Case {
             name: "fly-bag",
             args: |f, h, o| {
                 let source = format!("bag:{f}");

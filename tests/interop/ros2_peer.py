@@ -10,6 +10,9 @@ With --navigate it is also the navigator that flies (for `cbl fly --shadow`): af
 frame it publishes a Twist of its own on rt/cmd_vel, and after the last one a land on rt/land;
 the JSON then has the Twists it sent too.
 
+With --listen-state it also subscribes to what the navigator publishes about itself
+(/cbl/estimate, /cbl/command, /cbl/image_annotations, /diagnostics) and reports it.
+
 --big-at I sends frame I as a 10 MB JPEG (a valid header, then padding); --burst-at I --burst N
 sends N frames back to back at frame I, as fast as the writer takes them.
 
@@ -27,7 +30,7 @@ import cyclonedds.idl.annotations as annotate
 from cyclonedds.core import Policy, Qos
 from cyclonedds.domain import DomainParticipant
 from cyclonedds.idl import IdlStruct
-from cyclonedds.idl.types import float64, int32, sequence, uint8, uint32
+from cyclonedds.idl.types import float32, float64, int32, sequence, uint8, uint32, uint64
 from cyclonedds.pub import DataWriter
 from cyclonedds.sub import DataReader
 from cyclonedds.topic import Topic
@@ -77,6 +80,114 @@ class Empty_(IdlStruct, typename="std_msgs.msg.dds_.Empty_"):
     structure_needs_at_least_one_member: uint8
 
 
+@dataclass
+@annotate.final
+class CblEstimate_(IdlStruct, typename="cbl_msgs.msg.dds_.CblEstimate_"):
+    header: Header_
+    frame_seq: uint64
+    angle_rad: float64
+    distance_evaluated: bool
+    distance: float64
+
+
+@dataclass
+@annotate.final
+class ControlCommand_(IdlStruct, typename="cbl_msgs.msg.dds_.ControlCommand_"):
+    header: Header_
+    frame_seq: uint64
+    action: uint8
+    pitch: float32
+    roll: float32
+    yaw: float32
+    out_of_bounds_s: float64
+
+
+@dataclass
+@annotate.final
+class Point2_(IdlStruct, typename="foxglove_msgs.msg.dds_.Point2_"):
+    x: float64
+    y: float64
+
+
+@dataclass
+@annotate.final
+class Color_(IdlStruct, typename="foxglove_msgs.msg.dds_.Color_"):
+    r: float64
+    g: float64
+    b: float64
+    a: float64
+
+
+@dataclass
+@annotate.final
+class CircleAnnotation_(IdlStruct, typename="foxglove_msgs.msg.dds_.CircleAnnotation_"):
+    timestamp: Time_
+    position: Point2_
+    diameter: float64
+    thickness: float64
+    fill_color: Color_
+    outline_color: Color_
+
+
+@dataclass
+@annotate.final
+class PointsAnnotation_(IdlStruct, typename="foxglove_msgs.msg.dds_.PointsAnnotation_"):
+    timestamp: Time_
+    type: uint8
+    points: sequence[Point2_]
+    outline_color: Color_
+    outline_colors: sequence[Color_]
+    fill_color: Color_
+    thickness: float64
+
+
+@dataclass
+@annotate.final
+class TextAnnotation_(IdlStruct, typename="foxglove_msgs.msg.dds_.TextAnnotation_"):
+    timestamp: Time_
+    position: Point2_
+    text: str
+    font_size: float64
+    text_color: Color_
+    background_color: Color_
+
+
+@dataclass
+@annotate.final
+class ImageAnnotations_(IdlStruct, typename="foxglove_msgs.msg.dds_.ImageAnnotations_"):
+    circles: sequence[CircleAnnotation_]
+    points: sequence[PointsAnnotation_]
+    texts: sequence[TextAnnotation_]
+
+
+@dataclass
+@annotate.final
+class KeyValue_(IdlStruct, typename="diagnostic_msgs.msg.dds_.KeyValue_"):
+    key: str
+    value: str
+
+
+@dataclass
+@annotate.final
+class DiagnosticStatus_(IdlStruct, typename="diagnostic_msgs.msg.dds_.DiagnosticStatus_"):
+    level: uint8
+    name: str
+    message: str
+    hardware_id: str
+    values: sequence[KeyValue_]
+
+
+@dataclass
+@annotate.final
+class DiagnosticArray_(IdlStruct, typename="diagnostic_msgs.msg.dds_.DiagnosticArray_"):
+    header: Header_
+    status: sequence[DiagnosticStatus_]
+
+
+def ns(t) -> int:
+    return t.sec * 1_000_000_000 + t.nanosec
+
+
 def main() -> int:
     parser = argparse.ArgumentParser()
     parser.add_argument("frames_jpeg", nargs="+")
@@ -85,6 +196,7 @@ def main() -> int:
     parser.add_argument("--listen", type=float, default=5.0)
     parser.add_argument("--match-timeout", type=float, default=15.0)
     parser.add_argument("--navigate", action="store_true")
+    parser.add_argument("--listen-state", action="store_true")
     parser.add_argument("--big-at", type=int, default=-1)
     parser.add_argument("--burst-at", type=int, default=-1)
     parser.add_argument("--burst", type=int, default=0)
@@ -101,6 +213,14 @@ def main() -> int:
                                   qos=camera_qos), qos=camera_qos)
     twists = DataReader(dp, Topic(dp, "rt/cmd_vel", Twist_, qos=command_qos), qos=command_qos)
     lands = DataReader(dp, Topic(dp, "rt/land", Empty_, qos=command_qos), qos=command_qos)
+    state_readers = {}
+    if args.listen_state:
+        for name, kind in (("rt/cbl/estimate", CblEstimate_), ("rt/cbl/command", ControlCommand_),
+                           ("rt/cbl/image_annotations", ImageAnnotations_),
+                           ("rt/diagnostics", DiagnosticArray_)):
+            state_readers[name] = DataReader(dp, Topic(dp, name, kind, qos=command_qos),
+                                             qos=command_qos)
+    state = {"estimates": [], "commands": [], "annotations": [], "diagnostics": []}
     navigator = lander = None
     if args.navigate:
         navigator = DataWriter(dp, Topic(dp, "rt/cmd_vel", Twist_, qos=command_qos),
@@ -118,6 +238,22 @@ def main() -> int:
                 received.append([t.linear.x, t.linear.y, t.linear.z,
                                  t.angular.x, t.angular.y, t.angular.z])
         land_count += sum(isinstance(e, Empty_) for e in lands.take(N=1000))
+        for name, reader in state_readers.items():
+            for m in reader.take(N=1000):
+                if isinstance(m, CblEstimate_):
+                    state["estimates"].append([m.frame_seq, ns(m.header.stamp), m.angle_rad])
+                elif isinstance(m, ControlCommand_):
+                    state["commands"].append([m.frame_seq, m.action, m.header.frame_id])
+                elif isinstance(m, ImageAnnotations_):
+                    state["annotations"].append({
+                        "stamps": [ns(p.timestamp) for p in m.points],
+                        "lines": [[[q.x, q.y] for q in p.points] for p in m.points],
+                        "types": [p.type for p in m.points],
+                        "texts": [t.text for t in m.texts]})
+                elif isinstance(m, DiagnosticArray_):
+                    state["diagnostics"].append([
+                        {"level": s.level, "name": s.name, "message": s.message,
+                         "values": {kv.key: kv.value for kv in s.values}} for s in m.status])
 
     deadline = time.monotonic() + args.match_timeout
     while camera.get_publication_matched_status().current_count == 0:
@@ -176,7 +312,7 @@ def main() -> int:
         time.sleep(0.01)
     drain()
     print(json.dumps({"published": published, "twists": received, "lands": land_count,
-                      "sent": sent, "big": big}))
+                      "sent": sent, "big": big, "state": state}))
     return 0
 
 

@@ -55,7 +55,7 @@ def test_a_cyclone_dds_camera_is_flown_and_its_vehicle_gets_every_command(cbl_bi
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
     peer = subprocess.run(
         ["ip", "netns", "exec", netns, sys.executable, str(HERE / "ros2_peer.py"),
-         *map(str, frames), "--frames", "60", "--fps", "30", "--listen", "5"],
+         *map(str, frames), "--frames", "60", "--fps", "30", "--listen", "5", "--listen-state"],
         capture_output=True, text=True, timeout=120, env=env)
     fly_out, fly_err = fly.communicate(timeout=60)
     assert peer.returncode == 0, peer.stdout + peer.stderr
@@ -99,6 +99,36 @@ def test_a_cyclone_dds_camera_is_flown_and_its_vehicle_gets_every_command(cbl_bi
     flight = info[0]["metadata"]["cbl.flight"]
     assert flight["source"] == "ros2" and flight["ros2_qos"].startswith("reliable")
 
+    # The navigator's state, as a Cyclone DDS subscriber takes it: every estimate and decision
+    # of the file, stamped with its frame's header; the CBL over the image for each decision;
+    # /diagnostics once a second.
+    state = report["state"]
+    estimates = [m["message"] for m in messages if m["topic"] == "/cbl/estimate"]
+    assert [[e["frame_seq"], e["angle_rad"]] for e in estimates] == \
+        [[seq, angle] for seq, _, angle in state["estimates"]]
+    by_frame = {m["sequence"]: m["message"]["header"]["stamp"]
+                for m in images}
+    for seq, stamp, _ in state["estimates"]:
+        want = by_frame[seq]
+        assert stamp == want["sec"] * 1_000_000_000 + want["nanosec"]
+    assert [[c["frame_seq"], c["action"], c["header"]["frame_id"]] for c in all_commands] == \
+        state["commands"]
+    assert len(state["annotations"]) == len(commands)
+    stamps = {stamp for _, stamp, _ in state["estimates"]}
+    for a in state["annotations"]:
+        assert a["types"] == [4, 4] and set(a["stamps"]) <= stamps, a  # LINE_LIST: guides, CBL
+        (u0, v0), (u1, v1) = a["lines"][1]
+        assert 0 <= u0 <= 320 and v0 == 90 and v1 == 180, a  # from the vanishing point down
+        assert a["texts"][0].startswith("θ "), a
+    diagnostics = state["diagnostics"]
+    assert len(diagnostics) >= 1, state
+    status = diagnostics[0][0]
+    assert status["name"] == "cbl: navigator"
+    assert set(status["values"]) >= {"frame_rate_hz", "decision_rate_hz", "latency_p50_ms",
+                                      "link", "frames_lost"}
+    assert any(float(d[0]["values"]["frame_rate_hz"]) > 20 for d in diagnostics), diagnostics
+    assert summary["state_published"]["dropped"] == 0, summary
+
 
 def flight_messages(path: Path) -> dict:
     """Every message of a flight decoded by the Python `mcap-ros2-support` decoder, by topic."""
@@ -129,7 +159,8 @@ def test_a_shadow_of_a_cyclone_dds_navigator_records_what_it_flew_and_sends_noth
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
     peer = subprocess.run(
         ["ip", "netns", "exec", netns, sys.executable, str(HERE / "ros2_peer.py"),
-         *map(str, frames), "--frames", "40", "--fps", "30", "--listen", "3", "--navigate"],
+         *map(str, frames), "--frames", "40", "--fps", "30", "--listen", "3", "--navigate",
+         "--listen-state"],
         capture_output=True, text=True, timeout=120, env=env)
     fly_out, fly_err = fly.communicate(timeout=60)
     assert peer.returncode == 0, peer.stdout + peer.stderr
@@ -144,6 +175,10 @@ def test_a_shadow_of_a_cyclone_dds_navigator_records_what_it_flew_and_sends_noth
     # only land is the navigator's.
     assert all(t in report["sent"] for t in report["twists"]), report
     assert report["lands"] <= 1
+    # Nor its state (a shadow publishes it only with --publish-state).
+    assert report["state"] == {"estimates": [], "commands": [], "annotations": [],
+                               "diagnostics": []}, report["state"]
+    assert summary["state_published"] is None
 
     messages = flight_messages(out)
     flown = [m for _, m in messages["/cbl/flown_command"]]

@@ -21,6 +21,10 @@ use std::path::{Path, PathBuf};
 use analysis::{Flight, FlightMetrics, Severity};
 use flightlog::FlightLog;
 use flightlog::messages::*;
+mod live;
+
+pub use live::{LiveOptions, LiveSummary, LiveTap, LiveTarget, LiveView};
+
 use rerun::blueprint::{
     Blueprint, Horizontal, Spatial2DView, TextLogView, TimeSeriesView, Vertical,
 };
@@ -195,6 +199,18 @@ fn secs(flight: &Flight, ns: u64) -> f64 {
 /// One scalar sample: frame number, s since takeoff, capture ns, value.
 type Point = (u64, f64, u64, f64);
 
+/// The static style of a series: its legend name and colour.
+fn style(rec: &rerun::RecordingStream, path: &str, name: &str, rgb: [u8; 3]) -> Result<()> {
+    rec.log_static(
+        path,
+        &rerun::SeriesLines::new()
+            .with_names([name])
+            .with_colors([rerun::Color::from_rgb(rgb[0], rgb[1], rgb[2])])
+            .with_widths([1.5f32]),
+    )
+    .map_err(rr)
+}
+
 /// Sends `values` at `times` (s since takeoff, frame numbers, capture ns) to `path`.
 fn series(
     rec: &rerun::RecordingStream,
@@ -206,14 +222,7 @@ fn series(
     if points.is_empty() {
         return Ok(());
     }
-    rec.log_static(
-        path,
-        &rerun::SeriesLines::new()
-            .with_names([name])
-            .with_colors([rerun::Color::from_rgb(rgb[0], rgb[1], rgb[2])])
-            .with_widths([1.5f32]),
-    )
-    .map_err(rr)?;
+    style(rec, path, name, rgb)?;
     let frame = rerun::TimeColumn::new_sequence("frame", points.iter().map(|p| p.0 as i64));
     let flight_time =
         rerun::TimeColumn::new_duration_secs("flight_time", points.iter().map(|p| p.1));
@@ -229,6 +238,41 @@ fn series(
             .map_err(rr)?,
     )
     .map_err(rr)
+}
+
+/// The text-log level of an event.
+fn event_level(kind: EventKind) -> &'static str {
+    match kind {
+        EventKind::Crash => rerun::TextLogLevel::ERROR,
+        EventKind::Land
+        | EventKind::FrameDropped
+        | EventKind::Warning
+        | EventKind::LinkLost
+        | EventKind::Timeout => rerun::TextLogLevel::WARN,
+        _ => rerun::TextLogLevel::INFO,
+    }
+}
+
+/// An event's line in `/log/events`.
+fn event_text(label: &str, kind: EventKind, detail: &str) -> String {
+    if detail.is_empty() {
+        format!("{label}: {}", kind.name())
+    } else {
+        format!("{label}: {}: {detail}", kind.name())
+    }
+}
+
+/// A failure window's entry in `/log/events`, at its start.
+fn failure_log(label: &str, w: &analysis::FailureWindow) -> rerun::TextLog {
+    let level = match w.severity {
+        Severity::Error => rerun::TextLogLevel::ERROR,
+        Severity::Warn => rerun::TextLogLevel::WARN,
+    };
+    rerun::TextLog::new(format!(
+        "{label}: FAILURE {} {:.2}–{:.2} s: {}",
+        w.kind, w.start_s, w.end_s, w.reason
+    ))
+    .with_level(level)
 }
 
 fn set_time(rec: &rerun::RecordingStream, frame: u64, flight_s: f64, capture_ns: u64) {
@@ -571,28 +615,14 @@ fn log_runs(rec: &rerun::RecordingStream, runs: &[Run<'_>], options: &Options) -
             if !window.keeps(t) {
                 continue;
             }
-            let level = match e.kind {
-                EventKind::Crash => rerun::TextLogLevel::ERROR,
-                EventKind::Land
-                | EventKind::FrameDropped
-                | EventKind::Warning
-                | EventKind::LinkLost
-                | EventKind::Timeout => rerun::TextLogLevel::WARN,
-                _ => rerun::TextLogLevel::INFO,
-            };
+            let level = event_level(e.kind);
             let frame = e.frame_seq.unwrap_or_else(|| frame_at(fl, e.t_ns));
             rec.set_time_sequence("frame", frame as i64);
             rec.set_duration_secs("flight_time", t);
             rec.set_timestamp_nanos_since_epoch("capture", e.t_ns as i64);
-            let detail = if e.detail.is_empty() {
-                String::new()
-            } else {
-                format!(": {}", e.detail)
-            };
             rec.log(
                 "log/events",
-                &rerun::TextLog::new(format!("{}: {}{detail}", run.label, e.kind.name()))
-                    .with_level(level),
+                &rerun::TextLog::new(event_text(&run.label, e.kind, &e.detail)).with_level(level),
             )
             .map_err(rr)?;
             summary.log_entries += 1;
@@ -610,19 +640,8 @@ fn log_runs(rec: &rerun::RecordingStream, runs: &[Run<'_>], options: &Options) -
                 "capture",
                 (fl.start_ns as f64 + w.start_s * 1e9) as i64,
             );
-            let level = match w.severity {
-                Severity::Error => rerun::TextLogLevel::ERROR,
-                Severity::Warn => rerun::TextLogLevel::WARN,
-            };
-            rec.log(
-                "log/events",
-                &rerun::TextLog::new(format!(
-                    "{}: FAILURE {} {:.2}–{:.2} s: {}",
-                    run.label, w.kind, w.start_s, w.end_s, w.reason
-                ))
-                .with_level(level),
-            )
-            .map_err(rr)?;
+            rec.log("log/events", &failure_log(&run.label, w))
+                .map_err(rr)?;
             summary.log_entries += 1;
             summary.failures += 1;
         }
