@@ -90,11 +90,11 @@ pub struct Args {
     /// Also write the Rerun timeline beside the flight (NAME.rrd).
     #[arg(long)]
     rerun: bool,
-    #[command(flatten)]
-    live_view: LiveArgs,
     /// Print the summary as JSON.
     #[arg(long)]
     json: bool,
+    #[command(flatten)]
+    live_view: LiveArgs,
     #[command(flatten)]
     ros2: Ros2Args,
 }
