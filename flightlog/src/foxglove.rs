@@ -124,18 +124,7 @@ pub fn cbl_annotations(
         0.5
     };
     let segment = |theta: f64| -> Option<[Point2; 2]> {
-        if !theta.is_finite() || !d.is_finite() || theta.sin() <= 1e-6 {
-            return None;
-        }
-        let (u0, v0) = (d * width, height / 2.0);
-        let t = (height - v0) / theta.sin();
-        Some([
-            Point2 { x: u0, y: v0 },
-            Point2 {
-                x: u0 + theta.cos() * t,
-                y: height,
-            },
-        ])
+        cbl_segment(theta, d, width, height).map(|ends| ends.map(|(x, y)| Point2 { x, y }))
     };
     let delta = delta_theta_deg.to_radians();
     let half_pi = std::f64::consts::FRAC_PI_2;
@@ -184,6 +173,19 @@ pub fn cbl_annotations(
             background_color: SHADE,
         }],
     }
+}
+
+/// The CBL in a `width` × `height` image for (θ, d), as docs/CONVENTIONS.md has it: from the
+/// vanishing point (d·W, H/2) down to the bottom edge at θ from it (θ = atan2(Δv_up, −Δu)),
+/// in pixels from the top-left corner; `None` for a θ or d that is no number or a line that
+/// never reaches the bottom edge.
+pub fn cbl_segment(theta_rad: f64, d: f64, width: f64, height: f64) -> Option<[(f64, f64); 2]> {
+    if !theta_rad.is_finite() || !d.is_finite() || theta_rad.sin() <= 1e-6 {
+        return None;
+    }
+    let (u0, v0) = (d * width, height / 2.0);
+    let t = (height - v0) / theta_rad.sin();
+    Some([(u0, v0), (u0 + theta_rad.cos() * t, height)])
 }
 
 /// What [`annotate`] wrote.
@@ -246,37 +248,7 @@ pub fn annotate(
         .mcap()
         .create(file)
         .map_err(mcap_err)?;
-    for (name, map) in log.metadata_records() {
-        writer
-            .write_metadata(&mcap::records::Metadata {
-                name: name.clone(),
-                metadata: map.clone(),
-            })
-            .map_err(mcap_err)?;
-    }
-    for channel in log.channels().values() {
-        let schema_id = if channel.schema_id == 0 {
-            0
-        } else {
-            writer
-                .add_schema_with_id(
-                    channel.schema_id,
-                    &channel.schema_name,
-                    &channel.schema_encoding,
-                    &channel.schema_data,
-                )
-                .map_err(mcap_err)?
-        };
-        writer
-            .add_channel_with_id(
-                channel.id,
-                schema_id,
-                &channel.topic,
-                &channel.message_encoding,
-                &channel.metadata,
-            )
-            .map_err(mcap_err)?;
-    }
+    crate::recover::copy_records(&log, &mut writer, &part_path)?;
     let definition =
         crate::schema::full_definition(ANNOTATIONS_TYPE).ok_or_else(|| Error::Encode {
             type_name: "ImageAnnotations",

@@ -67,37 +67,7 @@ pub fn recover(input: &Path, output: &Path) -> Result<RecoveryReport> {
         .mcap()
         .create(file)
         .map_err(mcap_err)?;
-    for (name, map) in log.metadata_records() {
-        writer
-            .write_metadata(&mcap::records::Metadata {
-                name: name.clone(),
-                metadata: map.clone(),
-            })
-            .map_err(mcap_err)?;
-    }
-    for channel in log.channels().values() {
-        let schema_id = if channel.schema_id == 0 {
-            0
-        } else {
-            writer
-                .add_schema_with_id(
-                    channel.schema_id,
-                    &channel.schema_name,
-                    &channel.schema_encoding,
-                    &channel.schema_data,
-                )
-                .map_err(mcap_err)?
-        };
-        writer
-            .add_channel_with_id(
-                channel.id,
-                schema_id,
-                &channel.topic,
-                &channel.message_encoding,
-                &channel.metadata,
-            )
-            .map_err(mcap_err)?;
-    }
+    copy_records(&log, &mut writer, &part_path)?;
     writer.flush().map_err(mcap_err)?;
 
     // A topic holding another type is copied as it is: nothing of it is lost.
@@ -202,4 +172,46 @@ pub fn recover(input: &Path, output: &Path) -> Result<RecoveryReport> {
         problems,
         output_bytes,
     })
+}
+
+/// Writes `log`'s metadata records, schemas and channels (same ids) to `writer`: the start of
+/// a copy of the file (`recover`, `foxglove::annotate`).
+pub(crate) fn copy_records<W: std::io::Write + std::io::Seek>(
+    log: &FlightLog,
+    writer: &mut mcap::Writer<W>,
+    part_path: &Path,
+) -> Result<()> {
+    let mcap_err = |source| Error::mcap(part_path, source);
+    for (name, map) in log.metadata_records() {
+        writer
+            .write_metadata(&mcap::records::Metadata {
+                name: name.clone(),
+                metadata: map.clone(),
+            })
+            .map_err(mcap_err)?;
+    }
+    for channel in log.channels().values() {
+        let schema_id = if channel.schema_id == 0 {
+            0
+        } else {
+            writer
+                .add_schema_with_id(
+                    channel.schema_id,
+                    &channel.schema_name,
+                    &channel.schema_encoding,
+                    &channel.schema_data,
+                )
+                .map_err(mcap_err)?
+        };
+        writer
+            .add_channel_with_id(
+                channel.id,
+                schema_id,
+                &channel.topic,
+                &channel.message_encoding,
+                &channel.metadata,
+            )
+            .map_err(mcap_err)?;
+    }
+    Ok(())
 }

@@ -125,13 +125,8 @@ fn entity(label: &str) -> String {
 /// The CBL in the image for (θ, d): through the vanishing point (d·W, H/2), pointing down the
 /// image at θ from the bottom edge (docs/CONVENTIONS.md: θ = atan2(Δv_up, −Δu)).
 pub fn cbl_segment(theta_rad: f64, d: f64, width: f64, height: f64) -> Option<[[f32; 2]; 2]> {
-    if !theta_rad.is_finite() || !d.is_finite() || theta_rad.sin() <= 1e-6 {
-        return None;
-    }
-    let (u0, v0) = (d * width, height / 2.0);
-    let t = (height - v0) / theta_rad.sin();
-    let (u1, v1) = (u0 + theta_rad.cos() * t, height);
-    Some([[u0 as f32, v0 as f32], [u1 as f32, v1 as f32]])
+    flightlog::foxglove::cbl_segment(theta_rad, d, width, height)
+        .map(|ends| ends.map(|(u, v)| [u as f32, v as f32]))
 }
 
 fn blueprint() -> Blueprint {
