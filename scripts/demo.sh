@@ -10,8 +10,9 @@
 #   4. analysis: the v1 flight, its replay and its re-fly (time near the CBL, corrections,
 #      latency, accuracy, failure windows); v1 against v2 frame for frame (cbl compare); a
 #      threshold sweep on the recorded estimates (cbl sweep); the frame table as Parquet
-#      and many flights: the paper's controller against samples/configs/tuned.toml on 8
-#      corridors the models never saw (scripts/study.sh, cbl fleet)
+#      and many flights: the paper's controller, samples/configs/tuned.toml and
+#      samples/configs/smooth.toml on 8 corridors the models never saw (scripts/study.sh,
+#      cbl fleet), with what smooth.toml changes against tuned.toml
 #   5. cbl info; model accuracy of v1 and v2 on the test corridors (cbl eval); the frames where
 #      v1 erred mined into a labelled set (cbl mine), v1 and v2 evaluated on them
 #   6. a crash: the v1 log cut at 60 %, read anyway, and cbl recover'ed into a complete file
@@ -65,12 +66,29 @@ step "4c. which δθ and δd would have corrected least on this flight (controll
   --sort corrections_per_min --ascending --top 8 -o "$out/sweep.csv"
 "$cbl" table "$out/flight-v1.mcap" -o "$out/frames-v1.parquet"
 
-step "4d. many flights: the paper's Algorithm 1 against samples/configs/tuned.toml, v2 models, $corridors unseen corridors (docs/flight-quality.md has the 100-corridor study)"
-for config in paper tuned; do
+step "4d. many flights: the paper's Algorithm 1, samples/configs/tuned.toml and samples/configs/smooth.toml, v2 models, $corridors unseen corridors, wind 0.3 m/s (docs/flight-quality.md has the 100-corridor studies)"
+for config in paper tuned smooth; do
   "$root/scripts/study.sh" --out "$out/study/$config" --models v2 --family 7 --corridors "$corridors" \
-    --duration 60 --config "$root/samples/configs/$config.toml" | grep "flights in"
+    --wind 0.3 --duration 60 --config "$root/samples/configs/$config.toml" | grep "flights in"
 done
-"$cbl" fleet "$out/study/paper" "$out/study/tuned" --groups "$out/study/groups.csv"
+"$cbl" fleet "$out/study/paper" "$out/study/tuned" "$out/study/smooth" --groups "$out/study/groups.csv"
+echo "what smooth.toml changes against tuned.toml (the demo's live flight and the README's drones fly smooth.toml):"
+"$root/.venv/bin/python" - "$root/samples/configs/tuned.toml" "$root/samples/configs/smooth.toml" <<'PY'
+import sys, tomllib
+def flat(path):
+    def walk(table, prefix=""):
+        for key, value in table.items():
+            if isinstance(value, dict):
+                yield from walk(value, f"{prefix}{key}.")
+            else:
+                yield f"{prefix}{key}", value
+    return dict(walk(tomllib.load(open(path, "rb"))))
+a, b = flat(sys.argv[1]), flat(sys.argv[2])
+for key in sorted(a.keys() | b.keys()):
+    if a.get(key) != b.get(key):
+        show = lambda v: "(default)" if v is None else str(v).lower() if isinstance(v, bool) else str(v)
+        print(f"  {key:32} {show(a.get(key)):>10} -> {show(b.get(key))}")
+PY
 
 step "5. what was recorded, and how accurate each model is on the 21 test corridors"
 "$cbl" info "$out/flight-v1.mcap"
@@ -113,7 +131,7 @@ if [[ $(id -u) -eq 0 ]] && command -v ip > /dev/null; then
   ip -n "$ns" link set lo up; ip -n "$ns" link set lo multicast on
   ip -n "$ns" route add 224.0.0.0/4 dev lo
   live=(--source ros2:/camera/image_raw/compressed --duration "$seconds"
-        --config "$root/samples/configs/tuned.toml")
+        --config "$root/samples/configs/smooth.toml")
   rm -f "$out/live.mcap" "$out/live-shadow-v2.mcap"
   ip netns exec "$ns" "$cbl" sim serve --corridor 3 --duration $((seconds + 10)) &
   served=$!

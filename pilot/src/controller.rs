@@ -53,6 +53,30 @@ pub struct ControllerConfig {
     pub shaping: Shaping,
     /// Beyond the paper: θ judged from a lateral observer that knows the commands sent.
     pub observer: ObserverConfig,
+    /// Beyond the paper: how the networks' outputs become the estimates. Not the controller's,
+    /// but in its file so that a flight records it and replay and re-fly follow it. Written
+    /// only when it differs from the default (the paper's: each frame's outputs as they are),
+    /// so the records of flights without it stay as they were.
+    #[serde(skip_serializing_if = "Estimates::is_default")]
+    pub estimates: Estimates,
+}
+
+/// Beyond the paper, off by default: how the networks' outputs become θ and d.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Estimates {
+    /// Mirror averaging: every network also reads the frame mirrored left-right, and the
+    /// estimate is the mean of the two, the mirror's mapped back (θ → π − θ, d → 1 − d, the
+    /// exact symmetry of the labels): the part of a network's error that is not symmetric
+    /// averages out. Twice the inference per frame. NaN when either output is not finite.
+    pub mirror_average: bool,
+}
+
+impl Estimates {
+    /// The default: each frame's network outputs as they are.
+    pub fn is_default(&self) -> bool {
+        *self == Self::default()
+    }
 }
 
 /// Beyond the paper, off by default: how the setpoints are shaped. The actions are still
@@ -145,6 +169,7 @@ impl Default for ControllerConfig {
             hysteresis: Hysteresis::default(),
             shaping: Shaping::default(),
             observer: ObserverConfig::default(),
+            estimates: Estimates::default(),
         }
     }
 }
@@ -164,10 +189,24 @@ impl ControllerConfig {
         Self::from_toml(&text).map_err(|e| format!("{}: {e}", path.display()))
     }
 
+    /// The configuration as a TOML value with every table present (also those left out of
+    /// [`Self::to_toml`] at their defaults).
+    fn as_value(&self) -> Result<toml::Value, String> {
+        let mut root = toml::Value::try_from(self.clone()).map_err(|e| e.to_string())?;
+        if let Some(table) = root.as_table_mut()
+            && !table.contains_key("estimates")
+        {
+            let estimates =
+                toml::Value::try_from(self.estimates.clone()).map_err(|e| e.to_string())?;
+            table.insert("estimates".into(), estimates);
+        }
+        Ok(root)
+    }
+
     /// The keys `--set` accepts, with dots for the hysteresis table (`hysteresis.min_dwell_s`).
     pub fn keys() -> Vec<String> {
         let mut keys = Vec::new();
-        if let Ok(toml::Value::Table(table)) = toml::Value::try_from(Self::default()) {
+        if let Ok(toml::Value::Table(table)) = Self::default().as_value() {
             for (key, value) in table {
                 match value {
                     toml::Value::Table(inner) => {
@@ -190,7 +229,7 @@ impl ControllerConfig {
                 Self::keys().join(", ")
             )
         };
-        let mut root = toml::Value::try_from(self.clone()).map_err(|e| e.to_string())?;
+        let mut root = self.as_value()?;
         let mut slot = &mut root;
         for part in key.split('.') {
             slot = slot
@@ -441,9 +480,10 @@ impl Controller {
         (distance - 0.5).abs() <= band
     }
 
-    /// Whether the distance model should run on a frame whose angle is `angle_rad` (the paper
-    /// runs it only when θ ≈ 90°; `always_run_distance` runs it always).
-    pub fn wants_distance(&self, angle_rad: f64) -> bool {
+    /// Whether the distance model should run on a frame captured at `t_ns` whose angle is
+    /// `angle_rad` (the paper runs it only when θ ≈ 90°; `always_run_distance` runs it always;
+    /// with shaping, also when θ as `decide` will judge it is centred).
+    pub fn wants_distance(&self, t_ns: u64, angle_rad: f64) -> bool {
         let s = &self.config.shaping;
         // With a lead, `decide` judges θ ahead; this estimate uses the rate before this frame.
         let ahead = angle_rad
@@ -452,9 +492,13 @@ impl Controller {
             } else {
                 0.0
             };
-        // With the observer, the last judgement stands in for this frame's (made in `decide`).
-        let ahead = if self.config.observer.enabled {
-            self.judged_angle
+        // With the observer, this frame's judgement exactly as `decide` will make it (on a
+        // copy of the observer): a correction that ends on this frame finds its distance.
+        let ahead = if self.config.observer.enabled && angle_rad.is_finite() {
+            let mut probe = self.observer.clone();
+            let (y, v) = probe.observe(t_ns, angle_rad);
+            let lead = if s.enabled { s.lead_s } else { 0.0 };
+            probe.angle_of(y + lead * v)
         } else {
             ahead
         };
@@ -764,16 +808,44 @@ mod tests {
     #[test]
     fn distance_model_gating() {
         let c = paper();
-        assert!(c.wants_distance(deg(90.0)));
-        assert!(c.wants_distance(deg(94.99)));
-        assert!(c.wants_distance(deg(85.01)));
-        assert!(!c.wants_distance(deg(95.01)));
-        assert!(!c.wants_distance(f64::NAN));
+        assert!(c.wants_distance(0, deg(90.0)));
+        assert!(c.wants_distance(0, deg(94.99)));
+        assert!(c.wants_distance(0, deg(85.01)));
+        assert!(!c.wants_distance(0, deg(95.01)));
+        assert!(!c.wants_distance(0, f64::NAN));
         let always = Controller::new(ControllerConfig {
             always_run_distance: true,
             ..ControllerConfig::default()
         });
-        assert!(always.wants_distance(deg(40.0)));
+        assert!(always.wants_distance(0, deg(40.0)));
+    }
+
+    /// With the observer (smooth.toml), the distance model runs on the frames `decide` judges
+    /// centred: a correction that ends while the frame's own θ is still outside the
+    /// band gets its distance, so no HOVER (all-zero setpoints, the AR.Drone's braking
+    /// auto-hover) comes between a correction and FORWARD.
+    #[test]
+    fn the_observer_asks_for_the_distance_where_it_judges_centred() {
+        let config =
+            ControllerConfig::from_toml(include_str!("../../samples/configs/smooth.toml")).unwrap();
+        assert!(config.observer.enabled);
+        let mut c = Controller::new(config);
+        let (mut hovers, mut centred_outside_band) = (0, 0);
+        for k in 0..400u64 {
+            // 20 frames/s, θ swinging ±8° with a 3 s period: corrections start and end.
+            let t_ns = k * 50_000_000;
+            let theta = deg(90.0 + 8.0 * (k as f64 * 0.05 * std::f64::consts::TAU / 3.0).sin());
+            let wants = c.wants_distance(t_ns, theta);
+            let decision = c.decide(t_ns, theta, wants.then_some(0.5));
+            hovers += usize::from(decision.action == Action::Hover);
+            centred_outside_band +=
+                usize::from(wants && (theta - FRAC_PI_2).abs() > 5f64.to_radians());
+        }
+        assert_eq!(hovers, 0);
+        assert!(
+            centred_outside_band > 0,
+            "the case where the judgement leads the frame's θ"
+        );
     }
 
     #[test]
@@ -790,11 +862,11 @@ mod tests {
         };
         let mut c = Controller::new(config.clone());
         // 4° off is inside δθ = 5° but outside the 2° entry band: not centred yet.
-        assert!(!c.wants_distance(deg(94.0)));
+        assert!(!c.wants_distance(0, deg(94.0)));
         assert_eq!(c.decide(0, deg(94.0), None).action, Action::RollLeft);
         assert_eq!(c.decide(S, deg(91.0), Some(0.5)).action, Action::Forward);
         // Once centred, 4° off keeps it centred.
-        assert!(c.wants_distance(deg(94.0)));
+        assert!(c.wants_distance(0, deg(94.0)));
         assert_eq!(
             c.decide(2 * S, deg(94.0), Some(0.54)).action,
             Action::Forward

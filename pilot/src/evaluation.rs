@@ -77,15 +77,18 @@ pub fn read_split(dataset: &Path, role: Role, split: &str) -> Result<Vec<Sample>
     Ok(samples)
 }
 
-/// Predictions of `model` for `samples`, in batches; `progress` gets the count done.
+/// Predictions of `model` for `samples`, in batches (mirror-averaged with `mirror_average`, as
+/// [`Model::estimate`]); `progress` gets the count done.
 pub fn predict(
     model: &mut Model,
     samples: &[Sample],
     batch: usize,
+    mirror_average: bool,
     progress: &mut dyn FnMut(usize),
 ) -> Result<Vec<f64>> {
     let mut out = Vec::with_capacity(samples.len());
     let mut tensor = Vec::new();
+    let mut mirrored = Vec::new();
     for chunk in samples.chunks(batch.max(1)) {
         tensor.clear();
         for sample in chunk {
@@ -96,7 +99,7 @@ pub fn predict(
                 .preprocessing
                 .append_tensor(&image, &mut tensor);
         }
-        for p in model.run(&tensor, chunk.len())? {
+        for p in model.estimate(&tensor, chunk.len(), mirror_average, &mut mirrored)? {
             let value = match model.info().role {
                 Role::Distance => p.distance,
                 _ => p.angle_rad,

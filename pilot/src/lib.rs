@@ -44,7 +44,7 @@ mod observer;
 mod preprocess;
 mod runtime;
 
-pub use controller::{Controller, ControllerConfig, Decision, Hysteresis, Shaping};
+pub use controller::{Controller, ControllerConfig, Decision, Estimates, Hysteresis, Shaping};
 pub use engine::{Engine, EngineKind, cpu_description, mlas_kernels, platform_here};
 pub use model::{Model, ModelInfo, Prediction, Role};
 pub use observer::{Observer, ObserverConfig};
@@ -165,7 +165,7 @@ impl Step {
         angle_rad: f64,
         distance: Option<f64>,
     ) -> Self {
-        let distance = distance.filter(|_| controller.wants_distance(angle_rad));
+        let distance = distance.filter(|_| controller.wants_distance(t_ns, angle_rad));
         Self {
             angle_rad,
             distance,
@@ -241,6 +241,8 @@ pub struct Pilot {
     scratch: Vec<f32>,
     /// The distance model's, when its preprocessing differs.
     distance_scratch: Vec<f32>,
+    /// Mirrored tensors, for mirror averaging (`estimates.mirror_average`).
+    mirror_scratch: Vec<f32>,
     /// What the measured stage durations are read from.
     clock: Arc<dyn Clock>,
     /// The engine the models run on.
@@ -270,6 +272,7 @@ impl Pilot {
             controller: Controller::new(config),
             scratch: Vec::new(),
             distance_scratch: Vec::new(),
+            mirror_scratch: Vec::new(),
             clock: flightlog::clock::wall(),
             engine,
         })
@@ -389,17 +392,18 @@ impl Pilot {
         mut measured: MeasuredStages,
         t_ns: u64,
     ) -> Result<Step> {
+        let mirror = self.controller.config().estimates.mirror_average;
         let start = self.clock.now();
         let prediction = self
             .angle
-            .run(angle_input, 1)?
+            .estimate(angle_input, 1, mirror, &mut self.mirror_scratch)?
             .first()
             .copied()
             .unwrap_or_default();
         measured.angle_ns = flightlog::clock::elapsed_ns(&*self.clock, start);
         let angle_rad = prediction.angle_rad.map(f64::from).unwrap_or(f64::NAN);
 
-        let wants = self.controller.wants_distance(angle_rad);
+        let wants = self.controller.wants_distance(t_ns, angle_rad);
         let distance = match &mut self.distance {
             None => prediction.distance.map(f64::from).filter(|_| wants),
             Some(model) if wants => {
@@ -418,7 +422,10 @@ impl Pilot {
                         &self.distance_scratch
                     }
                 };
-                let d = model.run(input, 1)?.first().and_then(|p| p.distance);
+                let d = model
+                    .estimate(input, 1, mirror, &mut self.mirror_scratch)?
+                    .first()
+                    .and_then(|p| p.distance);
                 measured.distance_ns = Some(flightlog::clock::elapsed_ns(&*self.clock, start));
                 d.map(f64::from)
             }
@@ -436,9 +443,10 @@ impl Pilot {
         })
     }
 
-    /// Both models on several frames at once (one model call each), for replay and evaluation
-    /// throughput. The controller is not involved.
+    /// Both models on several frames at once (one model call each, two with mirror averaging),
+    /// for replay and evaluation throughput. The controller is not involved.
     pub fn estimate_batch(&mut self, frames: &[RgbImage]) -> Result<Vec<Prediction>> {
+        let mirror = self.controller.config().estimates.mirror_average;
         let mut batch = Vec::new();
         for frame in frames {
             self.angle
@@ -446,7 +454,9 @@ impl Pilot {
                 .preprocessing
                 .append_tensor(frame, &mut batch);
         }
-        let mut predictions = self.angle.run(&batch, frames.len())?;
+        let mut predictions =
+            self.angle
+                .estimate(&batch, frames.len(), mirror, &mut self.mirror_scratch)?;
         if let Some(model) = &mut self.distance {
             if model.info().preprocessing != self.angle.info().preprocessing {
                 batch.clear();
@@ -454,7 +464,9 @@ impl Pilot {
                     model.info().preprocessing.append_tensor(frame, &mut batch);
                 }
             }
-            for (p, d) in predictions.iter_mut().zip(model.run(&batch, frames.len())?) {
+            let distances =
+                model.estimate(&batch, frames.len(), mirror, &mut self.mirror_scratch)?;
+            for (p, d) in predictions.iter_mut().zip(distances) {
                 p.distance = d.distance;
             }
         }

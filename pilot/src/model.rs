@@ -449,6 +449,38 @@ impl Model {
         &self.info
     }
 
+    /// [`Self::run`], and with `mirror_average` the same images mirrored left-right in a second
+    /// call (`scratch` holds their tensors): each prediction the mean of the image's and the
+    /// mirror's mapped back (θ → π − θ, d → 1 − d), in f64 and rounded once. The first call is
+    /// exactly `run`'s, so an image's own outputs keep their bits.
+    pub fn estimate(
+        &mut self,
+        batch: &[f32],
+        frames: usize,
+        mirror_average: bool,
+        scratch: &mut Vec<f32>,
+    ) -> Result<Vec<Prediction>> {
+        let plain = self.run(batch, frames)?;
+        if !mirror_average {
+            return Ok(plain);
+        }
+        scratch.clear();
+        self.info.preprocessing.append_mirrored(batch, scratch);
+        let mirrored = self.run(scratch, frames)?;
+        let mean = |a: Option<f32>, b: Option<f32>, flip: f64| {
+            a.zip(b)
+                .map(|(a, b)| ((f64::from(a) + (flip - f64::from(b))) * 0.5) as f32)
+        };
+        Ok(plain
+            .into_iter()
+            .zip(mirrored)
+            .map(|(p, m)| Prediction {
+                angle_rad: mean(p.angle_rad, m.angle_rad, std::f64::consts::PI),
+                distance: mean(p.distance, m.distance, 1.0),
+            })
+            .collect())
+    }
+
     /// Runs `frames` images whose tensors are concatenated in `batch` (CHW each). A model with
     /// a fixed batch of 1 is run once per frame.
     pub fn run(&mut self, batch: &[f32], frames: usize) -> Result<Vec<Prediction>> {

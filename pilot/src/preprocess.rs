@@ -165,6 +165,15 @@ impl Preprocessing {
         }
     }
 
+    /// Appends `tensors` (CHW tensors of this size, concatenated) mirrored left-right to `out`:
+    /// each row reversed, exactly the tensor of the mirrored image.
+    pub fn append_mirrored(&self, tensors: &[f32], out: &mut Vec<f32>) {
+        out.reserve(tensors.len());
+        for row in tensors.chunks(self.width.max(1) as usize) {
+            out.extend(row.iter().rev());
+        }
+    }
+
     /// The CHW tensor of `rgb`.
     pub fn tensor(&self, rgb: &RgbImage) -> Vec<f32> {
         let mut out = Vec::with_capacity(self.tensor_len());

@@ -375,3 +375,63 @@ fn the_exact_engine_agrees_with_onnx_runtime_on_the_sample_models() {
     }
     eprintln!("largest |exact − onnxruntime| on the sample models: {worst:.2e}");
 }
+
+/// Mirror averaging (`[estimates] mirror_average`): on both engines, each estimate is the mean
+/// of the plain pilot's on the frame and on the frame mirrored left-right, mapped back
+/// (θ → π − θ, d → 1 − d), and the plain outputs are those of the pilot without it.
+#[test]
+fn mirror_averaging_is_the_mean_of_the_frame_and_its_mirror() {
+    let models = Path::new(env!("CARGO_MANIFEST_DIR")).join("../samples/models");
+    let (angle, distance) = (
+        models.join("angle_v2.onnx"),
+        models.join("distance_v2.onnx"),
+    );
+    let always = ControllerConfig {
+        always_run_distance: true,
+        ..ControllerConfig::default()
+    };
+    let mirrored_config = ControllerConfig {
+        estimates: pilot::Estimates {
+            mirror_average: true,
+        },
+        ..always.clone()
+    };
+    assert!(mirrored_config.to_toml().contains("mirror_average = true"));
+    assert!(
+        !always.to_toml().contains("estimates"),
+        "the default is not written: older flights' records stay as they were"
+    );
+    for engine in engines() {
+        let mut plain = Pilot::load(engine, &angle, Some(&distance), always.clone()).unwrap();
+        let mut averaged =
+            Pilot::load(engine, &angle, Some(&distance), mirrored_config.clone()).unwrap();
+        let mut differs = 0;
+        for frame in frames(4) {
+            let mirror = image::imageops::flip_horizontal(&frame);
+            let a = plain.step(FrameData::Rgb(&frame), 0).unwrap();
+            let m = plain.step(FrameData::Rgb(&mirror), 0).unwrap();
+            let both = averaged.step(FrameData::Rgb(&frame), 0).unwrap();
+            let expect_angle = ((a.angle_rad + (std::f64::consts::PI - m.angle_rad)) * 0.5) as f32;
+            assert_eq!(both.angle_rad, f64::from(expect_angle), "{engine:?}");
+            let (d, dm) = (a.distance.unwrap(), m.distance.unwrap());
+            assert_eq!(
+                both.distance,
+                Some(f64::from(((d + (1.0 - dm)) * 0.5) as f32)),
+                "{engine:?}"
+            );
+            differs += usize::from(both.angle_rad != a.angle_rad);
+        }
+        assert!(differs > 0, "averaging changed no estimate");
+        // The batch path agrees with the step path (ONNX Runtime's float32 pooling differs in
+        // the last bits between a batch and a single frame, as above).
+        let batch = averaged.estimate_batch(&frames(4)).unwrap();
+        for (frame, p) in frames(4).iter().zip(batch) {
+            let s = averaged.step(FrameData::Rgb(frame), 0).unwrap();
+            let x = f64::from(p.angle_rad.unwrap());
+            match engine {
+                Engine::Exact => assert_eq!(x, s.angle_rad),
+                Engine::OnnxRuntime(_) => assert!((x - s.angle_rad).abs() < 1e-5),
+            }
+        }
+    }
+}

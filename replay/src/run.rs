@@ -176,7 +176,7 @@ impl FrameProcessor for ReuseEstimates {
             return Err("no recorded estimate for this frame".into());
         };
         let angle_rad = e.angle_rad;
-        let wants = self.controller.wants_distance(angle_rad);
+        let wants = self.controller.wants_distance(frame.capture_ns, angle_rad);
         let recorded = e.distance_evaluated.then_some(e.distance);
         if wants && recorded.is_none() {
             self.distance_missing += 1;
@@ -266,6 +266,15 @@ pub fn replay_flight(
             "{}: the flight has no camera frames ({TOPIC_IMAGE}) to run models on; use --reuse-estimates to re-run the controller alone",
             flight.path.display()
         )));
+    }
+    if options.reuse_estimates {
+        let recorded = crate::settings::flight_controller(&flight.metadata, &mut Vec::new())?;
+        if recorded.estimates != resolved.controller.estimates {
+            return Err(Error::Settings(format!(
+                "the configuration changes how estimates are made ([estimates] mirror_average = {}, the flight's {}), but a controller-only run keeps the recorded estimates: run the models again (`cbl replay` without --reuse-estimates, `cbl sweep` with --angle-model)",
+                resolved.controller.estimates.mirror_average, recorded.estimates.mirror_average
+            )));
+        }
     }
     if options.reuse_estimates && flight.estimates.is_empty() {
         return Err(Error::Input(format!(
@@ -622,7 +631,7 @@ pub fn decide_all(
     let mut missing = 0;
     let mut out = Vec::with_capacity(estimates.len());
     for &(t_ns, angle_rad, recorded) in estimates {
-        let wants = controller.wants_distance(angle_rad);
+        let wants = controller.wants_distance(t_ns, angle_rad);
         if wants && recorded.is_none() {
             missing += 1;
         }

@@ -41,6 +41,12 @@ pub struct Args {
     /// Images per model call.
     #[arg(long, default_value_t = 16)]
     batch: usize,
+    /// Also evaluate every model mirror-averaged (`[estimates] mirror_average` of the
+    /// controller configuration): each image and its left-right mirror, the mirror's output
+    /// mapped back (θ → π − θ, d → 1 − d), averaged. A row "MODEL + mirror" after the model's,
+    /// paired with the first model like every other.
+    #[arg(long)]
+    mirror_average: bool,
     /// Print JSON instead of tables.
     #[arg(long)]
     json: bool,
@@ -179,16 +185,23 @@ pub fn run(args: Args) -> Result<Outcome> {
                 &escape(&model.info().file_name()),
                 "images",
             );
-            let predicted = predict(&mut model, &samples, args.batch, &mut |done| {
-                bar.set_position(done as u64)
-            })?;
+            for mirror in [false, true] {
+                if mirror && !args.mirror_average {
+                    continue;
+                }
+                bar.set_position(0);
+                let predicted = predict(&mut model, &samples, args.batch, mirror, &mut |done| {
+                    bar.set_position(done as u64)
+                })?;
+                let name = model.info().file_name();
+                rows.push((
+                    if mirror { format!("{name} + mirror") } else { name },
+                    model.info().sha256.clone(),
+                    metrics(&predicted, &truth, &tolerances),
+                ));
+                predictions.push(predicted);
+            }
             bar.finish_and_clear();
-            rows.push((
-                model.info().file_name(),
-                model.info().sha256.clone(),
-                metrics(&predicted, &truth, &tolerances),
-            ));
-            predictions.push(predicted);
         }
         let paired = paired_against_first(&rows, &predictions, &truth);
         let corridors: std::collections::BTreeSet<u32> =

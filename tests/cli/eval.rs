@@ -121,6 +121,38 @@ fn evaluates_models_against_the_constant_baseline() {
         "{text}"
     );
 
+    // Mirror averaging: a row "MODEL + mirror" after the model's, paired with the first.
+    let mirrored = cbl([
+        "eval",
+        "--angle-model",
+        &fixture("angle_tiny.onnx"),
+        "--distance-model",
+        &fixture("distance_tiny.onnx"),
+        "--mirror-average",
+        "--dataset",
+        data.to_str().unwrap(),
+        "--json",
+    ]);
+    assert!(mirrored.status.success(), "{}", stderr(&mirrored));
+    let mirrored: serde_json::Value = serde_json::from_slice(&mirrored.stdout).unwrap();
+    for (role, first) in [
+        ("angle", "angle_tiny.onnx"),
+        ("distance", "distance_tiny.onnx"),
+    ] {
+        let rows = mirrored[role]["models"].as_array().unwrap();
+        let names: Vec<&str> = rows.iter().map(|m| m["model"].as_str().unwrap()).collect();
+        assert_eq!(
+            names,
+            ["constant baseline", first, &format!("{first} + mirror")],
+            "{role}"
+        );
+        assert_ne!(
+            rows[1]["metrics"]["mae"], rows[2]["metrics"]["mae"],
+            "{role}"
+        );
+        assert_eq!(mirrored[role]["paired"][0]["against"], first);
+    }
+
     let missing = cbl([
         "eval",
         "--angle-model",

@@ -594,3 +594,98 @@ fn the_jpeg_encoder_is_chosen_recorded_and_followed_by_a_refly() {
     let bad = cbl(["fly", "--jpeg-encoder", "libjpeg", "--duration", "1"]);
     assert_eq!(bad.status.code(), Some(2), "{}", stderr(&bad));
 }
+
+/// `[estimates] mirror_average` (samples/configs/smooth.toml): a flight records it, its replay
+/// runs the models twice per frame and reproduces the flight bit for bit, a controller-only
+/// replay that would change it is one line, and `cbl eval --mirror-average` adds a row per
+/// model.
+#[test]
+fn mirror_averaged_estimates_are_recorded_replayed_and_evaluated() {
+    let dir = tempfile::tempdir().unwrap();
+    let config = dir.path().join("mirror.toml");
+    std::fs::write(&config, "[estimates]\nmirror_average = true\n").unwrap();
+    let config = config.to_str().unwrap();
+    let tiny = fixture("angle_tiny.onnx");
+    let models = Path::new(&tiny)
+        .parent()
+        .unwrap()
+        .to_str()
+        .unwrap()
+        .to_string();
+    let paper = Path::new(env!("CARGO_MANIFEST_DIR")).join("samples/configs/paper.toml");
+    let flight = dir.path().join("mirror.mcap");
+    let flown = cbl([
+        "fly",
+        "--angle-model",
+        &fixture("angle_tiny.onnx"),
+        "--distance-model",
+        &fixture("distance_tiny.onnx"),
+        "--duration",
+        "1",
+        "--config",
+        config,
+        "-o",
+        flight.to_str().unwrap(),
+    ]);
+    assert!(flown.status.success(), "{}", stderr(&flown));
+    let info = cbl(["info", flight.to_str().unwrap(), "--json"]);
+    assert!(
+        stdout(&info).contains("mirror_average = true"),
+        "{}",
+        stdout(&info)
+    );
+
+    // The same models without it: other estimates on the same first frame.
+    let plain = dir.path().join("plain.mcap");
+    let replayed = cbl([
+        "replay",
+        flight.to_str().unwrap(),
+        "--models",
+        &models,
+        "--config",
+        s(&paper),
+        "-o",
+        plain.to_str().unwrap(),
+        "--json",
+    ]);
+    assert!(replayed.status.success(), "{}", stderr(&replayed));
+    let first_angle = |path: &Path| raw(path, TOPIC_ESTIMATE)[0].1.clone();
+    assert_ne!(first_angle(&flight), first_angle(&plain));
+
+    let again = dir.path().join("again.mcap");
+    let replayed = cbl([
+        "replay",
+        flight.to_str().unwrap(),
+        "--models",
+        &models,
+        "-o",
+        again.to_str().unwrap(),
+    ]);
+    assert!(replayed.status.success(), "{}", stderr(&replayed));
+    assert!(
+        stdout(&replayed).contains("reproduces bit for bit"),
+        "{}",
+        stdout(&replayed)
+    );
+    assert_eq!(first_angle(&flight), first_angle(&again));
+
+    let refused = cbl([
+        "replay",
+        flight.to_str().unwrap(),
+        "--models",
+        &models,
+        "--reuse-estimates",
+        "--config",
+        s(&paper),
+        "-o",
+        dir.path().join("no.mcap").to_str().unwrap(),
+    ]);
+    assert_eq!(refused.status.code(), Some(1));
+    let message = stderr(&refused);
+    assert_eq!(message.trim().lines().count(), 1, "{message}");
+    assert!(
+        message.contains("mirror_average = false, the flight's true"),
+        "{message}"
+    );
+    assert!(!dir.path().join("no.mcap").exists());
+}

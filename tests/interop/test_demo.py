@@ -27,6 +27,9 @@ def test_the_demo_writes_what_it_says(tmp_path):
     # The A/B table of v1 against v2, and the study's table with a failure in it.
     assert "B − A" in proc.stdout
     assert "paper.toml" in proc.stdout and "tuned.toml" in proc.stdout
+    assert "smooth.toml" in proc.stdout
+    # What smooth.toml changes against tuned.toml, read from the two files.
+    assert "shaping.lead_s" in proc.stdout and "observer.enabled" in proc.stdout
 
     flights = ["flight-v1.mcap", "flight-v1.replay-v2.mcap", "flight-v1.dtheta3.mcap",
                "flight-v1.refly-v2.mcap", "recovered.mcap"]
@@ -44,7 +47,7 @@ def test_the_demo_writes_what_it_says(tmp_path):
     else:
         assert "skipped: a network namespace" in proc.stdout
     study = sorted((out / "study").rglob("*.mcap"))
-    assert len(study) == 4
+    assert len(study) == 6
     for path in study:
         assert python_messages(path), path
 

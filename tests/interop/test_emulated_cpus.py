@@ -87,9 +87,13 @@ def test_the_exact_engine_gives_the_golden_bits_on_every_cpu_path(cbl_bin, frame
     assert there == [tuple(e) for e in json.loads(GOLDEN.read_text())]
 
 
+@pytest.mark.parametrize("config", ["paper", "smooth"])
 @pytest.mark.parametrize("cpu", CPUS)
-def test_a_flight_is_the_same_bytes_flown_and_replayed_on_every_cpu_path(cbl_bin, tmp_path, cpu):
-    fly = ["fly", "--corridor", "15", "--seed", "4", "--duration", "1", *V2]
+def test_a_flight_is_the_same_bytes_flown_and_replayed_on_every_cpu_path(cbl_bin, tmp_path, cpu,
+                                                                        config):
+    # smooth.toml: the observer's libm calls and the mirror-averaged estimates too.
+    fly = ["fly", "--corridor", "15", "--seed", "4", "--duration", "1", *V2,
+           "--config", ROOT / "samples" / "configs" / f"{config}.toml"]
     here, there = tmp_path / "here.mcap", tmp_path / "there.mcap"
     run_cbl(cbl_bin, *fly, "-o", here)
     emulated(cbl_bin, cpu, *fly, "-o", there)
