@@ -104,6 +104,18 @@ pub struct Shaping {
     pub roll_min: f64,
     /// Pitch setpoint kept during ROLL_* and YAW_* (0: stop pitching, as the paper).
     pub pitch_while_correcting: f64,
+    /// Brake after a roll: once a ROLL correction ends, HOVER (every setpoint zero — the
+    /// AR.Drone's auto-hover, a velocity hold at zero over the floor; zero velocity for a
+    /// velocity-commanded vehicle) for this long instead of FORWARD, so the sideways speed the
+    /// correction built up is taken off before the CBL is overshot (0: off), s. A new
+    /// correction ends the brake. Written only when set, so the records of flights without
+    /// it stay as they were.
+    #[serde(skip_serializing_if = "is_zero")]
+    pub brake_s: f64,
+}
+
+fn is_zero(v: &f64) -> bool {
+    *v == 0.0
 }
 
 impl Default for Shaping {
@@ -116,6 +128,7 @@ impl Default for Shaping {
             roll_per_deg: 0.0,
             roll_min: 0.02,
             pitch_while_correcting: 0.0,
+            brake_s: 0.0,
         }
     }
 }
@@ -193,12 +206,17 @@ impl ControllerConfig {
     /// [`Self::to_toml`] at their defaults).
     fn as_value(&self) -> Result<toml::Value, String> {
         let mut root = toml::Value::try_from(self.clone()).map_err(|e| e.to_string())?;
-        if let Some(table) = root.as_table_mut()
-            && !table.contains_key("estimates")
-        {
-            let estimates =
-                toml::Value::try_from(self.estimates.clone()).map_err(|e| e.to_string())?;
-            table.insert("estimates".into(), estimates);
+        if let Some(table) = root.as_table_mut() {
+            if !table.contains_key("estimates") {
+                let estimates =
+                    toml::Value::try_from(self.estimates.clone()).map_err(|e| e.to_string())?;
+                table.insert("estimates".into(), estimates);
+            }
+            if let Some(shaping) = table.get_mut("shaping").and_then(|v| v.as_table_mut()) {
+                shaping
+                    .entry("brake_s")
+                    .or_insert(toml::Value::Float(self.shaping.brake_s));
+            }
         }
         Ok(root)
     }
@@ -288,6 +306,7 @@ impl ControllerConfig {
             self.shaping.roll_per_deg,
             self.shaping.roll_min,
             self.shaping.pitch_while_correcting,
+            self.shaping.brake_s,
         ];
         if finite.iter().any(|v| !v.is_finite()) {
             return Err("every controller value must be a finite number".into());
@@ -325,9 +344,10 @@ impl ControllerConfig {
             || sh.rate_smoothing_s < 0.0
             || sh.theta_smoothing_s < 0.0
             || sh.roll_per_deg < 0.0
+            || sh.brake_s < 0.0
         {
             return Err(
-                "shaping.lead_s, rate_smoothing_s, theta_smoothing_s and roll_per_deg must not be negative"
+                "shaping.lead_s, rate_smoothing_s, theta_smoothing_s, roll_per_deg and brake_s must not be negative"
                     .into(),
             );
         }
@@ -386,6 +406,8 @@ pub struct Controller {
     judged_angle: f64,
     /// The lateral observer (used when `observer.enabled`).
     observer: Observer,
+    /// Until when the brake after a roll lasts (`shaping.brake_s`), ns.
+    brake_until_ns: Option<u64>,
 }
 
 impl Controller {
@@ -404,6 +426,7 @@ impl Controller {
             angle_rate: 0.0,
             judged_angle: FRAC_PI_2,
             observer: Observer::new(config_observer),
+            brake_until_ns: None,
         }
     }
 
@@ -567,6 +590,7 @@ impl Controller {
             }
         };
         let proposal = self.hold_reversal(proposal, t_ns, angle_rad);
+        let proposal = self.brake(proposal, t_ns);
         let action = match self.current {
             Some((current, since))
                 if current != proposal
@@ -606,6 +630,30 @@ impl Controller {
             Action::Forward
         } else {
             proposal
+        }
+    }
+
+    /// The brake after a roll (`shaping.brake_s`): FORWARD becomes HOVER from the end of a
+    /// ROLL correction until `brake_s` later; any other action ends the brake.
+    fn brake(&mut self, proposal: Action, t_ns: u64) -> Action {
+        let s = &self.config.shaping;
+        if !s.enabled || s.brake_s <= 0.0 || proposal != Action::Forward {
+            self.brake_until_ns = None;
+            return proposal;
+        }
+        let rolling = matches!(
+            self.current,
+            Some((Action::RollLeft | Action::RollRight, _))
+        );
+        if rolling {
+            self.brake_until_ns = Some(t_ns.saturating_add((s.brake_s * 1e9).round() as u64));
+        }
+        match self.brake_until_ns {
+            Some(until) if t_ns < until => Action::Hover,
+            _ => {
+                self.brake_until_ns = None;
+                proposal
+            }
         }
     }
 
@@ -1038,9 +1086,65 @@ mod tests {
                 roll_per_deg,
                 roll_min: 0.02,
                 pitch_while_correcting,
+                brake_s: 0.0,
             },
             ..ControllerConfig::default()
         }
+    }
+
+    /// The brake after a roll: FORWARD becomes HOVER (every setpoint zero) for `brake_s` of
+    /// flight time after a ROLL correction ends, the same at 10 and 40 frames/s; a correction
+    /// during the brake ends it; a YAW is never braked; off, nothing changes; the key is written
+    /// only when set and `--set` knows it.
+    #[test]
+    fn the_brake_after_a_roll_hovers_for_its_time_at_any_rate() {
+        let mut config = shaped(0.0, 0.0, 0.3);
+        config.shaping.brake_s = 0.2;
+        for hz in [10u64, 40] {
+            let dt = 1_000_000_000 / hz;
+            let mut c = Controller::new(config.clone());
+            let mut t = 0;
+            for _ in 0..hz / 2 {
+                assert_eq!(c.decide(t, deg(80.0), None).action, Action::RollRight);
+                t += dt;
+            }
+            let ended = t;
+            let mut hovered_ns = 0;
+            loop {
+                let d = c.decide(t, deg(90.0), Some(0.5));
+                if d.action != Action::Hover {
+                    assert_eq!(d.action, Action::Forward);
+                    break;
+                }
+                assert_eq!((d.pitch, d.roll, d.yaw), (0.0, 0.0, 0.0));
+                t += dt;
+                hovered_ns = t - ended;
+            }
+            assert_eq!(hovered_ns, 200_000_000, "{hz} Hz");
+            // A new correction during the brake ends it; FORWARD after it is braked again.
+            assert_eq!(c.decide(t, deg(80.0), None).action, Action::RollRight);
+            assert_eq!(c.decide(t + dt, deg(100.0), None).action, Action::RollLeft);
+            assert_eq!(
+                c.decide(t + 2 * dt, deg(90.0), Some(0.5)).action,
+                Action::Hover
+            );
+        }
+        // A YAW correction is not braked.
+        let mut c = Controller::new(config.clone());
+        assert_eq!(c.decide(0, deg(90.0), Some(0.2)).action, Action::YawLeft);
+        assert_eq!(c.decide(S / 10, deg(90.0), Some(0.5)).action, Action::Forward);
+        // Off: the same as without the key.
+        let mut off = Controller::new(shaped(0.0, 0.0, 0.3));
+        off.decide(0, deg(80.0), None);
+        assert_eq!(off.decide(S / 10, deg(90.0), Some(0.5)).action, Action::Forward);
+        assert!(!shaped(0.0, 0.0, 0.3).to_toml().contains("brake_s"));
+        assert!(config.to_toml().contains("brake_s = 0.2"));
+        assert!(ControllerConfig::keys().contains(&"shaping.brake_s".to_string()));
+        let set = shaped(0.0, 0.0, 0.3)
+            .with_override("shaping.brake_s", "0.1")
+            .unwrap();
+        assert_eq!(set.shaping.brake_s, 0.1);
+        assert!(set.with_override("shaping.brake_s", "-1").is_err());
     }
 
     #[test]
