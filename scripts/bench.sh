@@ -14,9 +14,9 @@ target="${CARGO_TARGET_DIR:-$root/target}"
 examples="$target/release/examples"
 run_case() { printf '\n== %s\n$ %s\n' "$1" "${*:2}"; "${@:2}"; }
 if ((quick)); then
-  render=200 rec=(600 3) pilot=(60 3) engines=(8 2) replay=(10 3) analysis=(2 1 50) rerun=(20 2) study=(2 1) liveview=(4 1) read=3000 wire=60 live=5 batch=(100 1000) cores=(2 1) process=(5 1)
+  render=200 rec=(600 3) pilot=(60 3) engines=(8 2) replay=(10 3) analysis=(2 1 50) rerun=(20 2) study=(2 1) liveview=(4 1) mirror=(1) read=3000 wire=60 live=5 batch=(100 1000) cores=(2 1) process=(5 1)
 else
-  render=2000 rec=(3000 9) pilot=(200 7) engines=(40 5) replay=(20 7) analysis=(60 3 1000) rerun=(60 5) study=(4 3) liveview=(30 5) read=36000 wire=300 live=30 batch=(1000 10000) cores=(8 3) process=(40 5)
+  render=2000 rec=(3000 9) pilot=(200 7) engines=(40 5) replay=(20 7) analysis=(60 3 1000) rerun=(60 5) study=(4 3) liveview=(30 5) mirror=(5) read=36000 wire=300 live=30 batch=(1000 10000) cores=(8 3) process=(40 5)
 fi
 run_case "simulator: render fps, and render + JPEG" "$examples/render_bench" "$render"
 run_case "recorder: enqueue µs per frame, writer vs bare mcap (with and without fsync)" \
@@ -31,6 +31,8 @@ run_case "Rerun export: cbl rerun vs rerun mcap convert" "$root/scripts/bench-re
 run_case "study mode: cbl fly --no-images vs a recorded flight" "$root/scripts/bench-study.sh" "${study[@]}"
 run_case "live Rerun view: the loop's CPU and the pilot's time per frame, view off / streaming / no viewer" \
   "$root/.venv/bin/python" "$root/scripts/bench-live-view.py" "$target/release/cbl" "${liveview[@]}"
+run_case "mirror-averaged estimates: each network's time and the loop's latency, off / on (v2, exact engine)" \
+  "$root/scripts/bench-mirror.sh" "${mirror[@]}"
 replay_flight="$(mktemp -d)"
 # Flown with ONNX Runtime, so its replay runs ONNX Runtime like the Python loop it is timed against.
 "$target/release/cbl" fly --engine onnxruntime --angle-model samples/models/angle_v1.onnx \

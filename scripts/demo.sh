@@ -6,7 +6,8 @@
 #   3. replay: the v1 flight through its own models (it says it reproduces the flight bit for
 #      bit: the exact engine gives the same estimates on every CPU), through the v2 models
 #      (open loop, frame for frame), through
-#      Algorithm 1 alone with a narrower δθ, and re-flown closed loop with the v2 models
+#      Algorithm 1 alone with a narrower δθ, and re-flown closed loop with the v2 models and
+#      samples/configs/smooth.toml
 #   4. analysis: the v1 flight, its replay and its re-fly (time near the CBL, corrections,
 #      latency, accuracy, failure windows); v1 against v2 frame for frame (cbl compare); a
 #      threshold sweep on the recorded estimates (cbl sweep); the frame table as Parquet
@@ -20,8 +21,9 @@
 #      --plot) and the HTML report of the v1 flight against its v2 re-fly (cbl report)
 #   9. a live flight over ROS 2 when the machine allows it (root and iproute2: DDS runs in a
 #      network namespace of its own, so discovery never leaves the machine): the simulator
-#      served as a ROS 2 drone, flown by cbl fly --source ros2:, with a shadow running the v2
-#      models beside it; analysed, and the shadow compared with what flew
+#      served as a ROS 2 drone, flown by cbl fly --source ros2: with the v2 models and
+#      samples/configs/smooth.toml, with a shadow running angle_v3 beside it; analysed, and the
+#      shadow compared with what flew
 # CBL_DEMO_OUT changes the output directory; CBL_DEMO_QUICK=1 shortens the flights (the demo
 # test, tests/interop/test_demo.py).
 set -euo pipefail
@@ -48,17 +50,18 @@ rm -rf "$out/dataset"
 step "2. fly corridor 15 with the v1 models (virtual time, $seconds s)"
 "$cbl" fly --duration "$seconds" -o "$out/flight-v1.mcap"
 
-step "3. replay the v1 flight: through its own models (reproduced bit for bit, on any CPU), through the v2 models, with δθ = 3°, and re-flown with v2"
+step "3. replay the v1 flight: through its own models (reproduced bit for bit, on any CPU), through the v2 models, with δθ = 3°, and re-flown with v2 and smooth.toml"
 "$cbl" replay "$out/flight-v1.mcap" -o "$out/flight-v1.replay-v1.mcap" | grep -E "reproduces|platform"
 v2=(--angle-model "$models/angle_v2.onnx" --distance-model "$models/distance_v2.onnx")
 "$cbl" replay "$out/flight-v1.mcap" "${v2[@]}" -o "$out/flight-v1.replay-v2.mcap"
 "$cbl" replay "$out/flight-v1.mcap" --reuse-estimates --set delta_theta_deg=3 \
   -o "$out/flight-v1.dtheta3.mcap"
-"$cbl" refly "$out/flight-v1.mcap" "${v2[@]}" -o "$out/flight-v1.refly-v2.mcap"
+"$cbl" refly "$out/flight-v1.mcap" "${v2[@]}" --config "$root/samples/configs/smooth.toml" \
+  -o "$out/flight-v1.refly-v2.mcap"
 
-step "4. analysis: the v1 flight, its replay through v2 and its re-fly with v2"
+step "4. analysis: the v1 flight, its replay through v2 and its re-fly with v2 and smooth.toml"
 "$cbl" analyze "$out/flight-v1.mcap" "$out/flight-v1.replay-v2.mcap" "$out/flight-v1.refly-v2.mcap"
-step "4b. v1 against v2 on the same frames, and the v1 flight against its v2 re-fly"
+step "4b. v1 against v2 on the same frames, and the v1 flight against its v2 + smooth.toml re-fly"
 "$cbl" compare "$out/flight-v1.mcap" "$out/flight-v1.replay-v2.mcap"
 "$cbl" compare "$out/flight-v1.mcap" "$out/flight-v1.refly-v2.mcap" | tail -n 4
 step "4c. which δθ and δd would have corrected least on this flight (controller-only sweep)"
@@ -117,13 +120,13 @@ step "7. Rerun timeline: v1 and its v2 replay on the same frames, failures marke
 "$cbl" rerun "$out/flight-v1.mcap" "$out/flight-v1.replay-v2.mcap" --save "$out/flight-v1.rrd"
 CI=1 "$root/.venv/bin/rerun" rrd verify "$out/flight-v1.rrd"
 
-step "8. plots and the HTML report: the v1 flight against its re-fly with the v2 models"
+step "8. plots and the HTML report: the v1 flight against its re-fly with the v2 models and smooth.toml"
 rm -rf "$out/plots"
 "$cbl" analyze "$out/flight-v1.mcap" "$out/flight-v1.refly-v2.mcap" --plot "$out/plots" > /dev/null
 "$cbl" compare "$out/flight-v1.mcap" "$out/flight-v1.refly-v2.mcap" --plot "$out/plots" > /dev/null
 "$cbl" report "$out/flight-v1.mcap" "$out/flight-v1.refly-v2.mcap" -o "$out/report.html"
 
-step "9. a live flight over ROS 2: cbl sim serve flown by cbl fly --source ros2:, a v2 shadow beside it"
+step "9. a live flight over ROS 2: cbl sim serve flown by cbl fly --source ros2: (v2, smooth.toml), an angle_v3 shadow beside it"
 if [[ $(id -u) -eq 0 ]] && command -v ip > /dev/null; then
   ns="cbl-demo-$$"
   ip netns add "$ns"
@@ -132,21 +135,22 @@ if [[ $(id -u) -eq 0 ]] && command -v ip > /dev/null; then
   ip -n "$ns" route add 224.0.0.0/4 dev lo
   live=(--source ros2:/camera/image_raw/compressed --duration "$seconds"
         --config "$root/samples/configs/smooth.toml")
-  rm -f "$out/live.mcap" "$out/live-shadow-v2.mcap"
+  v3=(--angle-model "$models/angle_v3.onnx" --distance-model "$models/distance_v2.onnx")
+  rm -f "$out/live.mcap" "$out/live-shadow-v3.mcap"
   ip netns exec "$ns" "$cbl" sim serve --corridor 3 --duration $((seconds + 10)) &
   served=$!
-  ip netns exec "$ns" "$cbl" fly "${live[@]}" --shadow "${v2[@]}" -o "$out/live-shadow-v2.mcap" \
-    > "$out/live-shadow-v2.txt" &
+  ip netns exec "$ns" "$cbl" fly "${live[@]}" --shadow "${v3[@]}" -o "$out/live-shadow-v3.mcap" \
+    > "$out/live-shadow-v3.txt" &
   shadow=$!
-  ip netns exec "$ns" "$cbl" fly "${live[@]}" -o "$out/live.mcap" || [[ $? -eq 3 ]]
+  ip netns exec "$ns" "$cbl" fly "${live[@]}" "${v2[@]}" -o "$out/live.mcap" || [[ $? -eq 3 ]]
   wait "$shadow" || [[ $? -eq 3 ]]
   wait "$served"
   ip netns del "$ns"; trap - EXIT
-  cat "$out/live-shadow-v2.txt"
+  cat "$out/live-shadow-v3.txt"
   # Through a file: `head` on a pipe would cut cbl off with SIGPIPE.
   "$cbl" analyze "$out/live.mcap" > "$out/live-analysis.txt"
   head -n 12 "$out/live-analysis.txt"
-  "$cbl" compare "$out/live-shadow-v2.mcap" | grep -E "^  (commands|divergence|shadow) "
+  "$cbl" compare "$out/live-shadow-v3.mcap" | grep -E "^  (commands|divergence|shadow) "
 else
   echo "skipped: a network namespace for DDS needs root and iproute2 (ip)"
 fi

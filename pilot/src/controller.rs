@@ -874,9 +874,11 @@ mod tests {
     /// auto-hover) comes between a correction and FORWARD.
     #[test]
     fn the_observer_asks_for_the_distance_where_it_judges_centred() {
-        let config =
+        let mut config =
             ControllerConfig::from_toml(include_str!("../../samples/configs/smooth.toml")).unwrap();
         assert!(config.observer.enabled);
+        // Without the brake after a roll, whose HOVER is meant (tested on its own).
+        config.shaping.brake_s = 0.0;
         let mut c = Controller::new(config);
         let (mut hovers, mut centred_outside_band) = (0, 0);
         for k in 0..400u64 {
@@ -1132,11 +1134,17 @@ mod tests {
         // A YAW correction is not braked.
         let mut c = Controller::new(config.clone());
         assert_eq!(c.decide(0, deg(90.0), Some(0.2)).action, Action::YawLeft);
-        assert_eq!(c.decide(S / 10, deg(90.0), Some(0.5)).action, Action::Forward);
+        assert_eq!(
+            c.decide(S / 10, deg(90.0), Some(0.5)).action,
+            Action::Forward
+        );
         // Off: the same as without the key.
         let mut off = Controller::new(shaped(0.0, 0.0, 0.3));
         off.decide(0, deg(80.0), None);
-        assert_eq!(off.decide(S / 10, deg(90.0), Some(0.5)).action, Action::Forward);
+        assert_eq!(
+            off.decide(S / 10, deg(90.0), Some(0.5)).action,
+            Action::Forward
+        );
         assert!(!shaped(0.0, 0.0, 0.3).to_toml().contains("brake_s"));
         assert!(config.to_toml().contains("brake_s = 0.2"));
         assert!(ControllerConfig::keys().contains(&"shaping.brake_s".to_string()));

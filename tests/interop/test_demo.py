@@ -41,7 +41,7 @@ def test_the_demo_writes_what_it_says(tmp_path):
     if os.geteuid() == 0 and shutil.which("ip"):
         assert "shadow     nothing sent" in proc.stdout
         assert {t for t, *_ in python_messages(out / "live.mcap")} <= set(TOPICS)
-        shadow = {t for t, *_ in python_messages(out / "live-shadow-v2.mcap")}
+        shadow = {t for t, *_ in python_messages(out / "live-shadow-v3.mcap")}
         assert "/cbl/flown_command" in shadow and shadow <= set(TOPICS) | {"/cbl/flown_command"}
         assert "decisions paired with a flown command" in proc.stdout
     else:
