@@ -15,6 +15,10 @@ trap 'rm -rf "$dir"' EXIT
 sed 's/^mirror_average = true/mirror_average = false/' "$root/samples/configs/smooth.toml" \
   > "$dir/plain.toml"
 cp "$root/samples/configs/smooth.toml" "$dir/mirror.toml"
+# One flight first, not counted: the models' files and the binary in the page cache.
+"$cbl" fly --time-mode measured --engine "$engine" --duration 2 --config "$dir/mirror.toml" \
+  --angle-model "$models/angle_v2.onnx" --distance-model "$models/distance_v2.onnx" \
+  -o "$dir/warm-up.mcap" > /dev/null
 for ((r = 0; r < rounds; r++)); do
   for variant in plain mirror; do
     "$cbl" fly --time-mode measured --engine "$engine" --duration 10 --corridor 5 \
