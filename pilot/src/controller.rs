@@ -430,6 +430,17 @@ impl Controller {
         }
     }
 
+    /// θ judged from the observer's predicted position `y` and velocity `v`, with shaping's lead
+    /// on the velocity.
+    fn observed_angle(&self, y: f64, v: f64) -> f64 {
+        let lead = if self.config.shaping.enabled {
+            self.config.shaping.lead_s
+        } else {
+            0.0
+        };
+        self.observer.angle_of(y + lead * v)
+    }
+
     /// θ as shaping judges it at `t_ns`: extrapolated `lead_s` ahead with the smoothed rate
     /// (the frame's θ when shaping or the lead is off, or θ is not finite).
     fn judge(&mut self, t_ns: u64, angle_rad: f64) -> f64 {
@@ -437,12 +448,7 @@ impl Controller {
             // Where the vehicle will be when this frame's command acts, with shaping's lead on
             // the observed velocity.
             let (y, v) = self.observer.observe(t_ns, angle_rad);
-            let lead = if self.config.shaping.enabled {
-                self.config.shaping.lead_s
-            } else {
-                0.0
-            };
-            return self.observer.angle_of(y + lead * v);
+            return self.observed_angle(y, v);
         }
         let s = &self.config.shaping;
         if !s.enabled || !angle_rad.is_finite() {
@@ -515,13 +521,11 @@ impl Controller {
             } else {
                 0.0
             };
-        // With the observer, this frame's judgement exactly as `decide` will make it (on a
-        // copy of the observer): a correction that ends on this frame finds its distance.
+        // With the observer, this frame's judgement exactly as `decide` will make it: a
+        // correction that ends on this frame finds its distance.
         let ahead = if self.config.observer.enabled && angle_rad.is_finite() {
-            let mut probe = self.observer.clone();
-            let (y, v) = probe.observe(t_ns, angle_rad);
-            let lead = if s.enabled { s.lead_s } else { 0.0 };
-            probe.angle_of(y + lead * v)
+            let (y, v) = self.observer.peek(t_ns, angle_rad);
+            self.observed_angle(y, v)
         } else {
             ahead
         };

@@ -5,7 +5,7 @@ use std::path::{Path, PathBuf};
 
 pub use accuracy::{Metrics, metrics};
 
-use crate::model::{Model, Role};
+use crate::model::{Model, Prediction, Role};
 use crate::preprocess::decode_image;
 use crate::{Error, Result};
 
@@ -77,16 +77,27 @@ pub fn read_split(dataset: &Path, role: Role, split: &str) -> Result<Vec<Sample>
     Ok(samples)
 }
 
-/// Predictions of `model` for `samples`, in batches (mirror-averaged with `mirror_average`, as
-/// [`Model::estimate`]); `progress` gets the count done.
+/// Predictions of `model` for `samples`, in batches, and with `mirror_average` also the
+/// mirror-averaged ones ([`Model::mirror_averaged`]) from the same decoded images and plain
+/// runs; `progress` gets the count done.
 pub fn predict(
     model: &mut Model,
     samples: &[Sample],
     batch: usize,
     mirror_average: bool,
     progress: &mut dyn FnMut(usize),
-) -> Result<Vec<f64>> {
-    let mut out = Vec::with_capacity(samples.len());
+) -> Result<(Vec<f64>, Option<Vec<f64>>)> {
+    let value = |role: Role, p: &Prediction| {
+        match role {
+            Role::Distance => p.distance,
+            _ => p.angle_rad,
+        }
+        .map(f64::from)
+        .unwrap_or(f64::NAN)
+    };
+    let role = model.info().role;
+    let mut plain = Vec::with_capacity(samples.len());
+    let mut averaged = mirror_average.then(|| Vec::with_capacity(samples.len()));
     let mut tensor = Vec::new();
     let mut mirrored = Vec::new();
     for chunk in samples.chunks(batch.max(1)) {
@@ -99,14 +110,13 @@ pub fn predict(
                 .preprocessing
                 .append_tensor(&image, &mut tensor);
         }
-        for p in model.estimate(&tensor, chunk.len(), mirror_average, &mut mirrored)? {
-            let value = match model.info().role {
-                Role::Distance => p.distance,
-                _ => p.angle_rad,
-            };
-            out.push(value.map(f64::from).unwrap_or(f64::NAN));
+        let predictions = model.run(&tensor, chunk.len())?;
+        if let Some(averaged) = &mut averaged {
+            let both = model.mirror_averaged(&tensor, &predictions, &mut mirrored)?;
+            averaged.extend(both.iter().map(|p| value(role, p)));
         }
-        progress(out.len());
+        plain.extend(predictions.iter().map(|p| value(role, p)));
+        progress(plain.len());
     }
-    Ok(out)
+    Ok((plain, averaged))
 }

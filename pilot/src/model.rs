@@ -464,15 +464,26 @@ impl Model {
         if !mirror_average {
             return Ok(plain);
         }
+        self.mirror_averaged(batch, &plain, scratch)
+    }
+
+    /// The mirror-averaged predictions of the `plain.len()` images in `batch`, given their
+    /// plain ones ([`Self::run`] of `batch`): the mirrored images run in one call.
+    pub fn mirror_averaged(
+        &mut self,
+        batch: &[f32],
+        plain: &[Prediction],
+        scratch: &mut Vec<f32>,
+    ) -> Result<Vec<Prediction>> {
         scratch.clear();
         self.info.preprocessing.append_mirrored(batch, scratch);
-        let mirrored = self.run(scratch, frames)?;
+        let mirrored = self.run(scratch, plain.len())?;
         let mean = |a: Option<f32>, b: Option<f32>, flip: f64| {
             a.zip(b)
                 .map(|(a, b)| ((f64::from(a) + (flip - f64::from(b))) * 0.5) as f32)
         };
         Ok(plain
-            .into_iter()
+            .iter()
             .zip(mirrored)
             .map(|(p, m)| Prediction {
                 angle_rad: mean(p.angle_rad, m.angle_rad, std::f64::consts::PI),

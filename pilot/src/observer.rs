@@ -146,11 +146,10 @@ impl Observer {
         s
     }
 
-    /// Takes the estimate of a frame captured at `t_ns` and returns the judged position and
-    /// velocity when the command decided on it will act: `(y, v)`, m and m/s. A non-finite θ
-    /// moves the model on without correcting it.
-    pub fn observe(&mut self, t_ns: u64, angle_rad: f64) -> (f64, f64) {
-        let c = self.config.clone(); // a few numbers; `propagate` borrows `self`
+    /// The state at `t_ns` corrected by the estimate `angle_rad` (a non-finite θ moves the model
+    /// on without correcting it), and the time it holds for.
+    fn corrected(&self, t_ns: u64, angle_rad: f64) -> (u64, State) {
+        let c = &self.config;
         let measured =
             (angle_rad.is_finite() && angle_rad > 0.0 && angle_rad < std::f64::consts::PI)
                 .then(|| c.height_m / libm::tan(angle_rad));
@@ -175,7 +174,27 @@ impl Observer {
                 s
             }
         };
-        self.state = Some((t_ns.max(self.state.map_or(0, |(at, _)| at)), state));
+        (t_ns.max(self.state.map_or(0, |(at, _)| at)), state)
+    }
+
+    /// `state` at `t_ns` predicted to when the command decided on that frame acts: `(y, v)`.
+    fn ahead(&self, state: State, t_ns: u64) -> (f64, f64) {
+        let ahead = self.propagate(state, t_ns, t_ns + (self.config.latency_s * 1e9) as u64);
+        (ahead.y, ahead.v)
+    }
+
+    /// What [`Self::observe`] would return for this frame, without taking it in.
+    pub fn peek(&self, t_ns: u64, angle_rad: f64) -> (f64, f64) {
+        let (_, state) = self.corrected(t_ns, angle_rad);
+        self.ahead(state, t_ns)
+    }
+
+    /// Takes the estimate of a frame captured at `t_ns` and returns the judged position and
+    /// velocity when the command decided on it will act: `(y, v)`, m and m/s. A non-finite θ
+    /// moves the model on without correcting it.
+    pub fn observe(&mut self, t_ns: u64, angle_rad: f64) -> (f64, f64) {
+        let (at, state) = self.corrected(t_ns, angle_rad);
+        self.state = Some((at, state));
         // Forget commands that no longer act on anything this observer will propagate.
         let keep_from = t_ns.saturating_sub(1_000_000_000);
         while self.commands.len() > 1
@@ -183,8 +202,7 @@ impl Observer {
         {
             self.commands.pop_front();
         }
-        let ahead = self.propagate(state, t_ns, t_ns + (c.latency_s * 1e9) as u64);
-        (ahead.y, ahead.v)
+        self.ahead(state, t_ns)
     }
 
     /// The roll setpoint decided on the frame captured at `t_ns` (it acts `latency_s` later).
@@ -214,6 +232,25 @@ mod tests {
             enabled: true,
             ..ObserverConfig::default()
         })
+    }
+
+    /// `peek` answers what `observe` will, bit for bit, and takes nothing in.
+    #[test]
+    fn peek_is_observe_without_taking_the_frame() {
+        let mut o = observer();
+        for k in 0..60u64 {
+            let t = k * S / 20;
+            let theta = std::f64::consts::FRAC_PI_2 + 0.1 * (k as f64 * 0.3).sin();
+            o.commanded(t, if k % 10 < 5 { 0.2 } else { -0.2 });
+            let (py, pv) = o.peek(t, theta);
+            assert_eq!((py, pv), o.peek(t, theta));
+            let (y, v) = o.observe(t, theta);
+            assert_eq!(
+                (py.to_bits(), pv.to_bits()),
+                (y.to_bits(), v.to_bits()),
+                "frame {k}"
+            );
+        }
     }
 
     #[test]

@@ -185,17 +185,16 @@ pub fn run(args: Args) -> Result<Outcome> {
                 &escape(&model.info().file_name()),
                 "images",
             );
-            for mirror in [false, true] {
-                if mirror && !args.mirror_average {
-                    continue;
-                }
-                bar.set_position(0);
-                let predicted = predict(&mut model, &samples, args.batch, mirror, &mut |done| {
+            let (plain, averaged) =
+                predict(&mut model, &samples, args.batch, args.mirror_average, &mut |done| {
                     bar.set_position(done as u64)
                 })?;
-                let name = model.info().file_name();
+            let name = model.info().file_name();
+            for (name, predicted) in std::iter::once((name.clone(), plain))
+                .chain(averaged.map(|a| (format!("{name} + mirror"), a)))
+            {
                 rows.push((
-                    if mirror { format!("{name} + mirror") } else { name },
+                    name,
                     model.info().sha256.clone(),
                     metrics(&predicted, &truth, &tolerances),
                 ));
