@@ -5,6 +5,7 @@
 #   never on sim, pilot or flightloop; polars only in analysis, batch and mining (tables), rerun only in timeline; ort only
 #   in pilot; ros2-client (DDS) only in ros2link, which nothing but the cbl binary depends on;
 #   exact-onnx on no workspace crate and not on ort.
+# cbl without default features (the recorder and pilot alone) depends on neither polars nor rerun.
 # And the rules of the command line (src/): a command module (src/commands/*.rs) never imports
 # another (no `crate::commands`, no top-level `use super::`); what they share is src/shared/; and
 # people's output goes through the terminal escaping of src/shared/terminal.rs (no println!,
@@ -37,6 +38,11 @@ done
 for crate in flightlog pilot sim recorder flightloop replay analysis timeline fuzz; do
   forbid "$crate" ros2link "only the cbl binary goes on the ROS 2 wire" all
 done
+if cargo tree --offline -q -p cbl --no-default-features -e normal --prefix none | awk '{print $1}' \
+  | grep -qxE 'polars|polars-core|rerun|re_sdk|arrow'; then
+  echo "layer rule broken: cbl --no-default-features depends on polars or rerun" >&2
+  fail=1
+fi
 # The command line.
 if grep -nE 'crate::commands|^use super::|super::super::' src/commands/*.rs >&2; then
   echo "layer rule broken: a command module imports another (share it through src/shared/)" >&2

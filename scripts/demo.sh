@@ -24,15 +24,16 @@
 #      served as a ROS 2 drone, flown by cbl fly --source ros2: with the v2 models and
 #      samples/configs/smooth.toml, with a shadow running angle_v3 beside it; analysed, and the
 #      shadow compared with what flew
+# The build comes in two parts, so that a fresh clone shows its first frames early: first cbl
+# without default features (the simulator, the pilot, fly and replay: no polars, no Rerun SDK),
+# which steps 1-3 run, while the Python tools install; then the whole of cbl for the rest. On
+# a warm target directory both builds take a second.
 # CBL_DEMO_OUT changes the output directory; CBL_DEMO_QUICK=1 shortens the flights (the demo
 # test, tests/interop/test_demo.py).
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$root"
-"$root/scripts/setup.sh"
 target="${CARGO_TARGET_DIR:-$root/target}"
-cargo build --release --workspace --all-targets
-cbl="$target/release/cbl"
 models="$root/samples/models"
 out="${CBL_DEMO_OUT:-$root/out/demo}"
 mkdir -p "$out"
@@ -40,6 +41,21 @@ seconds=40 corridors=8
 if [[ "${CBL_DEMO_QUICK:-0}" == 1 ]]; then seconds=10 corridors=2; fi
 
 step() { printf '\n== %s\n' "$*"; }
+started=$SECONDS
+elapsed() { printf '%d min %02d s' $(((SECONDS - started) / 60)) $(((SECONDS - started) % 60)); }
+
+"$root/scripts/setup.sh" --build-tools
+# The Python tools (steps 4d and 7) and ONNX Runtime install while the first part builds.
+"$root/scripts/setup.sh" > "$out/setup.log" 2>&1 &
+setup=$!
+trap 'kill "$setup" 2> /dev/null || true' EXIT
+step "0. building cbl's recorder and pilot (cargo build --release --no-default-features): no polars, no Rerun SDK yet"
+cargo build --release --workspace --bin cbl --no-default-features
+# A copy: the second build puts the whole cbl in its place.
+cp "$target/release/cbl" "$target/release/cbl-lite.part"
+mv "$target/release/cbl-lite.part" "$target/release/cbl-lite"
+cbl="$target/release/cbl-lite"
+echo "built in $(elapsed)"
 
 step "1. the simulator: frames with exact labels, and the test corridors of the dataset"
 "$cbl" sim frame --y 0.4 --yaw -8deg --overlay -o "$out/frame-left-turned-right.png"
@@ -58,6 +74,17 @@ v2=(--angle-model "$models/angle_v2.onnx" --distance-model "$models/distance_v2.
   -o "$out/flight-v1.dtheta3.mcap"
 "$cbl" refly "$out/flight-v1.mcap" "${v2[@]}" --config "$root/samples/configs/smooth.toml" \
   -o "$out/flight-v1.refly-v2.mcap"
+
+step "3b. building the rest of cbl (cargo build --release): polars for the analysis, the Rerun SDK"
+cargo build --release --workspace --bin cbl
+cbl="$target/release/cbl"
+if ! wait "$setup"; then
+  cat "$out/setup.log" >&2
+  echo "demo: scripts/setup.sh failed (above)" >&2
+  exit 1
+fi
+trap - EXIT
+echo "built in $(elapsed) since the start"
 
 step "4. analysis: the v1 flight, its replay through v2 and its re-fly with v2 and smooth.toml"
 "$cbl" analyze "$out/flight-v1.mcap" "$out/flight-v1.replay-v2.mcap" "$out/flight-v1.refly-v2.mcap"
@@ -155,7 +182,7 @@ else
   echo "skipped: a network namespace for DDS needs root and iproute2 (ip)"
 fi
 
-step "done: what was written"
+step "done in $(elapsed): what was written"
 ls -1 "$out" | sed "s|^|  $out/|"
 echo "open the timeline with: $root/.venv/bin/rerun $out/flight-v1.rrd"
 echo "open the report with:   a browser on file://$out/report.html"

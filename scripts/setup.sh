@@ -6,6 +6,8 @@
 #   .ort/    the ONNX Runtime library (libonnxruntime.so) from the onnxruntime wheel on PyPI,
 #            at the version matching ort's API level; the cbl binary finds it here by itself
 # Idempotent: a second run only checks. Needs python3 with venv and pip, and PyPI.
+# `scripts/setup.sh --build-tools` stops after cmake and nasm (what `cargo build` needs), so
+# the demo can build while the Python tools install.
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 venv="$root/.venv"
@@ -25,6 +27,7 @@ if ((${#missing[@]})); then
     command -v cmake > /dev/null || exit 1
   fi
 fi
+if [[ "${1:-}" == --build-tools ]]; then exit 0; fi
 requirements="$root/tests/interop/requirements.txt"
 stamp="$venv/.requirements.sha256"
 

@@ -4,7 +4,8 @@
 #   2. cargo test --release      unit, crash-safety and end-to-end tests of the cbl binary
 #   3. pytest tests/interop      our files read by mcap, mcap-ros2-support and rerun; the HTML
 #                                report rendered by headless Chromium (Debian's chromium); the
-#                                determinism contract under emulated CPUs (Debian's qemu-user)
+#                                determinism contract under emulated CPUs (Debian's qemu-user);
+#                                two workers (pytest-xdist), the slowest tests first
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$root"
@@ -52,4 +53,9 @@ target="${CARGO_TARGET_DIR:-$root/target}"
 
 cargo build --release --workspace --all-targets
 cargo test --release --workspace
-CBL_BIN="$target/release/cbl" "$root/.venv/bin/python" -m pytest tests/interop -q
+# The interop tests run a copy of the binary: the demo's test builds cbl again (its first part
+# without default features) in the same target directory while the other tests run.
+tested="$(mktemp -d)"
+trap 'rm -rf "$tested"' EXIT
+cp "$target/release/cbl" "$tested/cbl"
+CBL_BIN="$tested/cbl" "$root/.venv/bin/python" -m pytest tests/interop -q -n 2 --dist worksteal

@@ -215,6 +215,8 @@ enum Mode {
 
 /// Runs `cbl fly`.
 pub fn run(args: Args) -> Result<Outcome> {
+    live::check_timeline(args.rerun)?;
+    args.live_view.check()?;
     if !(args.duration > 0.0 && args.duration.is_finite()) {
         bail!("--duration must be a positive number of seconds");
     }
@@ -528,7 +530,7 @@ pub fn run(args: Args) -> Result<Outcome> {
         );
     }
     if args.rerun {
-        let rrd = timeline::write_beside(&summary.file.path)?;
+        let rrd = live::write_timeline_beside(&summary.file.path)?;
         errln!("cbl: wrote {}", rrd.display());
     }
     if interrupted {

@@ -6,7 +6,7 @@ use anyhow::{Context, Result};
 use replay::{FrameSelection, ReplayOptions};
 
 use crate::shared::Outcome;
-use crate::shared::live::ConnectArgs;
+use crate::shared::live::{ConnectArgs, check_timeline, write_timeline_overlay};
 use crate::shared::piloting::{OverrideArgs, toolkit};
 use crate::shared::replays::{advance, output_for, run_all, sources_and_outputs};
 use crate::shared::terminal::lines;
@@ -63,6 +63,7 @@ pub struct Args {
 
 /// Runs `cbl replay`.
 pub fn run(args: Args) -> Result<Outcome> {
+    check_timeline(args.rerun)?;
     let inputs = sources_and_outputs(&args.flights, args.output.as_ref(), args.out_dir.as_ref())?;
     let overrides = args.overrides.overrides()?;
     let options = ReplayOptions {
@@ -97,7 +98,7 @@ pub fn run(args: Args) -> Result<Outcome> {
         live.finish();
         let done = done.with_context(|| format!("{}: replay failed", input.display()))?;
         if args.rerun {
-            let rrd = timeline::write_overlay(&done.output, input)?;
+            let rrd = write_timeline_overlay(&done.output, input)?;
             bar.println(lines(&format!("cbl: wrote {}", rrd.display())));
         }
         Ok(done)

@@ -17,6 +17,7 @@
 //! * [`terminal`]: untrusted text escaped for a terminal (`outln!`, `errln!`);
 //! * [`parallel`]: independent jobs on plain threads.
 
+#[cfg(feature = "analysis")]
 pub mod analysed;
 pub mod inputs;
 pub mod live;

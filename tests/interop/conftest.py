@@ -35,3 +35,16 @@ def cbl_messages(cbl_bin: Path, path: Path) -> list:
     """Every message of a flight as `cbl cat --json` decodes it."""
     proc = run_cbl(cbl_bin, "cat", path, "--json")
     return [json.loads(line) for line in proc.stdout.splitlines()]
+
+
+# The slowest modules first, so that with several workers (scripts/test.sh runs pytest-xdist)
+# the long tests start at once and the short ones fill in around them.
+SLOW_FIRST = ["test_emulated_cpus.py", "test_demo.py", "test_live_view.py", "test_slurm.py",
+              "test_ros2_peer.py"]
+
+
+def pytest_collection_modifyitems(items):
+    def rank(item):
+        name = Path(str(item.fspath)).name
+        return SLOW_FIRST.index(name) if name in SLOW_FIRST else len(SLOW_FIRST)
+    items.sort(key=rank)

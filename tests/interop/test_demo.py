@@ -5,6 +5,7 @@ recording accepted by `rerun rrd verify`, the HTML report rendered by headless C
 import os
 import shutil
 import subprocess
+from pathlib import Path
 
 import pytest
 
@@ -21,7 +22,7 @@ def test_the_demo_writes_what_it_says(tmp_path):
         [str(ROOT / "scripts" / "demo.sh")], env=env, capture_output=True, text=True, timeout=1200
     )
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
-    for step in ["== 2.", "== 3.", "== 4.", "== 4b.", "== 4c.", "== 4d.", "== 5.", "== 6.",
+    for step in ["== 0.", "== 1.", "== 2.", "== 3.", "== 3b.", "== 4.", "== 4b.", "== 4c.", "== 4d.", "== 5.", "== 6.",
                  "== 7.", "== 8.", "== 9.", "== done"]:
         assert step in proc.stdout, step
     # The A/B table of v1 against v2, and the study's table with a failure in it.
@@ -59,3 +60,35 @@ def test_the_demo_writes_what_it_says(tmp_path):
     assert len(list((out / "plots").glob("*.png"))) >= 5
     dom = chromium(tmp_path, "--dump-dom", (out / "report.html").as_uri())
     assert dom.returncode == 0 and "A/B report" in dom.stdout and "Failure windows" in dom.stdout
+
+    # Steps 1-3 ran on the first part of the build: cbl without default features.
+    lite = Path(os.environ.get("CARGO_TARGET_DIR", ROOT / "target")) / "release" / "cbl-lite"
+    check_the_build_without_default_features(lite, tmp_path)
+
+
+def check_the_build_without_default_features(lite, tmp_path):
+    """cbl --no-default-features: the recorder and the pilot, no polars, no Rerun SDK; what it
+    leaves out is named with the feature it needs, before anything runs."""
+    help_text = subprocess.run([lite, "--help"], capture_output=True, text=True).stdout
+    for command in ["sim", "fly", "replay", "refly", "predict", "info", "recover"]:
+        assert f"  {command} " in help_text, command
+    for command in ["analyze", "rerun", "report", "batch"]:
+        assert f"  {command} " not in help_text, command
+    assert "cargo build --release` builds every command" in help_text
+    for command, feature in [("analyze", "analysis"), ("mine", "analysis"), ("rerun", "rerun")]:
+        proc = subprocess.run([lite, command, "x.mcap"], capture_output=True, text=True)
+        assert proc.returncode == 1, proc
+        assert f"built without the `{feature}` feature" in proc.stderr, proc.stderr
+        assert len(proc.stderr.splitlines()) == 1, proc.stderr
+    typo = subprocess.run([lite, "anlyze"], capture_output=True, text=True)
+    assert typo.returncode == 2 and "unrecognized subcommand 'anlyze'" in typo.stderr
+    flight = tmp_path / "lite.mcap"
+    for extra in (["--rerun"], ["--rerun-serve", "127.0.0.1:0"]):
+        proc = subprocess.run([lite, "fly", "--duration", "1", "-o", flight, *extra],
+                              capture_output=True, text=True)
+        assert proc.returncode == 1 and "without the `rerun` feature" in proc.stderr, proc.stderr
+        assert not flight.exists(), "refused before the flight"
+    proc = subprocess.run([lite, "fly", "--duration", "1", "-o", flight], capture_output=True,
+                          text=True)
+    assert proc.returncode == 0, proc.stderr
+    assert {t for t, *_ in python_messages(flight)} <= set(TOPICS)

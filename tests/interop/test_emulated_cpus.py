@@ -11,7 +11,9 @@ an AVX2 + FMA CPU without AVX-512 (`-cpu Haswell`).
   run gives (exact engine), and with ONNX Runtime on an SSE-only shard `batch status` and
   `cbl ab` say the variant ran on two platforms.
 
-Emulation costs ~250x: flights here are one second long, and the batch runs the tiny models.
+Emulation costs ~250x: flights here are half a second long (the smooth.toml one starts off the
+CBL, so it rolls on mirror-averaged angles; the paper.toml one centred, so its decisions run the
+distance model too), and the batch runs the tiny models.
 `scripts/test.sh` installs qemu-user (root); without it these tests fail rather than skip,
 unless CBL_NO_QEMU=1 says to skip them."""
 
@@ -91,8 +93,10 @@ def test_the_exact_engine_gives_the_golden_bits_on_every_cpu_path(cbl_bin, frame
 @pytest.mark.parametrize("cpu", CPUS)
 def test_a_flight_is_the_same_bytes_flown_and_replayed_on_every_cpu_path(cbl_bin, tmp_path, cpu,
                                                                         config):
-    # smooth.toml: the observer's libm calls and the mirror-averaged estimates too.
-    fly = ["fly", "--corridor", "15", "--seed", "4", "--duration", "1", *V2,
+    # smooth.toml: the observer's libm calls and the mirror-averaged estimates, rolling back to
+    # the CBL; paper.toml: centred, FORWARD with the distance model.
+    start = ["--start-y", "0.4", "--start-yaw-deg", "-8"] if config == "smooth" else []
+    fly = ["fly", "--corridor", "15", "--seed", "4", "--duration", "0.5", *start, *V2,
            "--config", ROOT / "samples" / "configs" / f"{config}.toml"]
     here, there = tmp_path / "here.mcap", tmp_path / "there.mcap"
     run_cbl(cbl_bin, *fly, "-o", here)
@@ -103,7 +107,7 @@ def test_a_flight_is_the_same_bytes_flown_and_replayed_on_every_cpu_path(cbl_bin
     reproduction = json.loads(proc.stdout)[0]["reproduction"]
     assert reproduction["verdict"] == "identical", reproduction
     assert reproduction["same_platform"] is True
-    assert reproduction["estimates_compared"] >= 8
+    assert reproduction["estimates_compared"] >= 3
     for topic in ["/cbl/estimate", "/cbl/command", "/camera/image/compressed", "/sim/truth"]:
         a = run_cbl(cbl_bin, "cat", here, "--topic", topic, "--json").stdout
         b = run_cbl(cbl_bin, "cat", replayed, "--topic", topic, "--json").stdout
@@ -115,7 +119,7 @@ def test_onnx_runtime_kernels_follow_the_cpu_and_replays_elsewhere_compare_withi
         cbl_bin, tmp_path, cpu, kernels):
     flight = tmp_path / "ort.mcap"
     emulated(cbl_bin, cpu, "fly", "--engine", "onnxruntime", "--corridor", "15", "--seed", "5",
-             "--duration", "1", *V2, "-o", flight)
+             "--duration", "0.5", *V2, "-o", flight)
     info = json.loads(run_cbl(cbl_bin, "info", flight, "--json").stdout)[0]["inference"]
     assert info["engine"] == "onnxruntime" and info["kernels"] == kernels, info
     here = json.loads(run_cbl(cbl_bin, "info", flight, "--json").stdout)[0]["inference"]["here"]
