@@ -63,10 +63,11 @@ def test_the_demo_writes_what_it_says(tmp_path):
 
     # Steps 1-3 ran on the first part of the build: cbl without default features.
     lite = Path(os.environ.get("CARGO_TARGET_DIR", ROOT / "target")) / "release" / "cbl-lite"
-    check_the_build_without_default_features(lite, tmp_path)
+    full = lite.with_name("cbl")
+    check_the_build_without_default_features(lite, full, tmp_path)
 
 
-def check_the_build_without_default_features(lite, tmp_path):
+def check_the_build_without_default_features(lite, full, tmp_path):
     """cbl --no-default-features: the recorder and the pilot, no polars, no Rerun SDK; what it
     leaves out is named with the feature it needs, before anything runs."""
     help_text = subprocess.run([lite, "--help"], capture_output=True, text=True).stdout
@@ -92,3 +93,7 @@ def check_the_build_without_default_features(lite, tmp_path):
                           text=True)
     assert proc.returncode == 0, proc.stderr
     assert {t for t, *_ in python_messages(flight)} <= set(TOPICS)
+    # Either build records the same bytes.
+    other = tmp_path / "full.mcap"
+    subprocess.run([full, "fly", "--duration", "1", "-o", other], capture_output=True, check=True)
+    assert flight.read_bytes() == other.read_bytes()
