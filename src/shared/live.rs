@@ -32,14 +32,6 @@ pub fn write_timeline_overlay(output: &Path, source: &Path) -> Result<PathBuf> {
     backend::write_overlay(output, source)
 }
 
-/// The label of a run in the viewer: its file's stem, as `cbl rerun` has it.
-fn run_label(output: &Path) -> String {
-    output
-        .file_stem()
-        .map(|s| s.to_string_lossy().into_owned())
-        .unwrap_or_else(|| "run".into())
-}
-
 /// The live view and timeline through the Rerun SDK (the timeline crate).
 #[cfg(feature = "rerun")]
 mod backend {
@@ -50,10 +42,9 @@ mod backend {
     use anyhow::Result;
     use flightlog::metadata::FlightMetadata;
     use serde_json::{Value, json};
-    use timeline::LiveOptions;
+    use timeline::{LiveOptions, run_label};
     pub use timeline::{LiveSummary, LiveTarget, LiveView};
 
-    use super::run_label;
     use crate::shared::terminal::{errln, escape};
 
     pub fn write_beside(flight: &Path) -> Result<PathBuf> {
