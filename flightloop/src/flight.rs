@@ -459,6 +459,11 @@ pub fn fly(
                 report.ending = Ending::Timeout;
                 break;
             }
+            // A live source ends on its own clock, after what it saw since its last frame (a
+            // link lost, a land sent): stamped now, not at the last frame.
+            if live {
+                now_ns = now_ns.max(source.now_ns());
+            }
             // A live vehicle can say it crashed or arrived after its last frame.
             if let Some(ending) = vehicle_ending(source.status(), now_ns, None, sink) {
                 report.ending = ending;

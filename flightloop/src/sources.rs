@@ -139,6 +139,11 @@ pub trait Source {
     /// signal, an error, a silent camera): a live source tells it to land, once, and keeps that
     /// command for [`Source::take_commands`]. Nothing for other sources.
     fn end_flight(&mut self) {}
+    /// A live vehicle told to land that did not confirm it (a land service that refused, timed
+    /// out or is absent): what was asked and what came back. `None` for every other source.
+    fn left_flying(&self) -> Option<String> {
+        None
+    }
 }
 
 /// JPEG bytes of an RGB frame, with the default encoder.

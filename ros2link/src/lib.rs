@@ -19,14 +19,17 @@
     deny(clippy::unwrap_used, clippy::expect_used, clippy::indexing_slicing)
 )]
 
+pub mod driver;
 pub mod serve;
 pub mod source;
 pub mod state;
+pub mod vehicle;
 pub mod wire;
 
 pub use serve::{ServeOptions, ServeReport, serve};
 pub use source::{CameraType, LinkOptions, Ros2Source};
 pub use state::{StateOptions, StatePublisher, StateSummary, StateTap};
+pub use vehicle::{Rmw, Vehicle, VehicleOptions, VehicleProfile};
 pub use wire::{CameraQos, WireOptions};
 
 /// The topic `cbl sim serve` publishes its ground truth on (`cbl_msgs/msg/TruthState`).

@@ -13,9 +13,11 @@ use flightloop::{Source, SourceFrame, SourceStatus};
 use pilot::Decision;
 use ros2_client::dds::rustdds::TopicDescription;
 use ros2_client::dds::rustdds::mio1::{Events, Interest, Poll, Token};
-use ros2_client::dds::{Context, Node, Publisher, Subscription};
+use ros2_client::dds::{Context, Node, Subscription};
 
-use crate::wire::{self, AcknowledgedPublisher, CameraQos, Empty, Twist, WireOptions, types};
+use crate::driver::{Driver, Outcome};
+use crate::vehicle::{CommandOutput, Vehicle, VehicleOptions, VehicleProfile};
+use crate::wire::{self, CameraQos, Empty, Twist, WireOptions, types};
 use crate::{Error, Result};
 
 /// The largest frame taken, bytes (8 MiB: a 1080p rgb8 Image is 6.2 MB); bigger ones are
@@ -61,14 +63,18 @@ pub struct LinkOptions {
     pub camera_type: CameraType,
     /// How frames are taken.
     pub camera_qos: CameraQos,
-    /// Velocity commands (`geometry_msgs/msg/Twist`): published, or in a shadow flight taken
-    /// as what the vehicle flew.
-    pub cmd_topic: String,
-    /// Land (`std_msgs/msg/Empty`): published, or taken in a shadow flight.
-    pub land_topic: String,
-    /// A shadow flight: publish nothing; record the commands another navigator sends on
-    /// `cmd_topic` and `land_topic` beside this pilot's own decisions.
+    /// The vehicle's driver: where commands go, how it lands and takes off.
+    pub vehicle: VehicleProfile,
+    /// Take off (the profile's way) once the camera is up, and fly from the first frame after.
+    pub takeoff: bool,
+    /// For a take-off on a topic: how long the vehicle is given to climb.
+    pub takeoff_settle: Duration,
+    /// A shadow flight: publish nothing; record the Twists another navigator sends on
+    /// `shadow_cmd_topic` (default: the profile's command topic) and the lands on the
+    /// profile's land topic beside this pilot's own decisions.
     pub shadow: bool,
+    /// The Twists a shadow flight watches (`None`: the profile's command topic).
+    pub shadow_cmd_topic: Option<String>,
     /// Ground truth of a simulator served on the wire (`cbl sim serve`), recorded when present.
     pub truth_topic: String,
     /// Crash and end of corridor of a simulator served on the wire.
@@ -82,18 +88,24 @@ pub struct LinkOptions {
 }
 
 impl LinkOptions {
-    /// The defaults for a camera topic: commands on `/cmd_vel` and `/land`, the simulator's
-    /// truth and events on `/cbl/sim/truth` and `/cbl/sim/event`, best effort, 10 s for the
-    /// first frame, hover after 1 s of silence and land 2 s later.
+    /// The defaults for a camera topic: the generic vehicle (commands on `/cmd_vel`, land on
+    /// `/land`), no take-off, the simulator's truth and events on `/cbl/sim/truth` and
+    /// `/cbl/sim/event`, best effort, 10 s for the first frame, hover after 1 s of silence and
+    /// land 2 s later.
     pub fn new(camera_topic: &str, wire: WireOptions) -> Self {
+        let vehicle = VehicleOptions::new(Vehicle::Generic)
+            .profile()
+            .unwrap_or_else(|_| unreachable!("the generic profile's defaults are valid"));
         Self {
             wire,
             camera_topic: camera_topic.to_string(),
             camera_type: CameraType::for_topic(camera_topic),
             camera_qos: CameraQos::BestEffort,
-            cmd_topic: "/cmd_vel".into(),
-            land_topic: "/land".into(),
+            vehicle,
+            takeoff: false,
+            takeoff_settle: Duration::from_secs(5),
             shadow: false,
+            shadow_cmd_topic: None,
             truth_topic: crate::TRUTH_TOPIC.into(),
             event_topic: crate::EVENT_TOPIC.into(),
             wait: Duration::from_secs(10),
@@ -106,13 +118,11 @@ impl LinkOptions {
 /// Where commands go — or, in a shadow flight, where the flown ones come from.
 enum Commands {
     // Boxed: readers and writers are large, and of different sizes.
-    Sent {
-        cmd: Box<Publisher<Twist>>,
-        land: Box<AcknowledgedPublisher<Empty>>,
-    },
+    Sent(Box<Driver>),
     Watched {
         cmd: Box<Subscription<Twist>>,
-        land: Box<Subscription<Empty>>,
+        /// Only a land on a topic can be watched.
+        land: Option<Box<Subscription<Empty>>>,
         flown: Vec<FlownCommand>,
     },
 }
@@ -143,9 +153,6 @@ fn stamp_ns(t: &Time) -> u64 {
 
 const CAMERA: Token = Token(0);
 
-/// How long a land waits for the vehicle's acknowledgment.
-const LAND_ACK_WAIT: Duration = Duration::from_secs(1);
-
 /// A camera on a ROS 2 topic, with the command topics of the vehicle it flies on.
 pub struct Ros2Source {
     // Declared first: dropped before the node they belong to.
@@ -169,8 +176,10 @@ pub struct Ros2Source {
     /// The last DDS sequence number taken from each camera publisher: a gap is frames lost
     /// before `cbl` took them (on the wire, or pushed out of the reader's keep-last history).
     last_sample: BTreeMap<ros2_client::Gid, i64>,
-    /// A land was sent: the vehicle is not told twice.
-    land_sent: bool,
+    /// How the land went, once it was sent: the vehicle is not told twice.
+    landing: Option<Outcome>,
+    /// What the take-off came to (`--takeoff`).
+    takeoff: Option<String>,
     last_frame_at: Instant,
     truths: BTreeMap<u64, TruthState>,
     status: SourceStatus,
@@ -219,39 +228,47 @@ impl Ros2Source {
         let events = node
             .create_subscription(&event_topic, Some(event_qos.clone()))
             .map_err(|e| sub_err(&options.event_topic, &e))?;
-        let pub_err = |what: &str, e: &dyn std::fmt::Display| {
-            Error::Wire(format!("cannot publish {what}: {e}"))
-        };
-        let cmd_topic = wire::topic(&node, &options.cmd_topic, types::TWIST, &command_qos)?;
-        let land_topic = wire::topic(&node, &options.land_topic, types::EMPTY, &command_qos)?;
         let commands = if options.shadow {
             // Reliable readers match reliable writers only; best effort takes every writer
             // (a navigator may publish either), as the camera's default does.
             let watch_qos = wire::camera_qos(CameraQos::BestEffort);
+            let cmd_name = match (&options.shadow_cmd_topic, &options.vehicle.command) {
+                (Some(topic), _) => topic.clone(),
+                (None, CommandOutput::Twist { topic, .. }) => topic.clone(),
+                (None, CommandOutput::Hover { .. }) => {
+                    return Err(Error::Wire(format!(
+                        "a shadow flight watches Twists; a {} is flown with \
+                         crazyflie_interfaces/msg/Hover (--shadow-cmd-topic names a Twist topic)",
+                        options.vehicle.vehicle.name()
+                    )));
+                }
+            };
+            let cmd_topic = wire::topic(&node, &cmd_name, types::TWIST, &command_qos)?;
+            let land = match options.vehicle.land.topic() {
+                Some(name) => {
+                    let topic = wire::topic(&node, name, types::EMPTY, &command_qos)?;
+                    Some(Box::new(
+                        node.create_subscription(&topic, Some(watch_qos.clone()))
+                            .map_err(|e| sub_err(name, &e))?,
+                    ))
+                }
+                None => None,
+            };
             Commands::Watched {
                 cmd: Box::new(
-                    node.create_subscription(&cmd_topic, Some(watch_qos.clone()))
-                        .map_err(|e| sub_err(&options.cmd_topic, &e))?,
+                    node.create_subscription(&cmd_topic, Some(watch_qos))
+                        .map_err(|e| sub_err(&cmd_name, &e))?,
                 ),
-                land: Box::new(
-                    node.create_subscription(&land_topic, Some(watch_qos))
-                        .map_err(|e| sub_err(&options.land_topic, &e))?,
-                ),
+                land,
                 flown: Vec::new(),
             }
         } else {
-            Commands::Sent {
-                cmd: Box::new(
-                    node.create_publisher(&cmd_topic, Some(command_qos.clone()))
-                        .map_err(|e| pub_err(&options.cmd_topic, &e))?,
-                ),
-                land: Box::new(AcknowledgedPublisher::new(
-                    &context,
-                    &land_topic,
-                    &options.land_topic,
-                    &command_qos,
-                )?),
-            }
+            Commands::Sent(Box::new(Driver::new(
+                &context,
+                &mut node,
+                &options.vehicle,
+                options.takeoff,
+            )?))
         };
         let poll = Poll::new().map_err(|e| Error::Wire(format!("poll: {e}")))?;
         let registered = match &mut camera {
@@ -274,7 +291,8 @@ impl Ros2Source {
             first: None,
             last_stamp_ns: None,
             last_sample: BTreeMap::new(),
-            land_sent: false,
+            landing: None,
+            takeoff: None,
             last_frame_at: Instant::now(),
             truths: BTreeMap::new(),
             status: SourceStatus::Flying,
@@ -284,37 +302,96 @@ impl Ros2Source {
             start_ns: 0,
             options,
         };
-        let deadline = Instant::now() + source.options.wait;
-        let first = loop {
-            if let Some(frame) = source.take_frame()? {
-                break frame;
+        let mut first = source.wait_first_frame()?;
+        if let Commands::Sent(driver) = &source.commands {
+            let missing = driver.missing_services();
+            if !missing.is_empty() {
+                source.damage.push(format!(
+                    "no server of {} on the graph yet: a land would be retried, then given up \
+                     (is the {} driver running, with --rmw {}?)",
+                    missing.join(", "),
+                    source.options.vehicle.vehicle.name(),
+                    source.options.vehicle.rmw.name()
+                ));
+            }
+        }
+        if source.options.takeoff {
+            let settle = source.options.takeoff_settle;
+            let done = match &mut source.commands {
+                Commands::Sent(driver) => driver.takeoff(settle),
+                Commands::Watched { .. } => Err("a shadow flight sends nothing".into()),
+            };
+            match done {
+                Ok(detail) => source.takeoff = Some(detail),
+                Err(why) => {
+                    return Err(Error::Wire(format!(
+                        "take-off not confirmed, the flight does not start: {why}"
+                    )));
+                }
+            }
+            // Frames from the ground and the climb are not the flight's.
+            source.discard_frames();
+            first = source.wait_first_frame()?;
+            first.seq = 0;
+            source.seq = 1;
+        }
+        source.start_ns = first.capture_ns;
+        source.first = Some(first);
+        Ok(source)
+    }
+
+    /// Waits up to `options.wait` for a frame; none is an error that says what to check.
+    fn wait_first_frame(&mut self) -> Result<SourceFrame> {
+        let deadline = Instant::now() + self.options.wait;
+        loop {
+            if let Some(frame) = self.take_frame()? {
+                return Ok(frame);
             }
             let now = Instant::now();
             if now >= deadline {
-                let mismatched = source.mismatched_writers(true);
+                let mismatched = self.mismatched_writers(true);
                 let why = if mismatched.is_empty() {
                     format!(
                         "is the camera publishing (`ros2 topic info -v {}`), on this domain \
                          (ROS_DOMAIN_ID), with a QoS this subscription takes (--qos \
                          best_effort takes any)?",
-                        source.options.camera_topic
+                        self.options.camera_topic
                     )
                 } else {
                     mismatched.join("; ")
                 };
                 return Err(Error::NoFrames(format!(
                     "no frame on {} ({}) within {:.1} s, domain {}: {why}",
-                    source.options.camera_topic,
-                    source.options.camera_type.ros_name(),
-                    source.options.wait.as_secs_f64(),
-                    source.options.wire.domain,
+                    self.options.camera_topic,
+                    self.options.camera_type.ros_name(),
+                    self.options.wait.as_secs_f64(),
+                    self.options.wire.domain,
                 )));
             }
-            source.wait(deadline - now);
-        };
-        source.start_ns = first.capture_ns;
-        source.first = Some(first);
-        Ok(source)
+            self.wait(deadline - now);
+        }
+    }
+
+    /// Drops every frame that has arrived, keeping the stamps and sequence numbers they end
+    /// on (so they count neither as lost nor as out of order).
+    fn discard_frames(&mut self) {
+        loop {
+            let taken = match &self.camera {
+                Camera::Compressed(s) => s.take().map(|m| m.map(|(m, i)| (m.header, i))),
+                Camera::Raw(s) => s.take().map(|m| m.map(|(m, i)| (m.header, i))),
+            };
+            match taken {
+                Ok(Some((header, info))) => {
+                    self.last_sample
+                        .insert(info.publisher_gid(), info.sequence_number());
+                    let stamp = stamp_ns(&header.stamp);
+                    self.last_stamp_ns = Some(self.last_stamp_ns.map_or(stamp, |l| l.max(stamp)));
+                }
+                Ok(None) => break,
+                Err(_) => continue,
+            }
+        }
+        self.last_frame_at = Instant::now();
     }
 
     fn wait(&mut self, at_most: Duration) {
@@ -390,7 +467,7 @@ impl Ros2Source {
                     twist,
                 });
             }
-            while let Ok(Some((_, info))) = land.take() {
+            while let Some(Ok(Some((_, info)))) = land.as_ref().map(|l| l.take()) {
                 flown.push(FlownCommand {
                     header: Header::new(arrived(&info), "base_link"),
                     frame_seq: last_frame,
@@ -400,7 +477,7 @@ impl Ros2Source {
                 if self.status == SourceStatus::Flying {
                     self.status = SourceStatus::Landed(format!(
                         "the vehicle was landed (a land on {}; shadow flight)",
-                        self.options.land_topic
+                        self.options.vehicle.land.topic().unwrap_or_default()
                     ));
                 }
             }
@@ -518,9 +595,48 @@ impl Ros2Source {
 
     fn publish_hover(&mut self) {
         // Best effort: the land that follows is the fallback.
-        if let Commands::Sent { cmd, .. } = &self.commands {
-            let _ = cmd.publish(Twist::default());
+        if let Commands::Sent(driver) = &mut self.commands {
+            let _ = driver.hover();
             self.record_own(Action::Hover);
+        }
+    }
+
+    /// Tells the vehicle to land, once, the profile's way; `event` records why as a LAND
+    /// event (the loop records a land the pilot decided itself). A land the driver did not
+    /// take is a WARNING event and damage, and [`Source::left_flying`] says so.
+    fn land_vehicle(&mut self, event: Option<String>, own: bool) {
+        if self.landing.is_some() {
+            return;
+        }
+        if !matches!(self.commands, Commands::Sent(_)) {
+            return;
+        }
+        if own {
+            self.record_own(Action::Land);
+        }
+        let Commands::Sent(driver) = &mut self.commands else {
+            return;
+        };
+        let outcome = driver.land();
+        if let Some(why) = event {
+            self.event(EventKind::Land, format!("{why}: {}", outcome.detail));
+        }
+        if !outcome.confirmed {
+            let warning = format!(
+                "land not confirmed ({}): {}: the vehicle may still be flying",
+                self.options.vehicle.land.describe(),
+                outcome.detail
+            );
+            self.event(EventKind::Warning, warning.clone());
+            self.damage.push(warning);
+        }
+        self.landing = Some(outcome);
+    }
+
+    /// For drivers that need setpoints streamed, the last one again when it is due.
+    fn keepalive(&mut self) {
+        if let Commands::Sent(driver) = &mut self.commands {
+            driver.keepalive();
         }
     }
 
@@ -616,8 +732,20 @@ impl Source for Ros2Source {
             }
             .into(),
         );
-        extra.insert("ros2_cmd_topic".into(), o.cmd_topic.clone());
-        extra.insert("ros2_land_topic".into(), o.land_topic.clone());
+        extra.insert("ros2_vehicle".into(), o.vehicle.vehicle.name().into());
+        extra.insert("ros2_rmw".into(), o.vehicle.rmw.name().into());
+        let cmd_topic = match (&o.shadow_cmd_topic, o.shadow) {
+            (Some(t), true) => t.clone(),
+            _ => o.vehicle.command.topic().to_string(),
+        };
+        extra.insert("ros2_cmd_topic".into(), cmd_topic);
+        extra.insert("ros2_land".into(), o.vehicle.land.describe());
+        if let Some(topic) = o.vehicle.land.topic() {
+            extra.insert("ros2_land_topic".into(), topic.into());
+        }
+        if let Some(detail) = &self.takeoff {
+            extra.insert("ros2_takeoff".into(), detail.clone());
+        }
         if o.shadow {
             // The commands topics were watched, not written.
             extra.insert("ros2_shadow".into(), "true".into());
@@ -684,13 +812,10 @@ impl Source for Ros2Source {
                     "{topic}: no frame for {:.1} s: land sent, the flight ends",
                     silent.as_secs_f64()
                 );
-                self.event(EventKind::Land, detail);
-                if !self.land_sent {
-                    self.record_own(Action::Land);
-                }
-                self.send(wall_ns(), &land_decision());
+                self.land_vehicle(Some(detail), true);
                 return Ok(None);
             }
+            self.keepalive();
             let next_check = if hovered {
                 link_timeout + land_after
             } else {
@@ -732,39 +857,16 @@ impl Source for Ros2Source {
 
     fn send(&mut self, _sent_ns: u64, decision: &Decision) {
         // A shadow sends nothing: its decisions are only recorded.
-        let Commands::Sent { cmd, land } = &self.commands else {
+        let Commands::Sent(driver) = &mut self.commands else {
             return;
         };
-        let published = if decision.action == Action::Land {
-            if self.land_sent {
-                // Once is enough (a silent camera's land, then the end of the flight's).
-                return;
-            }
-            self.land_sent = true;
-            let _ = cmd.publish(Twist::default());
-            // The flight ends after a land, and the process soon after: wait until the
-            // vehicle's reader has the land (reliable delivery), not only until it is queued.
-            let sent = land.publish(Empty::default());
-            if sent && !land.wait_acknowledged(LAND_ACK_WAIT) {
-                self.damage.push(format!(
-                    "{}: the land was sent but not acknowledged within {:.1} s",
-                    self.options.land_topic,
-                    LAND_ACK_WAIT.as_secs_f64()
-                ));
-            }
-            sent
-        } else {
-            cmd.publish(Twist::from_setpoints(
-                decision.pitch,
-                decision.roll,
-                decision.yaw,
-            ))
-            .is_ok()
-        };
-        if !published {
+        if decision.action == Action::Land {
+            // Once is enough (a silent camera's land, then the end of the flight's).
+            self.land_vehicle(None, false);
+        } else if !driver.send(decision) {
             self.damage.push(format!(
                 "{}: a command could not be published",
-                self.options.cmd_topic
+                self.options.vehicle.command.topic()
             ));
         }
     }
@@ -786,20 +888,18 @@ impl Source for Ros2Source {
     }
 
     fn end_flight(&mut self) {
-        if matches!(self.commands, Commands::Sent { .. }) && !self.land_sent {
-            self.record_own(Action::Land);
-            self.send(wall_ns(), &land_decision());
-        }
+        self.land_vehicle(Some("the flight ended".into()), true);
     }
-}
 
-fn land_decision() -> Decision {
-    Decision {
-        action: Action::Land,
-        pitch: 0.0,
-        roll: 0.0,
-        yaw: 0.0,
-        out_of_bounds_s: 0.0,
+    fn left_flying(&self) -> Option<String> {
+        match &self.landing {
+            Some(o) if !o.confirmed => Some(format!(
+                "{}: {}",
+                self.options.vehicle.land.describe(),
+                o.detail
+            )),
+            _ => None,
+        }
     }
 }
 

@@ -187,6 +187,10 @@ pub mod types {
     pub const TWIST: (&str, &str) = ("geometry_msgs", "Twist");
     /// `std_msgs/msg/Empty`.
     pub const EMPTY: (&str, &str) = ("std_msgs", "Empty");
+    /// `crazyflie_interfaces/msg/Hover`: Crazyswarm2's streamed velocity setpoint.
+    pub const HOVER: (&str, &str) = ("crazyflie_interfaces", "Hover");
+    /// `tello_msgs/msg/TelloResponse`: a Tello's answer to a command.
+    pub const TELLO_RESPONSE: (&str, &str) = ("tello_msgs", "TelloResponse");
     /// `cbl_msgs/msg/TruthState`: the simulator's ground truth, as in the flight log.
     pub const TRUTH: (&str, &str) = ("cbl_msgs", "TruthState");
     /// `cbl_msgs/msg/FlightEvent`: the simulator's crash or end of corridor.

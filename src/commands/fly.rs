@@ -23,12 +23,18 @@ use crate::shared::ros2::WireArgs;
 use crate::shared::simulated::{SimArgs, VehicleModelArg};
 use crate::shared::terminal::{errln, escape, outln};
 
-/// Fly and record: the simulator closed loop (default) or a bag / image folder open loop.
+/// Fly and record: the simulator closed loop (default), a live drone over ROS 2, or a bag /
+/// image folder open loop.
+///
+/// Live drones (--source ros2[:TOPIC] --vehicle …): a Tello through tello_ros, PX4 or ArduPilot
+/// through MAVROS, a Crazyflie through Crazyswarm2, an AR.Drone through ardrone_autonomy, or any
+/// driver that takes Twists on /cmd_vel.
 #[derive(clap::Args)]
 pub struct Args {
     /// Where frames come from: `sim` (closed loop), `ros2:TOPIC` (a live camera on a ROS 2
-    /// topic, closed loop: commands go out on --cmd-topic and --land-topic), `bag:PATH.mcap`
-    /// (a ROS 2 bag, with --topic) or `images:DIR` (a folder of JPEG/PNG files).
+    /// topic, closed loop: commands go to the --vehicle's driver; `ros2` alone takes the
+    /// driver's own camera topic), `bag:PATH.mcap` (a ROS 2 bag, with --topic) or `images:DIR`
+    /// (a folder of JPEG/PNG files).
     #[arg(long, default_value = "sim")]
     source: String,
     /// Image topic of a bag source (sensor_msgs/msg/CompressedImage or sensor_msgs/msg/Image).
@@ -96,22 +102,61 @@ pub struct Args {
     #[command(flatten)]
     live_view: LiveArgs,
     #[command(flatten)]
-    ros2: Ros2Args,
+    ros2: Box<Ros2Args>,
 }
 
 /// A live camera on a ROS 2 topic (`--source ros2:TOPIC`).
 #[derive(clap::Args)]
-#[command(next_help_heading = "ROS 2 source (--source ros2:TOPIC; always measured time)")]
+#[command(next_help_heading = "ROS 2 source (--source ros2[:TOPIC]; always measured time)")]
 struct Ros2Args {
     #[command(flatten)]
     wire: WireArgs,
-    /// Velocity commands: geometry_msgs/msg/Twist (linear.x pitch forward, linear.y roll left,
-    /// angular.z yaw left, each in [-1, 1]; all zero hovers).
-    #[arg(long, default_value = "/cmd_vel", value_name = "TOPIC")]
-    cmd_topic: String,
-    /// Land: std_msgs/msg/Empty.
-    #[arg(long, default_value = "/land", value_name = "TOPIC")]
-    land_topic: String,
+    /// The drone's driver, which sets the command topic and its units, the land and the
+    /// take-off: `generic` (geometry_msgs/msg/Twist setpoints in [-1, 1] on /cmd_vel —
+    /// linear.x pitch forward, linear.y roll left, angular.z yaw left, all zero hovers —
+    /// std_msgs/msg/Empty on /land; what `cbl sim serve` takes), `ardrone` (ardrone_autonomy:
+    /// /cmd_vel, /ardrone/land, camera /ardrone/front/image_raw), `tello` (tello_ros: /cmd_vel,
+    /// land and take-off through the /tello_action service, camera /image_raw), `mavros`
+    /// (MAVROS with setpoint_velocity's mav_frame BODY_NED: m/s and rad/s on
+    /// /mavros/setpoint_velocity/cmd_vel_unstamped, streamed at 5 Hz at least, land through
+    /// /mavros/cmd/land; arm and switch to offboard yourself) or `crazyflie` (Crazyswarm2:
+    /// crazyflie_interfaces/msg/Hover on /cf231/cmd_hover streamed at 5 Hz at least,
+    /// /cf231/notify_setpoints_stop then /cf231/land). A land service that refuses, times out
+    /// or is absent is asked 3 times; a land not confirmed is a WARNING and exit 1.
+    #[arg(long, value_enum, default_value_t = VehicleArg::Generic)]
+    vehicle: VehicleArg,
+    /// The namespace of the driver's topics and services (default: none; /mavros for mavros,
+    /// /cf231 for crazyflie).
+    #[arg(long, value_name = "NS")]
+    vehicle_ns: Option<String>,
+    /// The ROS 2 middleware the driver runs on, which decides how services map to DDS:
+    /// rmw_fastrtps_cpp (ROS 2's default) or rmw_cyclonedds_cpp [default: RMW_IMPLEMENTATION,
+    /// else rmw_fastrtps_cpp].
+    #[arg(long, value_name = "RMW")]
+    rmw: Option<String>,
+    /// Speed at setpoint 1 for the drivers that take velocities (mavros, crazyflie), m/s.
+    #[arg(long, default_value_t = 1.0, value_name = "M_S")]
+    max_speed: f64,
+    /// Yaw rate at setpoint 1 for the drivers that take velocities, rad/s.
+    #[arg(long, default_value_t = 1.0, value_name = "RAD_S")]
+    max_yaw_rate: f64,
+    /// The height a Crazyflie holds and takes off to, m.
+    #[arg(long, default_value_t = 0.5, value_name = "M")]
+    hover_height: f64,
+    /// Take off once the camera is up (the driver's way: ardrone and generic a topic, tello
+    /// and crazyflie a service; mavros: not done by cbl), and fly from the first frame after.
+    #[arg(long, conflicts_with = "shadow")]
+    takeoff: bool,
+    /// After a take-off on a topic (ardrone, generic), seconds the vehicle is given to climb.
+    #[arg(long, default_value_t = 5.0, value_name = "S", requires = "takeoff")]
+    takeoff_wait: f64,
+    /// Velocity commands: geometry_msgs/msg/Twist (default: the --vehicle's).
+    #[arg(long, value_name = "TOPIC")]
+    cmd_topic: Option<String>,
+    /// Land: std_msgs/msg/Empty (default: the --vehicle's land topic; not for a driver that
+    /// lands through a service).
+    #[arg(long, value_name = "TOPIC")]
+    land_topic: Option<String>,
     /// What the camera topic carries (auto: `…/compressed` is CompressedImage, else Image).
     #[arg(long, value_enum, default_value_t = CameraTypeArg::Auto)]
     camera_type: CameraTypeArg,
@@ -152,6 +197,27 @@ struct Ros2Args {
 }
 
 #[derive(Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+enum VehicleArg {
+    Generic,
+    Ardrone,
+    Tello,
+    Mavros,
+    Crazyflie,
+}
+
+impl VehicleArg {
+    fn vehicle(self) -> ros2link::Vehicle {
+        match self {
+            VehicleArg::Generic => ros2link::Vehicle::Generic,
+            VehicleArg::Ardrone => ros2link::Vehicle::Ardrone,
+            VehicleArg::Tello => ros2link::Vehicle::Tello,
+            VehicleArg::Mavros => ros2link::Vehicle::Mavros,
+            VehicleArg::Crazyflie => ros2link::Vehicle::Crazyflie,
+        }
+    }
+}
+
+#[derive(Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 enum CameraTypeArg {
     Auto,
     Compressed,
@@ -172,16 +238,71 @@ fn seconds(what: &str, s: f64) -> Result<std::time::Duration> {
 }
 
 impl Ros2Args {
+    /// The driver profile, with --cmd-topic and --land-topic over its own.
+    fn profile(&self) -> Result<ros2link::VehicleProfile> {
+        let mut options = ros2link::VehicleOptions::new(self.vehicle.vehicle());
+        options.namespace = self.vehicle_ns.clone();
+        options.max_speed_mps = self.max_speed;
+        options.max_yaw_rate_rps = self.max_yaw_rate;
+        options.height_m = self.hover_height;
+        options.rmw = match &self.rmw {
+            Some(name) => ros2link::Rmw::from_name(name)?,
+            None => ros2link::Rmw::from_env()?,
+        };
+        let mut profile = options.profile()?;
+        if let Some(topic) = &self.cmd_topic {
+            match &mut profile.command {
+                ros2link::vehicle::CommandOutput::Twist { topic: t, .. } => *t = topic.clone(),
+                ros2link::vehicle::CommandOutput::Hover { topic: t, .. } => *t = topic.clone(),
+            }
+        }
+        if let Some(topic) = &self.land_topic {
+            match &mut profile.land {
+                ros2link::vehicle::LandRequest::Topic(t) => *t = topic.clone(),
+                other => bail!(
+                    "--land-topic: a {} lands through {} (--vehicle-ns moves it)",
+                    self.vehicle.vehicle().name(),
+                    other.describe()
+                ),
+            }
+        }
+        Ok(profile)
+    }
+
+    /// The camera topic: the one given, else the driver's own.
+    fn camera_topic(&self, given: &str, profile: &ros2link::VehicleProfile) -> Result<String> {
+        if !given.is_empty() {
+            return Ok(given.to_string());
+        }
+        match &profile.camera {
+            Some((topic, _)) => Ok(topic.clone()),
+            None => bail!(
+                "--source ros2: a {} driver has no camera topic of its own; name it \
+                 (--source ros2:TOPIC)",
+                self.vehicle.vehicle().name()
+            ),
+        }
+    }
+
     fn link(&self, topic: &str) -> Result<ros2link::LinkOptions> {
-        let mut link = ros2link::LinkOptions::new(topic, self.wire.wire()?);
-        link.cmd_topic = self
-            .shadow_cmd_topic
-            .clone()
-            .unwrap_or_else(|| self.cmd_topic.clone());
-        link.land_topic = self.land_topic.clone();
+        let profile = self.profile()?;
+        let topic = self.camera_topic(topic, &profile)?;
+        let mut link = ros2link::LinkOptions::new(&topic, self.wire.wire()?);
         link.shadow = self.shadow;
+        link.shadow_cmd_topic = self.shadow_cmd_topic.clone();
+        link.takeoff = self.takeoff;
+        link.takeoff_settle = seconds("--takeoff-wait", self.takeoff_wait)?;
+        // The driver's camera type, when the topic is its own.
+        let own_type = profile
+            .camera
+            .as_ref()
+            .filter(|(t, _)| *t == topic)
+            .map(|(_, kind)| *kind);
+        link.vehicle = profile;
         link.camera_type = match self.camera_type {
-            CameraTypeArg::Auto => ros2link::CameraType::for_topic(topic),
+            CameraTypeArg::Auto => {
+                own_type.unwrap_or_else(|| ros2link::CameraType::for_topic(&topic))
+            }
             CameraTypeArg::Compressed => ros2link::CameraType::Compressed,
             CameraTypeArg::Raw => ros2link::CameraType::Raw,
         };
@@ -250,7 +371,7 @@ pub fn run(args: Args) -> Result<Outcome> {
 
     let mut sim_setup = None;
     let mut state: Option<ros2link::StatePublisher> = None;
-    let live = args.source.starts_with("ros2:");
+    let live = args.source.starts_with("ros2:") || args.source == "ros2";
     if args.ros2.shadow && !live {
         bail!("--shadow watches a live vehicle: it needs --source ros2:TOPIC");
     }
@@ -274,8 +395,11 @@ pub fn run(args: Args) -> Result<Outcome> {
         }
         sim_setup = Some(setup);
         (Box::new(source), id)
-    } else if let Some(topic) = args.source.strip_prefix("ros2:") {
-        let link = args.ros2.link(topic)?;
+    } else if live {
+        let given = args.source.strip_prefix("ros2:").unwrap_or_default();
+        let link = args.ros2.link(given)?;
+        let topic = link.camera_topic.clone();
+        let topic = topic.as_str();
         if !args.ros2.no_publish_state && (!args.ros2.shadow || args.ros2.publish_state) {
             let options = ros2link::StateOptions::new(link.wire.clone(), topic, delta_theta_deg);
             state = Some(ros2link::StatePublisher::start(options)?);
@@ -434,6 +558,9 @@ pub fn run(args: Args) -> Result<Outcome> {
         for c in source.take_commands() {
             sink.command(c.header.stamp.as_ns(), c);
         }
+        for e in source.take_events() {
+            sink.event(e.header.stamp.as_ns(), e);
+        }
         let why = match &report {
             _ if interrupted => "interrupted".to_string(),
             Ok(r) => r.ending.describe(),
@@ -480,6 +607,7 @@ pub fn run(args: Args) -> Result<Outcome> {
                 report.ending,
                 flightloop::Ending::Landed | flightloop::Ending::LandedByNavigator
             ),
+            "land_not_confirmed": source.left_flying(),
             "duration_s": report.duration_s,
             "distance_flown_m": report.distance_flown_m,
             "actions": report.actions,
@@ -544,6 +672,15 @@ pub fn run(args: Args) -> Result<Outcome> {
     }
     for e in &report.source_events {
         errln!("cbl: {}", escape(e));
+    }
+    // A vehicle told to land that did not confirm it is the operator's at once (exit 1).
+    if let Some(why) = source.left_flying() {
+        errln!(
+            "cbl: DANGER: the vehicle did not confirm the land ({}); it may still be flying: \
+             take it over",
+            escape(&why)
+        );
+        return Ok(Outcome::Failed);
     }
     // An interrupted flight's file is complete; lost frames are what exit 3 reports.
     Ok(Outcome::lost_if(
