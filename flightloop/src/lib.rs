@@ -31,7 +31,8 @@ pub use flight::{
     VirtualCompute, fly,
 };
 pub use sources::{
-    BagSource, FolderSource, SimSource, Source, SourceFrame, SourceStatus, encode_jpeg,
+    BagSource, FolderSource, LinkCounts, LinkLoss, SimSource, Source, SourceFrame, SourceStatus,
+    encode_jpeg,
 };
 pub use truth::{TRUTH_ENGINE, TruthPilot};
 

@@ -3,6 +3,7 @@
 
 use std::collections::VecDeque;
 use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicU64, Ordering};
 
 use flightlog::FlightLog;
 use flightlog::messages::{self, CompressedImage, Header, TruthState};
@@ -143,6 +144,74 @@ pub trait Source {
     /// out or is absent): what was asked and what came back. `None` for every other source.
     fn left_flying(&self) -> Option<String> {
         None
+    }
+    /// A live link's frame counts, for a loss rate while it flies (`None`: not a link).
+    fn link_loss(&self) -> Option<std::sync::Arc<LinkLoss>> {
+        None
+    }
+}
+
+/// A live link's frame counts, shared with whoever reports them while it flies (`cbl fly`
+/// prints the loss rate once per interval): frames taken, and frames lost before they were
+/// taken (gaps in the publisher's sequence numbers).
+#[derive(Debug, Default)]
+pub struct LinkLoss {
+    received: AtomicU64,
+    lost: AtomicU64,
+    gaps: AtomicU64,
+}
+
+/// A [`LinkLoss`] read at one moment.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct LinkCounts {
+    /// Frames taken.
+    pub received: u64,
+    /// Frames lost before they were taken.
+    pub lost: u64,
+    /// Gaps the lost frames came in.
+    pub gaps: u64,
+}
+
+impl LinkLoss {
+    /// A frame was taken.
+    pub fn received(&self) {
+        self.received.fetch_add(1, Ordering::Relaxed);
+    }
+
+    /// `n` frames were lost in one gap.
+    pub fn lost(&self, n: u64) {
+        self.lost.fetch_add(n, Ordering::Relaxed);
+        self.gaps.fetch_add(1, Ordering::Relaxed);
+    }
+
+    /// The counts now.
+    pub fn counts(&self) -> LinkCounts {
+        LinkCounts {
+            received: self.received.load(Ordering::Relaxed),
+            lost: self.lost.load(Ordering::Relaxed),
+            gaps: self.gaps.load(Ordering::Relaxed),
+        }
+    }
+}
+
+impl LinkCounts {
+    /// What happened since `earlier`.
+    pub fn since(self, earlier: LinkCounts) -> LinkCounts {
+        LinkCounts {
+            received: self.received.saturating_sub(earlier.received),
+            lost: self.lost.saturating_sub(earlier.lost),
+            gaps: self.gaps.saturating_sub(earlier.gaps),
+        }
+    }
+
+    /// Lost frames as a share of those published (taken + lost), in [0, 1].
+    pub fn loss_rate(self) -> f64 {
+        let published = self.received + self.lost;
+        if published == 0 {
+            0.0
+        } else {
+            self.lost as f64 / published as f64
+        }
     }
 }
 

@@ -9,7 +9,7 @@ use flightlog::messages::{
     GROUND_STATION_FRAME, Header, Image, Time, TruthState,
 };
 use flightlog::metadata::FlightInfo;
-use flightloop::{Source, SourceFrame, SourceStatus};
+use flightloop::{LinkLoss, Source, SourceFrame, SourceStatus};
 use pilot::Decision;
 use ros2_client::dds::rustdds::TopicDescription;
 use ros2_client::dds::rustdds::mio1::{Events, Interest, Poll, Token};
@@ -19,6 +19,9 @@ use crate::driver::{Driver, Outcome};
 use crate::vehicle::{CommandOutput, Vehicle, VehicleOptions, VehicleProfile};
 use crate::wire::{self, CameraQos, Empty, Twist, WireOptions, types};
 use crate::{Error, Result};
+
+/// The words every lost-frames WARNING has (`cbl fly` prints their total once, not each).
+pub const FRAMES_LOST: &str = "frames lost before they were taken";
 
 /// The largest frame taken, bytes (8 MiB: a 1080p rgb8 Image is 6.2 MB); bigger ones are
 /// dropped with a warning.
@@ -180,6 +183,8 @@ pub struct Ros2Source {
     landing: Option<Outcome>,
     /// What the take-off came to (`--takeoff`).
     takeoff: Option<String>,
+    /// Frames taken and lost, for the loss rate.
+    loss: std::sync::Arc<LinkLoss>,
     last_frame_at: Instant,
     truths: BTreeMap<u64, TruthState>,
     status: SourceStatus,
@@ -293,6 +298,7 @@ impl Ros2Source {
             last_sample: BTreeMap::new(),
             landing: None,
             takeoff: None,
+            loss: Default::default(),
             last_frame_at: Instant::now(),
             truths: BTreeMap::new(),
             status: SourceStatus::Flying,
@@ -513,13 +519,15 @@ impl Ros2Source {
             if let Some(last) = self.last_sample.insert(info.publisher_gid(), sample)
                 && sample > last + 1
             {
+                let n = sample - last - 1;
+                self.loss.lost(u64::try_from(n).unwrap_or(0));
                 self.damage.push(format!(
-                    "{}: {} frames lost before they were taken (a burst faster than the \
-                     pilot, past the reader's keep-last-5 history, or lost on the wire)",
+                    "{}: {n} {FRAMES_LOST} (a burst faster than the pilot, past the reader's \
+                     keep-last-5 history, or lost on the wire)",
                     self.options.camera_topic,
-                    sample - last - 1
                 ));
             }
+            self.loss.received();
             // Arrival is when DDS received it (the frame may have waited while the pilot was
             // busy), on the same clock as a shadow's flown commands.
             let arrival_ns = received_ns(&info).min(wall_ns());
@@ -889,6 +897,10 @@ impl Source for Ros2Source {
 
     fn end_flight(&mut self) {
         self.land_vehicle(Some("the flight ended".into()), true);
+    }
+
+    fn link_loss(&self) -> Option<std::sync::Arc<LinkLoss>> {
+        Some(self.loss.clone())
     }
 
     fn left_flying(&self) -> Option<String> {

@@ -230,6 +230,9 @@ enum QosArg {
     Reliable,
 }
 
+/// How often a live flight's frame loss is reported on stderr.
+const LOSS_REPORT_INTERVAL: std::time::Duration = std::time::Duration::from_secs(5);
+
 fn seconds(what: &str, s: f64) -> Result<std::time::Duration> {
     if !(s.is_finite() && s > 0.0 && s < 1e6) {
         bail!("{what} must be a positive number of seconds");
@@ -511,6 +514,16 @@ pub fn run(args: Args) -> Result<Outcome> {
 
     let bar = spinner();
     let mut last_draw = std::time::Instant::now();
+    // A live link's loss as a rate, one line per interval with a loss (each gap is a WARNING
+    // event in the file).
+    let link_loss = source.link_loss();
+    let camera = source
+        .describe()
+        .extra
+        .get("ros2_topic")
+        .cloned()
+        .unwrap_or_else(|| args.source.clone());
+    let mut loss_since = (std::time::Instant::now(), flightloop::LinkCounts::default());
     let processor: &mut dyn flightloop::FrameProcessor = match &mut navigator {
         Navigator::Models(pilot) => pilot.as_mut(),
         Navigator::Truth(truth) => truth.as_mut(),
@@ -535,6 +548,28 @@ pub fn run(args: Args) -> Result<Outcome> {
                     p.action.name()
                 ));
                 bar.tick();
+            }
+            if let Some(loss) = &link_loss
+                && loss_since.0.elapsed() >= LOSS_REPORT_INTERVAL
+            {
+                let now = loss.counts();
+                let interval = now.since(loss_since.1);
+                if interval.lost > 0 {
+                    bar.suspend(|| {
+                        errln!(
+                            "cbl: {}: {} of {} frames lost in the last {:.0} s ({:.1} %); {} of {} \
+                             since the start",
+                            escape(&camera),
+                            interval.lost,
+                            interval.received + interval.lost,
+                            loss_since.0.elapsed().as_secs_f64(),
+                            100.0 * interval.loss_rate(),
+                            now.lost,
+                            now.received + now.lost
+                        )
+                    });
+                }
+                loss_since = (std::time::Instant::now(), now);
             }
         },
     );
@@ -608,6 +643,15 @@ pub fn run(args: Args) -> Result<Outcome> {
                 flightloop::Ending::Landed | flightloop::Ending::LandedByNavigator
             ),
             "land_not_confirmed": source.left_flying(),
+            "link": link_loss.as_ref().map(|l| {
+                let c = l.counts();
+                json!({
+                    "frames_received": c.received,
+                    "frames_lost": c.lost,
+                    "gaps": c.gaps,
+                    "loss_rate": c.loss_rate(),
+                })
+            }),
             "duration_s": report.duration_s,
             "distance_flown_m": report.distance_flown_m,
             "actions": report.actions,
@@ -667,8 +711,26 @@ pub fn run(args: Args) -> Result<Outcome> {
             summary.file.path.display()
         );
     }
-    for damage in &report.source_damage {
+    // Frames lost on a live link: one total (the rate was printed as it flew).
+    for damage in report
+        .source_damage
+        .iter()
+        .filter(|d| link_loss.is_none() || !d.contains(ros2link::source::FRAMES_LOST))
+    {
         errln!("cbl: source damaged, read past: {}", escape(damage));
+    }
+    if let Some(loss) = &link_loss {
+        let total = loss.counts();
+        if total.lost > 0 {
+            errln!(
+                "cbl: {} of {} frames lost before they were taken ({:.1} %, in {} gaps; each a \
+                 WARNING event in the file)",
+                total.lost,
+                total.received + total.lost,
+                100.0 * total.loss_rate(),
+                total.gaps
+            );
+        }
     }
     for e in &report.source_events {
         errln!("cbl: {}", escape(e));

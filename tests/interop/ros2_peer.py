@@ -13,7 +13,8 @@ the JSON then has the Twists it sent too.
 With --listen-state it also subscribes to what the navigator publishes about itself
 (/cbl/estimate, /cbl/command, /cbl/image_annotations, /diagnostics) and reports it.
 
---big-at I sends frame I as a 10 MB JPEG (a valid header, then padding); --burst-at I --burst N
+--best-effort publishes the camera best effort, as a sensor-data camera does (nothing lost is
+sent again). --big-at I sends frame I as a 10 MB JPEG (a valid header, then padding); --burst-at I --burst N
 sends N frames back to back at frame I, as fast as the writer takes them.
 
     python ros2_peer.py FRAME.jpg... --frames 60 --fps 30 --listen 5 [--navigate]
@@ -200,12 +201,16 @@ def main() -> int:
     parser.add_argument("--big-at", type=int, default=-1)
     parser.add_argument("--burst-at", type=int, default=-1)
     parser.add_argument("--burst", type=int, default=0)
+    parser.add_argument("--best-effort", action="store_true",
+                        help="publish the camera best effort (a sensor-data camera)")
     args = parser.parse_args()
     jpegs = [open(p, "rb").read() for p in args.frames_jpeg]
 
     xcdr1 = Policy.DataRepresentation(use_cdrv0_representation=True)
-    camera_qos = Qos(Policy.Reliability.Reliable(duration(seconds=1)),
-                     Policy.History.KeepLast(5), Policy.Durability.Volatile, xcdr1)
+    camera_reliability = (Policy.Reliability.BestEffort if args.best_effort
+                          else Policy.Reliability.Reliable(duration(seconds=1)))
+    camera_qos = Qos(camera_reliability, Policy.History.KeepLast(5), Policy.Durability.Volatile,
+                     xcdr1)
     command_qos = Qos(Policy.Reliability.Reliable(duration(seconds=1)),
                       Policy.History.KeepAll, Policy.Durability.Volatile, xcdr1)
     dp = DomainParticipant(0)

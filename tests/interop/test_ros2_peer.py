@@ -254,3 +254,51 @@ def test_a_burst_and_a_10_mb_frame_are_accounted_for_never_silently_lost(cbl_bin
     assert len(recorded) + dropped + lost + len(too_big) == len(published), \
         (len(recorded), dropped, lost, len(too_big))
     assert lost + len(too_big) >= 1
+
+
+def test_a_lossy_link_is_flown_its_loss_reported_as_a_rate_and_the_land_arrives(
+        cbl_bin, netns, tmp_path):
+    """10 % of the namespace's UDP datagrams dropped at random (nftables), a best-effort camera
+    (sensor data: nothing is sent again): the flight goes on,
+    the loss is a rate on stderr once per interval (not a line per gap) and each gap a WARNING
+    event in the file, and the land (reliable) still reaches the vehicle."""
+    if shutil.which("nft") is None:
+        pytest.skip("random datagram loss needs nftables (`nft`)")
+    # On input: a datagram dropped on output fails the sender's sendmsg, and it sends it again.
+    rules = ["add table inet loss",
+             "add chain inet loss in { type filter hook input priority 0 ; }",
+             "add rule inet loss in meta l4proto udp numgen random mod 100 < 10 drop"]
+    for rule in rules:
+        subprocess.run(["ip", "netns", "exec", netns, "nft", *rule.split()], check=True)
+    jpg = tmp_path / "frame.jpg"
+    run_cbl(cbl_bin, "sim", "frame", "-o", jpg)
+    out = tmp_path / "lossy.mcap"
+    env = {k: v for k, v in os.environ.items() if k != "ROS_DOMAIN_ID"}
+    fly = subprocess.Popen(
+        ["ip", "netns", "exec", netns, str(cbl_bin), "fly", "--source",
+         "ros2:/camera/image_raw/compressed", "--wait", "20", "--duration", "60", "-o",
+         str(out), "--json"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+    peer = subprocess.run(
+        ["ip", "netns", "exec", netns, sys.executable, str(HERE / "ros2_peer.py"), str(jpg),
+         "--frames", "240", "--fps", "30", "--listen", "6", "--best-effort"],
+        capture_output=True, text=True, timeout=120, env=env)
+    fly_out, fly_err = fly.communicate(timeout=60)
+    assert peer.returncode == 0, peer.stdout + peer.stderr
+    assert fly.returncode == 3, fly_err  # data lost: the frames on the wire
+    summary, report = json.loads(fly_out), json.loads(peer.stdout)
+    assert report["lands"] >= 1, report  # reliable: repaired through the loss
+    link = summary["link"]
+    assert link["frames_lost"] > 0 and 0.02 < link["loss_rate"] < 0.6, link
+    assert link["frames_received"] == summary["frames"], (link, summary)
+    assert link["frames_received"] + link["frames_lost"] <= len(report["published"]) == 240
+    # The rate once per interval while frames flowed (8 s of them), and the total once.
+    rates = [l for l in fly_err.splitlines() if "frames lost in the last" in l]
+    assert 1 <= len(rates) <= 2, fly_err
+    totals = [l for l in fly_err.splitlines() if "frames lost before they were taken" in l]
+    assert len(totals) == 1 and f"{link['frames_lost']} of " in totals[0], fly_err
+    # Each gap is a WARNING event in the file; their counts add up to the total.
+    events = [m["message"] for m in cbl_messages(cbl_bin, out) if m["topic"] == "/cbl/event"]
+    gaps = [int(e["detail"].split(": ")[2].split(" frames lost")[0]) for e in events
+            if e["kind"] == 9 and "frames lost before they were taken" in e["detail"]]
+    assert len(gaps) == link["gaps"] and sum(gaps) == link["frames_lost"], (gaps, link)
