@@ -27,6 +27,13 @@ if ! command -v ip > /dev/null && [[ $(id -u) -eq 0 ]]; then
   apt-get install -y --no-install-recommends iproute2 > /dev/null \
     || { apt-get update > /dev/null && apt-get install -y --no-install-recommends iproute2 > /dev/null; }
 fi
+# nftables for the lossy-link tests (tests/interop/test_ros2_peer.py drops datagrams at random,
+# or all of them for a partition, inside the test's own network namespace).
+if ! command -v nft > /dev/null && [[ $(id -u) -eq 0 ]]; then
+  echo "test: installing nftables (Debian) for the lossy-link tests" >&2
+  apt-get install -y --no-install-recommends nftables > /dev/null \
+    || { apt-get update > /dev/null && apt-get install -y --no-install-recommends nftables > /dev/null; }
+fi
 # Emulated CPUs for the determinism contract (tests/interop/test_emulated_cpus.py): qemu-user's
 # qemu-x86_64 runs the binary as an SSE-only CPU (-cpu Nehalem) and as AVX2 + FMA without
 # AVX-512 (-cpu Haswell). Debian's package; root installs it.

@@ -516,14 +516,27 @@ impl Ros2Source {
                 }
             };
             let sample = info.sequence_number();
-            if let Some(last) = self.last_sample.insert(info.publisher_gid(), sample)
+            let before = match self.last_sample.insert(info.publisher_gid(), sample) {
+                Some(last) => Some(last),
+                // A camera that (re)starts once the flight is under way numbers its frames
+                // from 1: those sent before this reader matched it never arrived.
+                None if self.seq > 0 => Some(0),
+                // The camera was publishing before the flight: what came earlier is not lost.
+                None => None,
+            };
+            if let Some(last) = before
                 && sample > last + 1
             {
                 let n = sample - last - 1;
                 self.loss.lost(u64::try_from(n).unwrap_or(0));
+                let why = if last == 0 {
+                    "a publisher that started mid-flight, before this reader matched it"
+                } else {
+                    "a burst faster than the pilot, past the reader's keep-last-5 history, or \
+                     lost on the wire"
+                };
                 self.damage.push(format!(
-                    "{}: {n} {FRAMES_LOST} (a burst faster than the pilot, past the reader's \
-                     keep-last-5 history, or lost on the wire)",
+                    "{}: {n} {FRAMES_LOST} ({why})",
                     self.options.camera_topic,
                 ));
             }

@@ -201,6 +201,9 @@ def main() -> int:
     parser.add_argument("--big-at", type=int, default=-1)
     parser.add_argument("--burst-at", type=int, default=-1)
     parser.add_argument("--burst", type=int, default=0)
+    parser.add_argument("--restart-at", type=int, default=-1,
+                        help="at frame I, the camera restarts: a new participant and writer "
+                             "(new GUID, sequence numbers from 1), the old ones deleted")
     parser.add_argument("--best-effort", action="store_true",
                         help="publish the camera best effort (a sensor-data camera)")
     args = parser.parse_args()
@@ -281,11 +284,29 @@ def main() -> int:
         return stamp
 
     frames = [list(j) for j in jpegs]
+    restarted = None
     for i in range(args.frames):
         due = start + i * period
         while time.monotonic() < due:
             drain()
             time.sleep(0.002)
+        if i == args.restart_at:
+            # A camera driver restarted: its writer goes away, a new participant comes.
+            import gc
+            del camera
+            gc.collect()
+            camera_dp = DomainParticipant(0)
+            camera = DataWriter(camera_dp, Topic(camera_dp, "rt/camera/image_raw/compressed",
+                                                 CompressedImage_, qos=camera_qos),
+                                qos=camera_qos)
+            deadline = time.monotonic() + args.match_timeout
+            while camera.get_publication_matched_status().current_count == 0:
+                if time.monotonic() > deadline:
+                    print(json.dumps({"error": "cbl never matched the restarted camera"}))
+                    return 1
+                drain()
+                time.sleep(0.01)
+            restarted = len(published)
         if i == args.big_at:
             big = publish(frames[0] + [0] * (10_000_000 - len(frames[0])))
             # Delivered whole before the next frame can push it out of the keep-last history
@@ -317,7 +338,7 @@ def main() -> int:
         time.sleep(0.01)
     drain()
     print(json.dumps({"published": published, "twists": received, "lands": land_count,
-                      "sent": sent, "big": big, "state": state}))
+                      "sent": sent, "big": big, "state": state, "restarted": restarted}))
     return 0
 
 

@@ -302,3 +302,92 @@ def test_a_lossy_link_is_flown_its_loss_reported_as_a_rate_and_the_land_arrives(
     gaps = [int(e["detail"].split(": ")[2].split(" frames lost")[0]) for e in events
             if e["kind"] == 9 and "frames lost before they were taken" in e["detail"]]
     assert len(gaps) == link["gaps"] and sum(gaps) == link["frames_lost"], (gaps, link)
+
+
+def lossy_flight(cbl_bin, netns, tmp_path, peer_args, fly_args=(), during=None):
+    """cbl against ros2_peer.py (a best-effort camera, 30 frames/s); `during(peer)` runs while
+    the peer publishes. (exit code, summary, stderr, peer report, file)."""
+    import threading
+    jpg = tmp_path / "frame.jpg"
+    run_cbl(cbl_bin, "sim", "frame", "-o", jpg)
+    out = tmp_path / "flight.mcap"
+    env = {k: v for k, v in os.environ.items() if k != "ROS_DOMAIN_ID"}
+    fly = subprocess.Popen(
+        ["ip", "netns", "exec", netns, str(cbl_bin), "fly", "--source",
+         "ros2:/camera/image_raw/compressed", "--wait", "20", "--duration", "60", "-o",
+         str(out), "--json", *fly_args],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+    peer = subprocess.Popen(
+        ["ip", "netns", "exec", netns, sys.executable, str(HERE / "ros2_peer.py"), str(jpg),
+         "--fps", "30", "--best-effort", *peer_args],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+    worker = threading.Thread(target=during, args=(peer,)) if during else None
+    if worker:
+        worker.start()
+    peer_out, peer_err = peer.communicate(timeout=120)
+    if worker:
+        worker.join()
+    fly_out, fly_err = fly.communicate(timeout=60)
+    assert peer.returncode == 0, peer_out + peer_err
+    return fly.returncode, json.loads(fly_out), fly_err, json.loads(peer_out), out
+
+
+def test_a_camera_restarted_mid_flight_new_guid_and_sequence_numbers_is_taken_on(
+        cbl_bin, netns, tmp_path):
+    """The camera's driver restarts: a new participant and writer, sequence numbers from 1 —
+    not out of order, not a gap; the new writer's first frames, sent before cbl's reader
+    matched it (best effort: never delivered), are counted lost, never silently missing."""
+    code, summary, err, report, out = lossy_flight(
+        cbl_bin, netns, tmp_path, ["--frames", "120", "--restart-at", "60", "--listen", "5"],
+        fly_args=["--link-timeout", "3"])
+    assert code in (0, 3), err
+    assert report["restarted"] == 60, report
+    messages = cbl_messages(cbl_bin, out)
+    stamps = [m["message"]["header"]["stamp"] for m in messages
+              if m["topic"] == "/camera/image/compressed"]
+    recorded = [s["sec"] * 1_000_000_000 + s["nanosec"] for s in stamps]
+    published = report["published"]
+    assert recorded == [s for s in published if s in set(recorded)], "in order"
+    missing = [i for i, s in enumerate(published) if s not in set(recorded)]
+    link = summary["link"]
+    # Only frames of the new writer before it was matched can be missing, and each is counted.
+    assert all(60 <= i < 65 for i in missing), missing
+    assert link["frames_lost"] == len(missing) and link["frames_received"] == len(recorded)
+    assert (code == 3) == bool(missing), (code, missing)
+    assert all("started mid-flight" in d for d in summary["source_damage"]), summary
+    assert report["lands"] == 1
+
+
+def test_a_partition_shorter_than_the_land_delay_hovers_resumes_and_counts_the_gap(
+        cbl_bin, netns, tmp_path):
+    """Every datagram dropped for 2 s mid-flight: the vehicle is told to hover (LINK_LOST),
+    frames come back (LINK_RESTORED), the frames of the partition are counted lost, nothing
+    hangs, and the land at the end arrives."""
+    import time
+
+    def partition(peer):
+        time.sleep(4.0)  # the peer's start-up and 2 s of frames
+        subprocess.run(["ip", "netns", "exec", netns, "nft", "add", "table", "inet", "cut"],
+                       check=True)
+        subprocess.run(["ip", "netns", "exec", netns, "nft", "add", "chain", "inet", "cut",
+                        "in", "{", "type", "filter", "hook", "input", "priority", "0", ";",
+                        "}"], check=True)
+        subprocess.run(["ip", "netns", "exec", netns, "nft", "add", "rule", "inet", "cut", "in",
+                        "meta", "l4proto", "udp", "drop"], check=True)
+        time.sleep(2.0)
+        subprocess.run(["ip", "netns", "exec", netns, "nft", "delete", "table", "inet", "cut"],
+                       check=True)
+
+    if shutil.which("nft") is None:
+        pytest.skip("a partition needs nftables (`nft`)")
+    code, summary, err, report, out = lossy_flight(
+        cbl_bin, netns, tmp_path, ["--frames", "300", "--listen", "6"], during=partition)
+    assert code == 3, err  # the partition's frames are lost
+    kinds = [e.split(":")[0] for e in summary["source_events"]]
+    assert kinds[:2] == ["LINK_LOST", "LINK_RESTORED"] and kinds[-2:] == ["LINK_LOST", "LAND"], \
+        summary
+    link = summary["link"]
+    # About 2 s of 30 frames/s lost in one gap (a frame or two either side of the cut).
+    assert 40 <= link["frames_lost"] <= 80 and link["gaps"] >= 1, link
+    assert link["frames_received"] + link["frames_lost"] <= 300
+    assert report["lands"] == 1 and "acknowledged by the driver" in err, err
