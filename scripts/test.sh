@@ -34,6 +34,14 @@ if ! command -v nft > /dev/null && [[ $(id -u) -eq 0 ]]; then
   apt-get install -y --no-install-recommends nftables > /dev/null \
     || { apt-get update > /dev/null && apt-get install -y --no-install-recommends nftables > /dev/null; }
 fi
+# Fast DDS (ROS 2's default middleware) for tests/interop/test_fastdds.py: the peer is built
+# there from tests/interop/fastdds/fastdds_peer.cpp with g++ against Debian's libfastrtps-dev.
+if [[ ! -f /usr/include/fastdds/dds/topic/TopicDataType.hpp ]] && [[ $(id -u) -eq 0 ]]; then
+  echo "test: installing Fast DDS (Debian's libfastrtps-dev) for the Fast DDS peer" >&2
+  fastdds=(libfastrtps-dev libfastcdr-dev g++)
+  apt-get install -y --no-install-recommends "${fastdds[@]}" > /dev/null \
+    || { apt-get update > /dev/null && apt-get install -y --no-install-recommends "${fastdds[@]}" > /dev/null; }
+fi
 # Emulated CPUs for the determinism contract (tests/interop/test_emulated_cpus.py): qemu-user's
 # qemu-x86_64 runs the binary as an SSE-only CPU (-cpu Nehalem) and as AVX2 + FMA without
 # AVX-512 (-cpu Haswell). Debian's package; root installs it.

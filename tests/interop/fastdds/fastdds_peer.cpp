@@ -1,0 +1,405 @@
+// A ROS 2 camera and vehicle on eProsima Fast DDS (Debian's libfastrtps-dev 2.9), ROS 2's
+// default middleware, as rmw_fastrtps_cpp puts them on the wire: ROS type names, rt/ rq/ rr/
+// topic prefixes, XCDR1 little-endian payloads, and services with the Enhanced mapping of
+// rmw_fastrtps (the reply's related_sample_identity is the request's sample identity, its writer
+// GUID replaced by the client's response reader when the request names one), so `cbl fly` is
+// tested against the middleware most drivers run on.
+//
+// Messages are written and read as CDR bytes by hand (no fastddsgen): one TopicDataType that
+// carries a payload as it is, under the type name given.
+//
+//   fastdds_peer --vehicle generic|tello|mavros --image FILE [--raw W H] [--frames N] [--fps F]
+//                [--listen S] [--best-effort] [--busy N] [--refuse N] [--match-timeout S]
+//
+// prints one JSON object: the stamps published, the Twists and lands received, every service
+// request with its answer.
+#include <fastdds/dds/domain/DomainParticipant.hpp>
+#include <fastdds/dds/domain/DomainParticipantFactory.hpp>
+#include <fastdds/dds/publisher/DataWriter.hpp>
+#include <fastdds/dds/publisher/Publisher.hpp>
+#include <fastdds/dds/publisher/qos/DataWriterQos.hpp>
+#include <fastdds/dds/subscriber/DataReader.hpp>
+#include <fastdds/dds/subscriber/SampleInfo.hpp>
+#include <fastdds/dds/subscriber/Subscriber.hpp>
+#include <fastdds/dds/subscriber/qos/DataReaderQos.hpp>
+#include <fastdds/dds/topic/TopicDataType.hpp>
+#include <fastdds/rtps/common/WriteParams.h>
+
+#include <chrono>
+#include <cmath>
+#include <cstdint>
+#include <cstdio>
+#include <cstring>
+#include <fstream>
+#include <iterator>
+#include <map>
+#include <memory>
+#include <sstream>
+#include <string>
+#include <thread>
+#include <vector>
+
+using namespace eprosima::fastdds::dds;
+using eprosima::fastrtps::rtps::SerializedPayload_t;
+using eprosima::fastrtps::rtps::InstanceHandle_t;
+
+// A payload as it is on the wire: the 4-byte encapsulation header, then XCDR1.
+struct Bytes {
+  std::vector<uint8_t> cdr;
+};
+
+class BytesType : public TopicDataType {
+ public:
+  explicit BytesType(const std::string& name) {
+    setName(name.c_str());
+    m_typeSize = 16u << 20;
+    m_isGetKeyDefined = false;
+  }
+  bool serialize(void* data, SerializedPayload_t* payload) override {
+    auto* b = static_cast<Bytes*>(data);
+    if (b->cdr.size() > payload->max_size) return false;
+    std::memcpy(payload->data, b->cdr.data(), b->cdr.size());
+    payload->length = static_cast<uint32_t>(b->cdr.size());
+    payload->encapsulation = CDR_LE;
+    return true;
+  }
+  bool deserialize(SerializedPayload_t* payload, void* data) override {
+    auto* b = static_cast<Bytes*>(data);
+    b->cdr.assign(payload->data, payload->data + payload->length);
+    return true;
+  }
+  std::function<uint32_t()> getSerializedSizeProvider(void* data) override {
+    return [data]() { return static_cast<uint32_t>(static_cast<Bytes*>(data)->cdr.size()); };
+  }
+  void* createData() override { return new Bytes(); }
+  void deleteData(void* data) override { delete static_cast<Bytes*>(data); }
+  bool getKey(void*, InstanceHandle_t*, bool) override { return false; }
+};
+
+// XCDR1 little-endian, alignment from the end of the encapsulation header.
+class Writer {
+ public:
+  std::vector<uint8_t> b{0x00, 0x01, 0x00, 0x00};
+  void align(size_t n) {
+    while ((b.size() - 4) % n) b.push_back(0);
+  }
+  template <typename T>
+  void put(T v) {
+    align(sizeof(T));
+    uint8_t raw[sizeof(T)];
+    std::memcpy(raw, &v, sizeof(T));
+    b.insert(b.end(), raw, raw + sizeof(T));
+  }
+  void str(const std::string& s) {
+    put<uint32_t>(static_cast<uint32_t>(s.size() + 1));
+    b.insert(b.end(), s.begin(), s.end());
+    b.push_back(0);
+  }
+  void bytes(const std::vector<uint8_t>& v) {
+    put<uint32_t>(static_cast<uint32_t>(v.size()));
+    b.insert(b.end(), v.begin(), v.end());
+  }
+};
+
+class Reader {
+ public:
+  explicit Reader(const std::vector<uint8_t>& b) : b_(b) {}
+  bool ok = true;
+  template <typename T>
+  T get() {
+    while ((pos_ - 4) % sizeof(T)) pos_++;
+    T v{};
+    if (pos_ + sizeof(T) > b_.size()) {
+      ok = false;
+      return v;
+    }
+    std::memcpy(&v, b_.data() + pos_, sizeof(T));
+    pos_ += sizeof(T);
+    return v;
+  }
+  std::string str() {
+    uint32_t n = get<uint32_t>();
+    if (!ok || n == 0 || pos_ + n > b_.size()) {
+      ok = false;
+      return {};
+    }
+    std::string s(reinterpret_cast<const char*>(b_.data() + pos_), n - 1);
+    pos_ += n;
+    return s;
+  }
+
+ private:
+  const std::vector<uint8_t>& b_;
+  size_t pos_ = 4;
+};
+
+static double monotonic() {
+  using namespace std::chrono;
+  return duration<double>(steady_clock::now().time_since_epoch()).count();
+}
+
+static std::string json_escape(const std::string& s) {
+  std::ostringstream o;
+  for (unsigned char c : s) {
+    if (c == '"' || c == '\\') {
+      o << '\\' << c;
+    } else if (c < 0x20) {
+      char buf[8];
+      std::snprintf(buf, sizeof buf, "\\u%04x", c);
+      o << buf;
+    } else {
+      o << c;
+    }
+  }
+  return o.str();
+}
+
+static std::string num(double v) {
+  if (std::isnan(v)) return "NaN";
+  std::ostringstream o;
+  o.precision(17);
+  o << v;
+  return o.str();
+}
+
+struct Peer {
+  DomainParticipant* dp = nullptr;
+  Publisher* pub = nullptr;
+  Subscriber* sub = nullptr;
+  std::map<std::string, TypeSupport> types;
+
+  Topic* topic(const std::string& name, const std::string& type) {
+    if (!types.count(type)) {
+      TypeSupport t(new BytesType(type));
+      t.register_type(dp);
+      types.emplace(type, t);
+    }
+    return dp->create_topic(name, type, TOPIC_QOS_DEFAULT);
+  }
+  DataWriter* writer(const std::string& name, const std::string& type, bool reliable, int depth) {
+    DataWriterQos q = DATAWRITER_QOS_DEFAULT;
+    q.reliability().kind = reliable ? RELIABLE_RELIABILITY_QOS : BEST_EFFORT_RELIABILITY_QOS;
+    q.durability().kind = VOLATILE_DURABILITY_QOS;
+    q.history().kind = KEEP_LAST_HISTORY_QOS;
+    q.history().depth = depth;
+    // rmw_fastrtps' default: asynchronous publication (large frames go in fragments).
+    q.publish_mode().kind = ASYNCHRONOUS_PUBLISH_MODE;
+    return pub->create_datawriter(topic(name, type), q);
+  }
+  DataReader* reader(const std::string& name, const std::string& type, bool reliable) {
+    DataReaderQos q = DATAREADER_QOS_DEFAULT;
+    q.reliability().kind = reliable ? RELIABLE_RELIABILITY_QOS : BEST_EFFORT_RELIABILITY_QOS;
+    q.durability().kind = VOLATILE_DURABILITY_QOS;
+    q.history().kind = KEEP_LAST_HISTORY_QOS;
+    q.history().depth = 100;
+    return sub->create_datareader(topic(name, type), q);
+  }
+};
+
+// A ROS 2 service as rmw_fastrtps serves it.
+struct Service {
+  std::string name;
+  DataReader* requests;
+  DataWriter* replies;
+};
+
+int main(int argc, char** argv) {
+  std::string vehicle = "generic", image_path;
+  int frames = 60, busy = 0, refuse = 0, raw_w = 0, raw_h = 0;
+  double fps = 30, listen = 5, match_timeout = 20;
+  bool best_effort = false;
+  for (int i = 1; i < argc; ++i) {
+    std::string a = argv[i];
+    auto next = [&]() { return std::string(i + 1 < argc ? argv[++i] : ""); };
+    if (a == "--vehicle") vehicle = next();
+    else if (a == "--image") image_path = next();
+    else if (a == "--frames") frames = std::stoi(next());
+    else if (a == "--fps") fps = std::stod(next());
+    else if (a == "--listen") listen = std::stod(next());
+    else if (a == "--best-effort") best_effort = true;
+    else if (a == "--match-timeout") match_timeout = std::stod(next());
+    else if (a == "--busy") busy = std::stoi(next());
+    else if (a == "--refuse") refuse = std::stoi(next());
+    else if (a == "--raw") {
+      raw_w = std::stoi(next());
+      raw_h = std::stoi(next());
+    } else {
+      std::fprintf(stderr, "unknown argument %s\n", a.c_str());
+      return 2;
+    }
+  }
+  std::ifstream f(image_path, std::ios::binary);
+  std::vector<uint8_t> image((std::istreambuf_iterator<char>(f)), std::istreambuf_iterator<char>());
+  if (image.empty()) {
+    std::fprintf(stderr, "no image in %s\n", image_path.c_str());
+    return 2;
+  }
+  bool raw = raw_w > 0;
+  if (raw && image.size() != static_cast<size_t>(raw_w) * raw_h * 3) {
+    std::fprintf(stderr, "%s is not %dx%d bgr8\n", image_path.c_str(), raw_w, raw_h);
+    return 2;
+  }
+
+  Peer p;
+  p.dp = DomainParticipantFactory::get_instance()->create_participant(0, PARTICIPANT_QOS_DEFAULT);
+  if (!p.dp) return 1;
+  p.pub = p.dp->create_publisher(PUBLISHER_QOS_DEFAULT);
+  p.sub = p.dp->create_subscriber(SUBSCRIBER_QOS_DEFAULT);
+
+  std::string camera_topic = vehicle == "tello" ? "rt/image_raw"
+                             : raw                ? "rt/camera/image_raw"
+                                                  : "rt/camera/image_raw/compressed";
+  std::string camera_type =
+      raw ? "sensor_msgs::msg::dds_::Image_" : "sensor_msgs::msg::dds_::CompressedImage_";
+  DataWriter* camera = p.writer(camera_topic, camera_type, !best_effort, 5);
+  std::string cmd_topic =
+      vehicle == "mavros" ? "rt/mavros/setpoint_velocity/cmd_vel_unstamped" : "rt/cmd_vel";
+  // MAVROS subscribes best effort (sensor data); the others reliable.
+  DataReader* twists = p.reader(cmd_topic, "geometry_msgs::msg::dds_::Twist_", vehicle != "mavros");
+  DataReader* lands =
+      vehicle == "generic" ? p.reader("rt/land", "std_msgs::msg::dds_::Empty_", true) : nullptr;
+  std::vector<Service> services;
+  DataWriter* tello_response = nullptr;
+  auto serve = [&](const std::string& name, const std::string& type) {
+    services.push_back({name, p.reader("rq/" + name + "Request", type + "_Request_", true),
+                        p.writer("rr/" + name + "Reply", type + "_Response_", true, 10)});
+  };
+  if (vehicle == "tello") {
+    serve("tello_action", "tello_msgs::srv::dds_::TelloAction");
+    tello_response = p.writer("rt/tello_response", "tello_msgs::msg::dds_::TelloResponse_", true, 1);
+  } else if (vehicle == "mavros") {
+    serve("mavros/cmd/land", "mavros_msgs::srv::dds_::CommandTOL");
+  }
+
+  std::vector<std::string> twist_json, request_json;
+  std::vector<uint64_t> published;
+  int land_count = 0, land_asked = 0;
+  std::vector<std::pair<double, std::string>> tello_answers;  // (due, text)
+  const double t0 = monotonic();
+
+  auto drain = [&]() {
+    Bytes m;
+    SampleInfo info;
+    while (twists->take_next_sample(&m, &info) == ReturnCode_t::RETCODE_OK) {
+      if (!info.valid_data) continue;
+      Reader r(m.cdr);
+      double v[6];
+      for (double& x : v) x = r.get<double>();
+      if (!r.ok) continue;
+      std::ostringstream o;
+      o << "[" << num(v[0]) << "," << num(v[1]) << "," << num(v[2]) << "," << num(v[3]) << ","
+        << num(v[4]) << "," << num(v[5]) << "]";
+      twist_json.push_back(o.str());
+    }
+    if (lands) {
+      while (lands->take_next_sample(&m, &info) == ReturnCode_t::RETCODE_OK) {
+        if (info.valid_data) land_count++;
+      }
+    }
+    for (auto& s : services) {
+      while (s.requests->take_next_sample(&m, &info) == ReturnCode_t::RETCODE_OK) {
+        if (!info.valid_data) continue;
+        // rmw_fastrtps: the request's identity, with the client's response reader when the
+        // request names it in related_sample_identity.
+        eprosima::fastrtps::rtps::SampleIdentity id = info.sample_identity;
+        if (info.related_sample_identity.writer_guid() != eprosima::fastrtps::rtps::GUID_t::unknown()) {
+          id.writer_guid() = info.related_sample_identity.writer_guid();
+        }
+        Reader r(m.cdr);
+        Writer reply;
+        std::ostringstream entry;
+        entry << "{\"t\":" << num(monotonic() - t0) << ",\"service\":\"" << s.name << "\",";
+        if (vehicle == "tello") {
+          std::string cmd = r.str();
+          uint8_t rc = 1;
+          if (cmd == "land" && ++land_asked <= busy) rc = 3;
+          if (rc == 1) tello_answers.push_back({monotonic() + 0.3, "ok"});
+          reply.put<uint8_t>(rc);
+          entry << "\"request\":{\"cmd\":\"" << json_escape(cmd) << "\"},\"answer\":{\"rc\":"
+                << int(rc) << "}}";
+        } else {
+          float v[5];
+          for (float& x : v) x = r.get<float>();
+          bool ok = ++land_asked > refuse;
+          reply.put<uint8_t>(ok ? 1 : 0);
+          reply.put<uint8_t>(ok ? 0 : 1);
+          entry << "\"request\":{\"min_pitch\":" << num(v[0]) << ",\"yaw\":" << num(v[1])
+                << ",\"latitude\":" << num(v[2]) << ",\"longitude\":" << num(v[3])
+                << ",\"altitude\":" << num(v[4]) << "},\"answer\":{\"success\":"
+                << (ok ? "true" : "false") << ",\"result\":" << (ok ? 0 : 1) << "}}";
+        }
+        eprosima::fastrtps::rtps::WriteParams params;
+        params.related_sample_identity(id);
+        Bytes out{reply.b};
+        s.replies->write(&out, params);
+        request_json.push_back(entry.str());
+      }
+    }
+    while (!tello_answers.empty() && tello_answers.front().first <= monotonic()) {
+      Writer w;
+      w.put<uint8_t>(1);
+      w.str(tello_answers.front().second);
+      Bytes out{w.b};
+      tello_response->write(&out);
+      tello_answers.erase(tello_answers.begin());
+    }
+  };
+
+  const double deadline = monotonic() + match_timeout;
+  for (;;) {
+    PublicationMatchedStatus st;
+    camera->get_publication_matched_status(st);
+    if (st.current_count > 0) break;
+    if (monotonic() > deadline) {
+      std::printf("{\"error\":\"cbl never matched the camera topic\"}\n");
+      return 1;
+    }
+    drain();
+    std::this_thread::sleep_for(std::chrono::milliseconds(20));
+  }
+  const double start = monotonic();
+  for (int i = 0; i < frames; ++i) {
+    while (monotonic() < start + i / fps) {
+      drain();
+      std::this_thread::sleep_for(std::chrono::milliseconds(2));
+    }
+    uint64_t stamp = std::chrono::duration_cast<std::chrono::nanoseconds>(
+                         std::chrono::system_clock::now().time_since_epoch())
+                         .count();
+    Writer w;
+    w.put<int32_t>(static_cast<int32_t>(stamp / 1000000000));
+    w.put<uint32_t>(static_cast<uint32_t>(stamp % 1000000000));
+    w.str("camera");
+    if (raw) {
+      w.put<uint32_t>(raw_h);
+      w.put<uint32_t>(raw_w);
+      w.str("bgr8");
+      w.put<uint8_t>(0);
+      w.put<uint32_t>(raw_w * 3);
+    } else {
+      w.str("jpeg");
+    }
+    w.bytes(image);
+    Bytes out{w.b};
+    camera->write(&out);
+    published.push_back(stamp);
+  }
+  const double end = monotonic() + listen;
+  while (monotonic() < end) {
+    drain();
+    std::this_thread::sleep_for(std::chrono::milliseconds(5));
+  }
+  drain();
+  std::ostringstream o;
+  o << "{\"published\":[";
+  for (size_t i = 0; i < published.size(); ++i) o << (i ? "," : "") << published[i];
+  o << "],\"twists\":[";
+  for (size_t i = 0; i < twist_json.size(); ++i) o << (i ? "," : "") << twist_json[i];
+  o << "],\"lands\":" << land_count << ",\"requests\":[";
+  for (size_t i = 0; i < request_json.size(); ++i) o << (i ? "," : "") << request_json[i];
+  o << "]}";
+  std::printf("%s\n", o.str().c_str());
+  p.dp->delete_contained_entities();
+  DomainParticipantFactory::get_instance()->delete_participant(p.dp);
+  return 0;
+}

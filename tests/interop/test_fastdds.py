@@ -1,0 +1,133 @@
+"""`cbl fly` against eProsima Fast DDS, ROS 2's default middleware (Debian's libfastrtps-dev
+2.9; fastdds/fastdds_peer.cpp, built here with g++): a camera compressed and raw, the Twists
+and the land it receives, tello_ros's and MAVROS's land services answered the way
+rmw_fastrtps_cpp answers them (the Enhanced mapping: the reply's related_sample_identity), and a
+camera QoS it does not offer named in one line.
+
+Everything runs inside a network namespace this test makes (root and `ip` needed)."""
+
+import json
+import os
+import shutil
+import subprocess
+from pathlib import Path
+
+import pytest
+
+from conftest import cbl_messages, run_cbl
+from test_ros2_peer import netns  # noqa: F401  (the fixture)
+
+HERE = Path(__file__).resolve().parent
+
+
+@pytest.fixture(scope="module")
+def fastdds_peer(tmp_path_factory):
+    if not Path("/usr/include/fastdds/dds/topic/TopicDataType.hpp").exists() or \
+            shutil.which("g++") is None:
+        pytest.skip("a Fast DDS peer needs Debian's libfastrtps-dev and g++")
+    binary = tmp_path_factory.mktemp("fastdds") / "fastdds_peer"
+    subprocess.run(["g++", "-std=c++17", "-O1", str(HERE / "fastdds" / "fastdds_peer.cpp"),
+                    "-o", str(binary), "-lfastrtps", "-lfastcdr"], check=True)
+    return binary
+
+
+def camera_images(cbl_bin, tmp_path):
+    """A simulator frame as JPEG, and the same pixels as raw bgr8 (width, height, path)."""
+    from PIL import Image
+    jpg = tmp_path / "frame.jpg"
+    run_cbl(cbl_bin, "sim", "frame", "--y", "0.3", "--yaw", "-6deg", "-o", jpg)
+    image = Image.open(jpg).convert("RGB")
+    r, g, b = image.split()
+    bgr = tmp_path / "frame.bgr"
+    bgr.write_bytes(Image.merge("RGB", (b, g, r)).tobytes())
+    return jpg, (image.width, image.height, bgr), image
+
+
+def fly(cbl_bin, peer_bin, netns, tmp_path, fly_args, peer_args):
+    out = tmp_path / "fastdds.mcap"
+    env = {k: v for k, v in os.environ.items() if k not in ("ROS_DOMAIN_ID", "RMW_IMPLEMENTATION")}
+    pilot = subprocess.Popen(
+        ["ip", "netns", "exec", netns, str(cbl_bin), "fly", "--duration", "60", "-o", str(out),
+         "--json", *fly_args],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+    peer = subprocess.run(["ip", "netns", "exec", netns, str(peer_bin), *map(str, peer_args)],
+                          capture_output=True, text=True, timeout=120, env=env)
+    stdout, stderr = pilot.communicate(timeout=60)
+    return pilot.returncode, stdout, stderr, peer, out
+
+
+def test_a_fast_dds_camera_compressed_and_raw_is_flown_and_its_vehicle_gets_every_command(
+        cbl_bin, fastdds_peer, netns, tmp_path):
+    jpg, (w, h, bgr), image = camera_images(cbl_bin, tmp_path)
+    for topic, peer_args in (("/camera/image_raw/compressed", ["--image", jpg]),
+                             ("/camera/image_raw", ["--image", bgr, "--raw", w, h])):
+        code, stdout, err, peer, out = fly(
+            cbl_bin, fastdds_peer, netns, tmp_path,
+            ["--source", f"ros2:{topic}", "--qos", "reliable", "--wait", "20"],
+            [*peer_args, "--frames", "45", "--fps", "30", "--listen", "5"])
+        assert peer.returncode == 0, peer.stdout + peer.stderr
+        assert code == 0, err
+        summary, report = json.loads(stdout), json.loads(peer.stdout)
+        messages = cbl_messages(cbl_bin, out)
+        images = [m["message"] for m in messages if m["topic"] == "/camera/image/compressed"]
+        stamps = [i["header"]["stamp"]["sec"] * 10**9 + i["header"]["stamp"]["nanosec"]
+                  for i in images]
+        assert stamps == report["published"], topic  # every frame, in order, reliable
+        assert {i["format"] for i in images} == {"png" if "--raw" in peer_args else "jpeg"}
+        commands = [m["message"] for m in messages if m["topic"] == "/cbl/command"
+                    and m["message"]["header"]["frame_id"] == "base_link"]
+        # One Twist per decision with its setpoints, then the silent camera's hover and the
+        # land's zero Twist; the land on /land.
+        assert len(report["twists"]) == len(commands) + 2 == summary["processed"] + 2, topic
+        for got, want in zip(report["twists"], commands):
+            assert abs(got[0] - want["pitch"]) < 1e-6 and abs(got[5] - want["yaw"]) < 1e-6
+        assert report["lands"] == 1, report
+    # The raw frame's pixels, recorded as PNG, are the camera's (bgr8 read the right way round).
+    import io
+
+    from PIL import Image
+    from test_ros2_peer import flight_messages
+    _, first = flight_messages(out)["/camera/image/compressed"][0]
+    assert Image.open(io.BytesIO(bytes(first.data))).convert("RGB").tobytes() == image.tobytes()
+
+
+def test_tello_and_mavros_land_services_on_fast_dds_answer_with_the_enhanced_mapping(
+        cbl_bin, fastdds_peer, netns, tmp_path):
+    jpg, (w, h, bgr), _ = camera_images(cbl_bin, tmp_path)
+    code, stdout, err, peer, _ = fly(
+        cbl_bin, fastdds_peer, netns, tmp_path,
+        ["--source", "ros2", "--vehicle", "tello", "--wait", "20"],
+        ["--vehicle", "tello", "--image", bgr, "--raw", w, h, "--frames", "30", "--fps", "15",
+         "--listen", "8", "--busy", "1"])
+    assert peer.returncode == 0 and code == 0, peer.stderr + err
+    summary, report = json.loads(stdout), json.loads(peer.stdout)
+    assert [(r["request"]["cmd"], r["answer"]["rc"]) for r in report["requests"]] == \
+        [("land", 3), ("land", 1)], report["requests"]
+    assert summary["land_not_confirmed"] is None
+    assert any("answered \"ok\"" in e for e in summary["source_events"]), summary
+
+    code, stdout, err, peer, _ = fly(
+        cbl_bin, fastdds_peer, netns, tmp_path,
+        ["--source", "ros2:/camera/image_raw/compressed", "--vehicle", "mavros", "--wait", "20"],
+        ["--vehicle", "mavros", "--image", jpg, "--frames", "30", "--fps", "15", "--listen", "8",
+         "--refuse", "1"])
+    assert peer.returncode == 0 and code == 0, peer.stderr + err
+    summary, report = json.loads(stdout), json.loads(peer.stdout)
+    assert [r["answer"]["success"] for r in report["requests"]] == [False, True], report
+    assert "MAV_RESULT 0 ACCEPTED, attempt 2" in " ".join(summary["source_events"]), summary
+
+
+def test_a_fast_dds_camera_offering_best_effort_to_a_reliable_subscription_is_named(
+        cbl_bin, fastdds_peer, netns, tmp_path):
+    jpg, _, _ = camera_images(cbl_bin, tmp_path)
+    code, stdout, err, peer, out = fly(
+        cbl_bin, fastdds_peer, netns, tmp_path,
+        ["--source", "ros2:/camera/image_raw/compressed", "--qos", "reliable", "--wait", "4"],
+        ["--image", jpg, "--frames", "1", "--fps", "1", "--listen", "0", "--best-effort",
+         "--match-timeout", "6"])
+    # The peer never matches (the QoS does not) and gives up; cbl says why, in one line.
+    assert code == 1 and stdout == "", err
+    lines = [l for l in err.splitlines() if l.strip()]
+    assert len(lines) == 1, err
+    assert "offers best effort and --qos reliable takes reliable publishers only" in lines[0]
+    assert not out.exists() and not out.with_suffix(".mcap.part").exists()
