@@ -55,6 +55,9 @@ if [[ $(id -u) -eq 0 ]] && command -v ip > /dev/null; then
   status=0
   run_case "ROS 2 wire: publish -> take latency and sustained rate (loopback, netns)" \
     ip netns exec "$ns" "$examples/wire_bench" "$wire" || status=$?
+  ((status == 0)) && run_case "ROS 2 wire: Cyclone DDS and Fast DDS cameras to cbl fly, side by side (netns)" \
+    ip netns exec "$ns" "$root/.venv/bin/python" "$root/scripts/bench-wire-vendors.py" \
+    "$target/release/cbl" "$wire" || status=$?
   ((status == 0)) && run_case "live flight over ROS 2: the recorder's CPU share (netns)" \
     ip netns exec "$ns" "$root/.venv/bin/python" "$root/scripts/bench-live-cpu.py" \
     "$target/release/cbl" "$live" || status=$?

@@ -184,6 +184,8 @@ def main() -> int:
     parser.add_argument("--refuse", type=int, default=0)
     parser.add_argument("--no-server", action="store_true")
     parser.add_argument("--silent", action="store_true")
+    parser.add_argument("--best-effort", action="store_true",
+                        help="publish the camera best effort (sensor data)")
     args = parser.parse_args()
     jpegs = [open(p, "rb").read() for p in args.frames_jpeg]
 
@@ -206,14 +208,15 @@ def main() -> int:
         return DataWriter(dp, Topic(dp, name, kind, qos=reliable), qos=qos)
 
     # The camera, and where commands come.
+    camera_qos = best_effort if args.best_effort else reliable
     if args.vehicle == "tello":
-        camera = writer("rt/image_raw", Image_)
+        camera = writer("rt/image_raw", Image_, camera_qos)
         cmd = reader("rt/cmd_vel", Twist_)
     elif args.vehicle == "mavros":
-        camera = writer("rt/camera/image_raw/compressed", CompressedImage_)
+        camera = writer("rt/camera/image_raw/compressed", CompressedImage_, camera_qos)
         cmd = reader("rt/mavros/setpoint_velocity/cmd_vel_unstamped", Twist_, best_effort)
     else:
-        camera = writer("rt/camera/image_raw/compressed", CompressedImage_)
+        camera = writer("rt/camera/image_raw/compressed", CompressedImage_, camera_qos)
         cmd = reader("rt/cf231/cmd_hover", Hover_)
 
     # Services: (name, request reader, reply writer, answer(request) -> reply or None).
