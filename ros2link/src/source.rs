@@ -16,7 +16,7 @@ use ros2_client::dds::rustdds::mio1::{Events, Interest, Poll, Token};
 use ros2_client::dds::{Context, Node, Subscription};
 
 use crate::driver::{Driver, Outcome};
-use crate::vehicle::{CommandOutput, Vehicle, VehicleOptions, VehicleProfile};
+use crate::vehicle::{CommandOutput, VehicleProfile};
 use crate::wire::{self, CameraQos, Empty, Twist, WireOptions, types};
 use crate::{Error, Result};
 
@@ -96,9 +96,7 @@ impl LinkOptions {
     /// `/cbl/sim/event`, best effort, 10 s for the first frame, hover after 1 s of silence and
     /// land 2 s later.
     pub fn new(camera_topic: &str, wire: WireOptions) -> Self {
-        let vehicle = VehicleOptions::new(Vehicle::Generic)
-            .profile()
-            .unwrap_or_else(|_| unreachable!("the generic profile's defaults are valid"));
+        let vehicle = VehicleProfile::generic();
         Self {
             wire,
             camera_topic: camera_topic.to_string(),
@@ -155,6 +153,9 @@ fn stamp_ns(t: &Time) -> u64 {
 }
 
 const CAMERA: Token = Token(0);
+
+/// How long the driver's services are given to be discovered once its camera is.
+const SERVICE_DISCOVERY_WAIT: Duration = Duration::from_secs(1);
 
 /// A camera on a ROS 2 topic, with the command topics of the vehicle it flies on.
 pub struct Ros2Source {
@@ -310,15 +311,22 @@ impl Ros2Source {
         };
         let mut first = source.wait_first_frame()?;
         if let Commands::Sent(driver) = &source.commands {
-            let missing = driver.missing_services();
+            // The driver's services may be discovered a moment after its camera.
+            let until = Instant::now() + SERVICE_DISCOVERY_WAIT;
+            let mut missing = driver.missing_services();
+            while !missing.is_empty() && Instant::now() < until {
+                std::thread::sleep(Duration::from_millis(20));
+                missing = driver.missing_services();
+            }
             if !missing.is_empty() {
-                source.damage.push(format!(
-                    "no server of {} on the graph yet: a land would be retried, then given up \
-                     (is the {} driver running, with --rmw {}?)",
+                let detail = format!(
+                    "no server of {} on the graph: a land would be retried, then given up \
+                     (is the {} driver running, on this domain, with --rmw {}?)",
                     missing.join(", "),
                     source.options.vehicle.vehicle.name(),
                     source.options.vehicle.rmw.name()
-                ));
+                );
+                source.event(EventKind::Warning, detail);
             }
         }
         if source.options.takeoff {
@@ -330,8 +338,17 @@ impl Ros2Source {
             match done {
                 Ok(detail) => source.takeoff = Some(detail),
                 Err(why) => {
+                    // It may be off the ground all the same: told to land before giving up.
+                    let landed = match &mut source.commands {
+                        Commands::Sent(driver) => driver.land(),
+                        Commands::Watched { .. } => Outcome {
+                            confirmed: false,
+                            detail: "nothing sent (a shadow flight)".into(),
+                        },
+                    };
                     return Err(Error::Wire(format!(
-                        "take-off not confirmed, the flight does not start: {why}"
+                        "take-off not confirmed, the flight does not start: {why}; land sent: {}",
+                        landed.detail
                     )));
                 }
             }

@@ -452,6 +452,25 @@ pub struct VehicleProfile {
     pub rmw: Rmw,
 }
 
+impl VehicleProfile {
+    /// The generic driver with its defaults: Twist setpoints on `/cmd_vel`, Empty on `/land`
+    /// and `/takeoff`, Fast DDS.
+    pub fn generic() -> Self {
+        VehicleProfile {
+            vehicle: Vehicle::Generic,
+            camera: None,
+            command: CommandOutput::Twist {
+                topic: "/cmd_vel".into(),
+                scale: Scale::Fractions,
+            },
+            land: LandRequest::Topic("/land".into()),
+            takeoff: Some(TakeoffRequest::Topic("/takeoff".into())),
+            keepalive: None,
+            rmw: Rmw::FastDds,
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -502,6 +521,7 @@ mod tests {
             (p.command.topic(), p.land.topic()),
             ("/cmd_vel", Some("/land"))
         );
+        assert_eq!(p, VehicleProfile::generic());
         o.namespace = Some("cf5".into());
         assert!(o.profile().is_err());
     }

@@ -289,6 +289,13 @@ impl Ros2Args {
 
     fn link(&self, topic: &str) -> Result<ros2link::LinkOptions> {
         let profile = self.profile()?;
+        if self.takeoff && profile.takeoff.is_none() {
+            bail!(
+                "--takeoff: cbl does not take a {} off (arm it, take it off and switch it to \
+                 offboard with the ground station, then fly without --takeoff)",
+                self.vehicle.vehicle().name()
+            );
+        }
         let topic = self.camera_topic(topic, &profile)?;
         let mut link = ros2link::LinkOptions::new(&topic, self.wire.wire()?);
         link.shadow = self.shadow;

@@ -614,3 +614,50 @@ fn live_view_arguments_are_checked_before_the_flight() {
     );
     assert!(!out_path.exists());
 }
+
+/// A live flight's vehicle options that cannot work are one line before anything joins the
+/// wire: no DDS participant, no file.
+#[test]
+fn vehicle_options_that_cannot_fly_are_one_line_before_the_wire() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("never.mcap");
+    let out = out.to_str().unwrap();
+    let cases: [(&[&str], &str); 6] = [
+        (
+            &["--source", "ros2", "--vehicle", "mavros", "--takeoff"],
+            "does not take a mavros off",
+        ),
+        (
+            &["--source", "ros2", "--vehicle", "crazyflie"],
+            "no camera topic of its own",
+        ),
+        (
+            &["--source", "ros2", "--vehicle", "tello", "--land-topic", "/x"],
+            "lands through service /tello_action",
+        ),
+        (
+            &["--source", "ros2", "--vehicle", "tello", "--rmw", "rmw_zenoh_cpp"],
+            "rmw_zenoh_cpp",
+        ),
+        (
+            &["--source", "ros2", "--vehicle", "ardrone", "--max-speed", "0"],
+            "--max-speed must be in (0, 10]",
+        ),
+        (
+            &["--source", "ros2", "--vehicle", "crazyflie", "--vehicle-ns", "cf5"],
+            "a namespace starts with '/'",
+        ),
+    ];
+    for (args, says) in cases {
+        let mut all = args.to_vec();
+        all.extend(["-o", out]);
+        let mut full = vec!["fly"];
+        full.extend(all);
+        let output = cbl(&full);
+        let err = stderr(&output);
+        assert_eq!(output.status.code(), Some(1), "{args:?}: {err}");
+        assert!(err.contains(says), "{args:?}: {err}");
+        assert_eq!(err.trim().lines().count(), 1, "{args:?}: {err}");
+        assert!(!Path::new(out).exists());
+    }
+}
