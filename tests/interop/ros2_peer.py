@@ -221,6 +221,7 @@ def main() -> int:
                                   qos=camera_qos), qos=camera_qos)
     twists = DataReader(dp, Topic(dp, "rt/cmd_vel", Twist_, qos=command_qos), qos=command_qos)
     lands = DataReader(dp, Topic(dp, "rt/land", Empty_, qos=command_qos), qos=command_qos)
+    takeoffs = DataReader(dp, Topic(dp, "rt/takeoff", Empty_, qos=command_qos), qos=command_qos)
     state_readers = {}
     if args.listen_state:
         for name, kind in (("rt/cbl/estimate", CblEstimate_), ("rt/cbl/command", ControlCommand_),
@@ -236,10 +237,11 @@ def main() -> int:
         lander = DataWriter(dp, Topic(dp, "rt/land", Empty_, qos=command_qos), qos=command_qos)
     sent = []
 
-    received, land_count = [], 0
+    received, land_count, takeoff_at = [], 0, []
 
     def drain():
         nonlocal land_count
+        takeoff_at.extend(len(published) for e in takeoffs.take(N=10) if isinstance(e, Empty_))
         # A writer that goes away leaves an InvalidSample (its unregistration): not a message.
         for t in twists.take(N=1000):
             if isinstance(t, Twist_):
@@ -338,7 +340,8 @@ def main() -> int:
         time.sleep(0.01)
     drain()
     print(json.dumps({"published": published, "twists": received, "lands": land_count,
-                      "sent": sent, "big": big, "state": state, "restarted": restarted}))
+                      "sent": sent, "big": big, "state": state, "restarted": restarted,
+                      "takeoffs_at_frame": takeoff_at}))
     return 0
 
 

@@ -391,3 +391,31 @@ def test_a_partition_shorter_than_the_land_delay_hovers_resumes_and_counts_the_g
     assert 40 <= link["frames_lost"] <= 80 and link["gaps"] >= 1, link
     assert link["frames_received"] + link["frames_lost"] <= 300
     assert report["lands"] == 1 and "acknowledged by the driver" in err, err
+
+
+def test_a_take_off_on_a_topic_is_acknowledged_and_the_climb_is_not_the_flight(
+        cbl_bin, netns, tmp_path):
+    """`--takeoff` with a driver that takes off on a topic (generic, ardrone): one Empty on
+    /takeoff once the camera is up, acknowledged by the driver's reader; the frames until the
+    climb's end are not the flight's (the first frame recorded is one after it)."""
+    code, summary, err, report, out = lossy_flight(
+        cbl_bin, netns, tmp_path, ["--frames", "120", "--listen", "5"],
+        fly_args=["--takeoff", "--takeoff-wait", "1"])
+    assert code == 0, err
+    assert len(report["takeoffs_at_frame"]) == 1, report
+    took_off_at = report["takeoffs_at_frame"][0]
+    messages = cbl_messages(cbl_bin, out)
+    stamps = [m["message"]["header"]["stamp"] for m in messages
+              if m["topic"] == "/camera/image/compressed"]
+    recorded = [s["sec"] * 1_000_000_000 + s["nanosec"] for s in stamps]
+    first = report["published"].index(recorded[0])
+    # A second of climb at 30 frames/s after the take-off went out.
+    assert first >= took_off_at + 25, (first, took_off_at)
+    assert recorded == report["published"][first:first + len(recorded)]
+    # Numbered from 0 after the climb, and nothing counted lost for the frames left out.
+    assert [m["sequence"] for m in messages if m["topic"] == "/camera/image/compressed"] == \
+        list(range(len(recorded)))
+    assert summary["link"]["frames_lost"] == 0, summary
+    info = json.loads(run_cbl(cbl_bin, "info", out, "--json").stdout)[0]["metadata"]["cbl.flight"]
+    assert info["ros2_takeoff"] == "take-off acknowledged; flying after 1.0 s", info
+    assert report["lands"] == 1
