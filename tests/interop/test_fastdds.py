@@ -131,3 +131,26 @@ def test_a_fast_dds_camera_offering_best_effort_to_a_reliable_subscription_is_na
     assert len(lines) == 1, err
     assert "offers best effort and --qos reliable takes reliable publishers only" in lines[0]
     assert not out.exists() and not out.with_suffix(".mcap.part").exists()
+
+
+def test_an_ardrone_on_its_own_topics_takes_off_flies_and_lands(
+        cbl_bin, fastdds_peer, netns, tmp_path):
+    """ardrone_autonomy's names (through ros1_bridge, on Fast DDS): the camera
+    /ardrone/front/image_raw (raw), Twists on /cmd_vel, Empty on /ardrone/takeoff and
+    /ardrone/land."""
+    _, (w, h, bgr), _ = camera_images(cbl_bin, tmp_path)
+    code, stdout, err, peer, out = fly(
+        cbl_bin, fastdds_peer, netns, tmp_path,
+        ["--source", "ros2", "--vehicle", "ardrone", "--takeoff", "--takeoff-wait", "1",
+         "--wait", "20"],
+        ["--vehicle", "ardrone", "--image", bgr, "--raw", w, h, "--frames", "120", "--fps", "30",
+         "--listen", "5"])
+    assert peer.returncode == 0 and code == 0, peer.stderr + err
+    summary, report = json.loads(stdout), json.loads(peer.stdout)
+    assert len(report["takeoffs_at_frame"]) == 1 and report["lands"] == 1, report
+    # The climb's frames (a second of them) are not the flight's.
+    assert summary["frames"] <= 120 - report["takeoffs_at_frame"][0] - 25, summary
+    assert len(report["twists"]) == summary["processed"] + 2, (summary, len(report["twists"]))
+    info = json.loads(run_cbl(cbl_bin, "info", out, "--json").stdout)[0]["metadata"]["cbl.flight"]
+    assert (info["ros2_vehicle"], info["ros2_topic"], info["ros2_land_topic"]) == \
+        ("ardrone", "/ardrone/front/image_raw", "/ardrone/land"), info

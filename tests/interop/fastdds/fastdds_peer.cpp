@@ -8,7 +8,7 @@
 // Messages are written and read as CDR bytes by hand (no fastddsgen): one TopicDataType that
 // carries a payload as it is, under the type name given.
 //
-//   fastdds_peer --vehicle generic|tello|mavros --image FILE [--raw W H] [--frames N] [--fps F]
+//   fastdds_peer --vehicle generic|ardrone|tello|mavros --image FILE [--raw W H] [--frames N] [--fps F]
 //                [--listen S] [--best-effort] [--busy N] [--refuse N] [--match-timeout S]
 //
 // prints one JSON object: the stamps published, the Twists and lands received, every service
@@ -246,9 +246,10 @@ int main(int argc, char** argv) {
   p.pub = p.dp->create_publisher(PUBLISHER_QOS_DEFAULT);
   p.sub = p.dp->create_subscriber(SUBSCRIBER_QOS_DEFAULT);
 
-  std::string camera_topic = vehicle == "tello" ? "rt/image_raw"
-                             : raw                ? "rt/camera/image_raw"
-                                                  : "rt/camera/image_raw/compressed";
+  std::string camera_topic = vehicle == "tello"     ? "rt/image_raw"
+                             : vehicle == "ardrone" ? "rt/ardrone/front/image_raw"
+                             : raw                  ? "rt/camera/image_raw"
+                                                    : "rt/camera/image_raw/compressed";
   std::string camera_type =
       raw ? "sensor_msgs::msg::dds_::Image_" : "sensor_msgs::msg::dds_::CompressedImage_";
   DataWriter* camera = p.writer(camera_topic, camera_type, !best_effort, 5);
@@ -256,8 +257,13 @@ int main(int argc, char** argv) {
       vehicle == "mavros" ? "rt/mavros/setpoint_velocity/cmd_vel_unstamped" : "rt/cmd_vel";
   // MAVROS subscribes best effort (sensor data); the others reliable.
   DataReader* twists = p.reader(cmd_topic, "geometry_msgs::msg::dds_::Twist_", vehicle != "mavros");
-  DataReader* lands =
-      vehicle == "generic" ? p.reader("rt/land", "std_msgs::msg::dds_::Empty_", true) : nullptr;
+  // ardrone_autonomy: Empty on ardrone/land and ardrone/takeoff.
+  DataReader* lands = vehicle == "generic"   ? p.reader("rt/land", "std_msgs::msg::dds_::Empty_", true)
+                      : vehicle == "ardrone" ? p.reader("rt/ardrone/land", "std_msgs::msg::dds_::Empty_", true)
+                                             : nullptr;
+  DataReader* takeoffs =
+      vehicle == "ardrone" ? p.reader("rt/ardrone/takeoff", "std_msgs::msg::dds_::Empty_", true)
+                           : nullptr;
   std::vector<Service> services;
   DataWriter* tello_response = nullptr;
   auto serve = [&](const std::string& name, const std::string& type) {
@@ -274,6 +280,7 @@ int main(int argc, char** argv) {
   std::vector<std::string> twist_json, request_json;
   std::vector<uint64_t> published;
   int land_count = 0, land_asked = 0;
+  std::vector<size_t> takeoff_at;  // frames published when each take-off came
   std::vector<std::pair<double, std::string>> tello_answers;  // (due, text)
   const double t0 = monotonic();
 
@@ -294,6 +301,11 @@ int main(int argc, char** argv) {
     if (lands) {
       while (lands->take_next_sample(&m, &info) == ReturnCode_t::RETCODE_OK) {
         if (info.valid_data) land_count++;
+      }
+    }
+    if (takeoffs) {
+      while (takeoffs->take_next_sample(&m, &info) == ReturnCode_t::RETCODE_OK) {
+        if (info.valid_data) takeoff_at.push_back(published.size());
       }
     }
     for (auto& s : services) {
@@ -395,7 +407,9 @@ int main(int argc, char** argv) {
   for (size_t i = 0; i < published.size(); ++i) o << (i ? "," : "") << published[i];
   o << "],\"twists\":[";
   for (size_t i = 0; i < twist_json.size(); ++i) o << (i ? "," : "") << twist_json[i];
-  o << "],\"lands\":" << land_count << ",\"requests\":[";
+  o << "],\"lands\":" << land_count << ",\"takeoffs_at_frame\":[";
+  for (size_t i = 0; i < takeoff_at.size(); ++i) o << (i ? "," : "") << takeoff_at[i];
+  o << "],\"requests\":[";
   for (size_t i = 0; i < request_json.size(); ++i) o << (i ? "," : "") << request_json[i];
   o << "]}";
   std::printf("%s\n", o.str().c_str());
