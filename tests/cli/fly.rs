@@ -632,19 +632,47 @@ fn vehicle_options_that_cannot_fly_are_one_line_before_the_wire() {
             "no camera topic of its own",
         ),
         (
-            &["--source", "ros2", "--vehicle", "tello", "--land-topic", "/x"],
+            &[
+                "--source",
+                "ros2",
+                "--vehicle",
+                "tello",
+                "--land-topic",
+                "/x",
+            ],
             "lands through service /tello_action",
         ),
         (
-            &["--source", "ros2", "--vehicle", "tello", "--rmw", "rmw_zenoh_cpp"],
+            &[
+                "--source",
+                "ros2",
+                "--vehicle",
+                "tello",
+                "--rmw",
+                "rmw_zenoh_cpp",
+            ],
             "rmw_zenoh_cpp",
         ),
         (
-            &["--source", "ros2", "--vehicle", "ardrone", "--max-speed", "0"],
+            &[
+                "--source",
+                "ros2",
+                "--vehicle",
+                "ardrone",
+                "--max-speed",
+                "0",
+            ],
             "--max-speed must be in (0, 10]",
         ),
         (
-            &["--source", "ros2", "--vehicle", "crazyflie", "--vehicle-ns", "cf5"],
+            &[
+                "--source",
+                "ros2",
+                "--vehicle",
+                "crazyflie",
+                "--vehicle-ns",
+                "cf5",
+            ],
             "a namespace starts with '/'",
         ),
     ];
