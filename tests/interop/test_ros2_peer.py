@@ -256,9 +256,10 @@ def test_a_burst_and_a_10_mb_frame_are_accounted_for_never_silently_lost(cbl_bin
     assert lost + len(too_big) >= 1
 
 
+@pytest.mark.parametrize("percent", [5, 20])
 def test_a_lossy_link_is_flown_its_loss_reported_as_a_rate_and_the_land_arrives(
-        cbl_bin, netns, tmp_path):
-    """10 % of the namespace's UDP datagrams dropped at random (nftables), a best-effort camera
+        cbl_bin, netns, tmp_path, percent):
+    """5 or 20 % of the namespace's UDP datagrams dropped at random (nftables), a best-effort camera
     (sensor data: nothing is sent again): the flight goes on,
     the loss is a rate on stderr once per interval (not a line per gap) and each gap a WARNING
     event in the file, and the land (reliable) still reaches the vehicle."""
@@ -267,7 +268,7 @@ def test_a_lossy_link_is_flown_its_loss_reported_as_a_rate_and_the_land_arrives(
     # On input: a datagram dropped on output fails the sender's sendmsg, and it sends it again.
     rules = ["add table inet loss",
              "add chain inet loss in { type filter hook input priority 0 ; }",
-             "add rule inet loss in meta l4proto udp numgen random mod 100 < 10 drop"]
+             f"add rule inet loss in meta l4proto udp numgen random mod 100 < {percent} drop"]
     for rule in rules:
         subprocess.run(["ip", "netns", "exec", netns, "nft", *rule.split()], check=True)
     jpg = tmp_path / "frame.jpg"
@@ -289,7 +290,9 @@ def test_a_lossy_link_is_flown_its_loss_reported_as_a_rate_and_the_land_arrives(
     summary, report = json.loads(fly_out), json.loads(peer.stdout)
     assert report["lands"] >= 1, report  # reliable: repaired through the loss
     link = summary["link"]
-    assert link["frames_lost"] > 0 and 0.02 < link["loss_rate"] < 0.6, link
+    # A frame is one datagram or a few: lost about as often as a datagram, or more.
+    assert link["frames_lost"] > 0, link
+    assert 0.3 * percent / 100 < link["loss_rate"] < 3 * percent / 100, link
     assert link["frames_received"] == summary["frames"], (link, summary)
     assert link["frames_received"] + link["frames_lost"] <= len(report["published"]) == 240
     # The rate once per interval while frames flowed (8 s of them), and the total once.
