@@ -12,7 +12,15 @@ use flightloop::{SimSource, Source, SourceFrame, SourceStatus};
 use pilot::Decision;
 use ros2_client::dds::rustdds::mio1::{Events, Interest, Poll, Token};
 
+use ros2_client::dds::{Node, Publisher, Server, Subscription};
+use ros2_client::{Message, Name, ServiceTypeName};
+
+use crate::driver::{
+    CommandTolRequest, CommandTolResponse, CrazyflieMoveRequest, Hover, NotifySetpointsStopRequest,
+    TelloActionRequest, TelloActionResponse, TelloResponse,
+};
 use crate::source::{CameraType, wall_ns};
+use crate::vehicle::{CommandOutput, LandRequest, Scale, TakeoffRequest, VehicleProfile};
 use crate::wire::{self, CameraQos, Empty, Twist, WireOptions, types};
 use crate::{Error, Result};
 
@@ -25,10 +33,9 @@ pub struct ServeOptions {
     pub camera_topic: String,
     /// `CompressedImage` (JPEG) or raw `Image` (rgb8).
     pub camera_type: CameraType,
-    /// Velocity commands taken.
-    pub cmd_topic: String,
-    /// Land taken.
-    pub land_topic: String,
+    /// The driver it serves as: where commands come and in what units, how it is landed
+    /// (a topic, or the driver's services) and taken off.
+    pub vehicle: VehicleProfile,
     /// Ground truth published (`cbl_msgs/msg/TruthState`, stamped as its frame).
     pub truth_topic: String,
     /// Crash and end of corridor published (`cbl_msgs/msg/FlightEvent`).
@@ -38,15 +45,15 @@ pub struct ServeOptions {
 }
 
 impl ServeOptions {
-    /// The defaults: `/camera/image_raw/compressed`, `/cmd_vel`, `/land`, the truth and event
-    /// topics of [`crate::TRUTH_TOPIC`] and [`crate::EVENT_TOPIC`], two minutes.
+    /// The defaults: `/camera/image_raw/compressed`, the generic driver (`/cmd_vel`, `/land`),
+    /// the truth and event topics of [`crate::TRUTH_TOPIC`] and [`crate::EVENT_TOPIC`], two
+    /// minutes.
     pub fn new(wire: WireOptions) -> Self {
         Self {
             wire,
             camera_topic: "/camera/image_raw/compressed".into(),
             camera_type: CameraType::Compressed,
-            cmd_topic: "/cmd_vel".into(),
-            land_topic: "/land".into(),
+            vehicle: VehicleProfile::generic(),
             truth_topic: crate::TRUTH_TOPIC.into(),
             event_topic: crate::EVENT_TOPIC.into(),
             max_duration: Duration::from_secs(120),
@@ -61,6 +68,8 @@ pub struct ServeReport {
     pub frames: u64,
     /// Velocity commands taken.
     pub commands: u64,
+    /// Service requests answered (land, take-off, …), in order: `service: request`.
+    pub requests: Vec<String>,
     /// How it ended: `crashed: …`, `reached the end of the corridor`, `landed`, `time limit`,
     /// `interrupted`.
     pub ending: String,
@@ -72,6 +81,65 @@ pub struct ServeReport {
 
 const COMMANDS: Token = Token(0);
 const LAND: Token = Token(1);
+const SERVICES: Token = Token(2);
+
+/// Where the served vehicle's commands come from.
+enum CommandsIn {
+    Twist(Subscription<Twist>, Scale),
+    Hover(Subscription<Hover>, Scale),
+}
+
+/// How the served vehicle is landed and taken off: a topic, or the driver's services.
+enum DriverIn {
+    Topic(Subscription<Empty>),
+    Tello {
+        action: Server<TelloActionRequest, TelloActionResponse>,
+        answers: Publisher<TelloResponse>,
+    },
+    Mavros(Server<CommandTolRequest, CommandTolResponse>),
+    Crazyflie {
+        stop: Server<NotifySetpointsStopRequest, Empty>,
+        land: Server<CrazyflieMoveRequest, Empty>,
+        takeoff: Server<CrazyflieMoveRequest, Empty>,
+    },
+}
+
+fn server<Req: Message + Clone + 'static, Resp: Message + 'static>(
+    node: &mut Node,
+    profile: &VehicleProfile,
+    name: &str,
+    (package, type_name): (&str, &str),
+) -> Result<Server<Req, Resp>> {
+    let parsed = Name::parse(name).map_err(|e| Error::Wire(format!("service {name:?}: {e}")))?;
+    let qos = wire::command_qos();
+    node.create_server::<Req, Resp>(
+        profile.rmw.mapping(),
+        &parsed,
+        &ServiceTypeName::new(package, type_name),
+        qos.clone(),
+        qos,
+    )
+    .map_err(|e| Error::Wire(format!("service {name}: {e}")))
+}
+
+/// Setpoints in [−1, 1] from the driver's numbers (the inverse of [`Scale::apply`]).
+fn setpoints(scale: Scale, x: f64, y: f64, yaw: f64) -> (f64, f64, f64) {
+    let (px, py, pyaw) = match scale {
+        Scale::Fractions => (x, y, yaw),
+        Scale::Velocity {
+            max_speed_mps,
+            max_yaw_rate_rps,
+        } => (x / max_speed_mps, y / max_speed_mps, yaw / max_yaw_rate_rps),
+    };
+    let clamp = |v: f64| {
+        if v.is_finite() {
+            v.clamp(-1.0, 1.0)
+        } else {
+            0.0
+        }
+    };
+    (clamp(px), clamp(py), clamp(pyaw))
+}
 
 fn decision(action: Action, pitch: f64, roll: f64, yaw: f64) -> Decision {
     Decision {
@@ -127,22 +195,114 @@ pub fn serve(
     let events = node
         .create_publisher::<FlightEvent>(&event_topic, Some(reliable.clone()))
         .map_err(|e| perr(&options.event_topic, &e))?;
-    let cmd_topic = wire::topic(&node, &options.cmd_topic, types::TWIST, &reliable)?;
-    let mut commands = node
-        .create_subscription::<Twist>(&cmd_topic, Some(reliable.clone()))
-        .map_err(|e| serr(&options.cmd_topic, &e))?;
-    let land_topic = wire::topic(&node, &options.land_topic, types::EMPTY, &reliable)?;
-    let mut land = node
-        .create_subscription::<Empty>(&land_topic, Some(reliable.clone()))
-        .map_err(|e| serr(&options.land_topic, &e))?;
+    let profile = &options.vehicle;
+    let cmd_name = profile.command.topic().to_string();
+    let mut commands = match &profile.command {
+        CommandOutput::Twist { scale, .. } => {
+            let t = wire::topic(&node, &cmd_name, types::TWIST, &reliable)?;
+            CommandsIn::Twist(
+                node.create_subscription::<Twist>(&t, Some(reliable.clone()))
+                    .map_err(|e| serr(&cmd_name, &e))?,
+                *scale,
+            )
+        }
+        CommandOutput::Hover { scale, .. } => {
+            let t = wire::topic(&node, &cmd_name, types::HOVER, &reliable)?;
+            CommandsIn::Hover(
+                node.create_subscription::<Hover>(&t, Some(reliable.clone()))
+                    .map_err(|e| serr(&cmd_name, &e))?,
+                *scale,
+            )
+        }
+    };
+    let mut driver = match &profile.land {
+        LandRequest::Topic(name) => {
+            let t = wire::topic(&node, name, types::EMPTY, &reliable)?;
+            DriverIn::Topic(
+                node.create_subscription::<Empty>(&t, Some(reliable.clone()))
+                    .map_err(|e| serr(name, &e))?,
+            )
+        }
+        LandRequest::TelloAction {
+            service,
+            response_topic,
+        } => {
+            let t = wire::topic(&node, response_topic, types::TELLO_RESPONSE, &reliable)?;
+            DriverIn::Tello {
+                action: server(&mut node, profile, service, ("tello_msgs", "TelloAction"))?,
+                answers: node
+                    .create_publisher(&t, Some(reliable.clone()))
+                    .map_err(|e| perr(response_topic, &e))?,
+            }
+        }
+        LandRequest::CommandTol { service } => DriverIn::Mavros(server(
+            &mut node,
+            profile,
+            service,
+            ("mavros_msgs", "CommandTOL"),
+        )?),
+        LandRequest::Crazyflie {
+            stop_service,
+            land_service,
+        } => {
+            let takeoff_service = match &profile.takeoff {
+                Some(TakeoffRequest::Crazyflie { service, .. }) => service.clone(),
+                _ => format!("{}/takeoff", land_service.trim_end_matches("/land")),
+            };
+            DriverIn::Crazyflie {
+                stop: server(
+                    &mut node,
+                    profile,
+                    stop_service,
+                    ("crazyflie_interfaces", "NotifySetpointsStop"),
+                )?,
+                land: server(
+                    &mut node,
+                    profile,
+                    land_service,
+                    ("crazyflie_interfaces", "Land"),
+                )?,
+                takeoff: server(
+                    &mut node,
+                    profile,
+                    &takeoff_service,
+                    ("crazyflie_interfaces", "Takeoff"),
+                )?,
+            }
+        }
+    };
+    // A take-off on a topic is taken (and, the simulated vehicle being in the air, changes
+    // nothing).
+    let takeoff_topic = match &profile.takeoff {
+        Some(TakeoffRequest::Topic(name)) => {
+            let t = wire::topic(&node, name, types::EMPTY, &reliable)?;
+            Some(
+                node.create_subscription::<Empty>(&t, Some(reliable.clone()))
+                    .map_err(|e| serr(name, &e))?,
+            )
+        }
+        _ => None,
+    };
     let mut poll = Poll::new().map_err(|e| Error::Wire(format!("poll: {e}")))?;
-    poll.registry()
-        .register(&mut commands, COMMANDS, Interest::READABLE)
-        .and_then(|()| {
-            poll.registry()
-                .register(&mut land, LAND, Interest::READABLE)
-        })
-        .map_err(|e| Error::Wire(format!("poll: {e}")))?;
+    let registry = poll.registry();
+    let registered = match &mut commands {
+        CommandsIn::Twist(s, _) => registry.register(s, COMMANDS, Interest::READABLE),
+        CommandsIn::Hover(s, _) => registry.register(s, COMMANDS, Interest::READABLE),
+    }
+    .and_then(|()| match &mut driver {
+        DriverIn::Topic(s) => registry.register(s, LAND, Interest::READABLE),
+        DriverIn::Tello { action, .. } => registry.register(action, SERVICES, Interest::READABLE),
+        DriverIn::Mavros(s) => registry.register(s, SERVICES, Interest::READABLE),
+        DriverIn::Crazyflie {
+            stop,
+            land,
+            takeoff,
+        } => registry
+            .register(stop, SERVICES, Interest::READABLE)
+            .and_then(|()| registry.register(land, SERVICES, Interest::READABLE))
+            .and_then(|()| registry.register(takeoff, SERVICES, Interest::READABLE)),
+    });
+    registered.map_err(|e| Error::Wire(format!("poll: {e}")))?;
 
     let mut sim = SimSource::from_setup(setup);
     let period_ns = (1e9 / setup.config.fps.max(1.0)) as u64;
@@ -154,6 +314,7 @@ pub fn serve(
     let mut report = ServeReport {
         frames: 0,
         commands: 0,
+        requests: Vec::new(),
         ending: "time limit".into(),
         distance_flown_m: 0.0,
         seconds: 0.0,
@@ -195,21 +356,45 @@ pub fn serve(
         let now = sim_now(wall0);
         if now < due {
             let _ = poll.poll(&mut events_buf, Some(Duration::from_nanos(due - now)));
-            while let Ok(Some((twist, _))) = commands.take() {
+            let mut taken = Vec::new();
+            match &commands {
+                CommandsIn::Twist(s, scale) => {
+                    while let Ok(Some((t, _))) = s.take() {
+                        taken.push(setpoints(*scale, t.linear.x, t.linear.y, t.angular.z));
+                    }
+                }
+                CommandsIn::Hover(s, scale) => {
+                    while let Ok(Some((h, _))) = s.take() {
+                        taken.push(setpoints(
+                            *scale,
+                            f64::from(h.vx),
+                            f64::from(h.vy),
+                            f64::from(h.yaw_rate),
+                        ));
+                    }
+                }
+            }
+            for (pitch, roll, yaw) in taken {
                 report.commands += 1;
-                let (pitch, roll, yaw) = (twist.linear.x, twist.linear.y, twist.angular.z);
                 let action = if pitch == 0.0 && roll == 0.0 && yaw == 0.0 {
                     Action::Hover
                 } else {
                     Action::Forward
                 };
-                sim.send(sim_now(wall0), &decision(action, pitch, roll, yaw));
-            }
-            while let Ok(Some(_)) = land.take() {
+                // A landed vehicle does not fly again on a late setpoint.
                 if landed_at.is_none() {
-                    sim.send(sim_now(wall0), &decision(Action::Land, 0.0, 0.0, 0.0));
-                    landed_at = Some(Instant::now());
+                    sim.send(sim_now(wall0), &decision(action, pitch, roll, yaw));
                 }
+            }
+            if let Some(t) = &takeoff_topic {
+                while let Ok(Some(_)) = t.take() {
+                    report.requests.push("takeoff topic".into());
+                }
+            }
+            let land_now = answer_driver(&driver, &mut report.requests);
+            if land_now && landed_at.is_none() {
+                sim.send(sim_now(wall0), &decision(Action::Land, 0.0, 0.0, 0.0));
+                landed_at = Some(Instant::now());
             }
             continue;
         }
@@ -292,4 +477,64 @@ pub fn serve(
     report.distance_flown_m = sim.distance_flown_m().unwrap_or(0.0);
     report.seconds = wall0.elapsed().as_secs_f64();
     Ok(report)
+}
+
+/// Takes what came for the driver — a land on its topic, its services' requests, each
+/// answered as the driver answers — and says whether the vehicle was told to land.
+fn answer_driver(driver: &DriverIn, requests: &mut Vec<String>) -> bool {
+    let mut land = false;
+    match driver {
+        DriverIn::Topic(s) => {
+            while let Ok(Some(_)) = s.take() {
+                requests.push("land topic".into());
+                land = true;
+            }
+        }
+        DriverIn::Tello { action, answers } => {
+            while let Ok(Some((id, request))) = action.receive_request() {
+                // tello_driver: OK when the command went to the drone; the drone's "ok" when done.
+                let _ = action.send_response(id, TelloActionResponse { rc: 1 });
+                let cmd = request.cmd.chars().take(40).collect::<String>();
+                requests.push(format!("tello_action: {cmd:?}"));
+                land |= cmd == "land";
+                let _ = answers.publish(TelloResponse {
+                    rc: 1,
+                    str: "ok".into(),
+                });
+            }
+        }
+        DriverIn::Mavros(s) => {
+            while let Ok(Some((id, _))) = s.receive_request() {
+                let _ = s.send_response(
+                    id,
+                    CommandTolResponse {
+                        success: true,
+                        result: 0,
+                    },
+                );
+                requests.push("cmd/land".into());
+                land = true;
+            }
+        }
+        DriverIn::Crazyflie {
+            stop,
+            land: lander,
+            takeoff,
+        } => {
+            while let Ok(Some((id, _))) = stop.receive_request() {
+                let _ = stop.send_response(id, Empty::default());
+                requests.push("notify_setpoints_stop".into());
+            }
+            while let Ok(Some((id, _))) = takeoff.receive_request() {
+                let _ = takeoff.send_response(id, Empty::default());
+                requests.push("takeoff".into());
+            }
+            while let Ok(Some((id, _))) = lander.receive_request() {
+                let _ = lander.send_response(id, Empty::default());
+                requests.push("land".into());
+                land = true;
+            }
+        }
+    }
+    land
 }

@@ -19,7 +19,7 @@ use crate::shared::inputs::{safe_file_name, sample_model};
 use crate::shared::live::{self, LiveArgs};
 use crate::shared::output::{bytes, print_json, spinner};
 use crate::shared::piloting::{EngineArgs, controller_config, toolkit};
-use crate::shared::ros2::WireArgs;
+use crate::shared::ros2::{VehicleArgs, WireArgs};
 use crate::shared::simulated::{SimArgs, VehicleModelArg};
 use crate::shared::terminal::{errln, escape, outln};
 
@@ -111,38 +111,8 @@ pub struct Args {
 struct Ros2Args {
     #[command(flatten)]
     wire: WireArgs,
-    /// The drone's driver, which sets the command topic and its units, the land and the
-    /// take-off: `generic` (geometry_msgs/msg/Twist setpoints in [-1, 1] on /cmd_vel —
-    /// linear.x pitch forward, linear.y roll left, angular.z yaw left, all zero hovers —
-    /// std_msgs/msg/Empty on /land; what `cbl sim serve` takes), `ardrone` (ardrone_autonomy:
-    /// /cmd_vel, /ardrone/land, camera /ardrone/front/image_raw), `tello` (tello_ros: /cmd_vel,
-    /// land and take-off through the /tello_action service, camera /image_raw), `mavros`
-    /// (MAVROS with setpoint_velocity's mav_frame BODY_NED: m/s and rad/s on
-    /// /mavros/setpoint_velocity/cmd_vel_unstamped, streamed at 5 Hz at least, land through
-    /// /mavros/cmd/land; arm and switch to offboard yourself) or `crazyflie` (Crazyswarm2:
-    /// crazyflie_interfaces/msg/Hover on /cf231/cmd_hover streamed at 5 Hz at least,
-    /// /cf231/notify_setpoints_stop then /cf231/land). A land service that refuses, times out
-    /// or is absent is asked 3 times; a land not confirmed is a WARNING and exit 1.
-    #[arg(long, value_enum, default_value_t = VehicleArg::Generic)]
-    vehicle: VehicleArg,
-    /// The namespace of the driver's topics and services (default: none; /mavros for mavros,
-    /// /cf231 for crazyflie).
-    #[arg(long, value_name = "NS")]
-    vehicle_ns: Option<String>,
-    /// The ROS 2 middleware the driver runs on, which decides how services map to DDS:
-    /// rmw_fastrtps_cpp (ROS 2's default) or rmw_cyclonedds_cpp [default: RMW_IMPLEMENTATION,
-    /// else rmw_fastrtps_cpp].
-    #[arg(long, value_name = "RMW")]
-    rmw: Option<String>,
-    /// Speed at setpoint 1 for the drivers that take velocities (mavros, crazyflie), m/s.
-    #[arg(long, default_value_t = 1.0, value_name = "M_S")]
-    max_speed: f64,
-    /// Yaw rate at setpoint 1 for the drivers that take velocities, rad/s.
-    #[arg(long, default_value_t = 1.0, value_name = "RAD_S")]
-    max_yaw_rate: f64,
-    /// The height a Crazyflie holds and takes off to, m.
-    #[arg(long, default_value_t = 0.5, value_name = "M")]
-    hover_height: f64,
+    #[command(flatten)]
+    vehicle: VehicleArgs,
     /// Take off once the camera is up (the driver's way: ardrone and generic a topic, tello
     /// and crazyflie a service; mavros: not done by cbl), and fly from the first frame after.
     #[arg(long, conflicts_with = "shadow")]
@@ -197,27 +167,6 @@ struct Ros2Args {
 }
 
 #[derive(Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-enum VehicleArg {
-    Generic,
-    Ardrone,
-    Tello,
-    Mavros,
-    Crazyflie,
-}
-
-impl VehicleArg {
-    fn vehicle(self) -> ros2link::Vehicle {
-        match self {
-            VehicleArg::Generic => ros2link::Vehicle::Generic,
-            VehicleArg::Ardrone => ros2link::Vehicle::Ardrone,
-            VehicleArg::Tello => ros2link::Vehicle::Tello,
-            VehicleArg::Mavros => ros2link::Vehicle::Mavros,
-            VehicleArg::Crazyflie => ros2link::Vehicle::Crazyflie,
-        }
-    }
-}
-
-#[derive(Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 enum CameraTypeArg {
     Auto,
     Compressed,
@@ -243,33 +192,8 @@ fn seconds(what: &str, s: f64) -> Result<std::time::Duration> {
 impl Ros2Args {
     /// The driver profile, with --cmd-topic and --land-topic over its own.
     fn profile(&self) -> Result<ros2link::VehicleProfile> {
-        let mut options = ros2link::VehicleOptions::new(self.vehicle.vehicle());
-        options.namespace = self.vehicle_ns.clone();
-        options.max_speed_mps = self.max_speed;
-        options.max_yaw_rate_rps = self.max_yaw_rate;
-        options.height_m = self.hover_height;
-        options.rmw = match &self.rmw {
-            Some(name) => ros2link::Rmw::from_name(name)?,
-            None => ros2link::Rmw::from_env()?,
-        };
-        let mut profile = options.profile()?;
-        if let Some(topic) = &self.cmd_topic {
-            match &mut profile.command {
-                ros2link::vehicle::CommandOutput::Twist { topic: t, .. } => *t = topic.clone(),
-                ros2link::vehicle::CommandOutput::Hover { topic: t, .. } => *t = topic.clone(),
-            }
-        }
-        if let Some(topic) = &self.land_topic {
-            match &mut profile.land {
-                ros2link::vehicle::LandRequest::Topic(t) => *t = topic.clone(),
-                other => bail!(
-                    "--land-topic: a {} lands through {} (--vehicle-ns moves it)",
-                    self.vehicle.vehicle().name(),
-                    other.describe()
-                ),
-            }
-        }
-        Ok(profile)
+        self.vehicle
+            .profile(self.cmd_topic.as_deref(), self.land_topic.as_deref())
     }
 
     /// The camera topic: the one given, else the driver's own.
@@ -282,7 +206,7 @@ impl Ros2Args {
             None => bail!(
                 "--source ros2: a {} driver has no camera topic of its own; name it \
                  (--source ros2:TOPIC)",
-                self.vehicle.vehicle().name()
+                self.vehicle.vehicle.vehicle().name()
             ),
         }
     }
@@ -293,7 +217,7 @@ impl Ros2Args {
             bail!(
                 "--takeoff: cbl does not take a {} off (arm it, take it off and switch it to \
                  offboard with the ground station, then fly without --takeoff)",
-                self.vehicle.vehicle().name()
+                self.vehicle.vehicle.vehicle().name()
             );
         }
         let topic = self.camera_topic(topic, &profile)?;

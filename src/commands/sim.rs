@@ -10,7 +10,7 @@ use sim::{Camera, CorridorFamily, Pose, Renderer, draw_cbl};
 
 use crate::shared::Outcome;
 use crate::shared::output::{bytes, print_json, progress, write_atomic};
-use crate::shared::ros2::WireArgs;
+use crate::shared::ros2::{VehicleArgs, WireArgs};
 use crate::shared::simulated::{SimArgs, VehicleModelArg};
 use crate::shared::terminal::{errln, outln};
 
@@ -28,7 +28,8 @@ enum Command {
     /// Write a NITRCorrV1-style labelled dataset (translation and rotation subsets, split by
     /// corridor into train and test).
     Dataset(DatasetArgs),
-    /// Serve the simulator as a ROS 2 drone: camera out, /cmd_vel and /land in, in real time.
+    /// Serve the simulator as a ROS 2 drone: camera out, commands and land in (a generic driver,
+    /// or tello_ros, MAVROS, Crazyswarm2, ardrone_autonomy with --vehicle), in real time.
     Serve(ServeArgs),
 }
 
@@ -40,9 +41,14 @@ its frame rate on --topic (sensor_msgs/msg/CompressedImage, JPEG; --raw: sensor_
 rgb8), each frame when the simulated link (the AR.Drone's delay) delivers it, stamped with its \
 capture time; takes geometry_msgs/msg/Twist on --cmd-topic (linear.x pitch forward, linear.y roll \
 left, angular.z yaw left, in [-1, 1]; all zero hovers) and std_msgs/msg/Empty on --land-topic; \
+with --vehicle it is that driver instead: its camera, its commands in its units (MAVROS and \
+Crazyflie velocities back to setpoints by --max-speed and --max-yaw-rate), its land and take-off \
+services answered as the driver does (tello_action and tello_response, mavros cmd/land, \
+Crazyswarm2's notify_setpoints_stop, land and takeoff) with the --rmw's service mapping; \
 publishes its ground truth (cbl_msgs/msg/TruthState, stamped as its frame) on /cbl/sim/truth and \
 its crash or end of corridor (cbl_msgs/msg/FlightEvent) on /cbl/sim/event, and stops there, \
-after a land, or after --duration. Fly it with `cbl fly --source ros2:TOPIC`.
+after a land, or after --duration. Fly it with `cbl fly --source ros2:TOPIC` (and the same \
+--vehicle).
 
 Exit codes: 0 success, 1 error, 2 bad usage.")]
 struct ServeArgs {
@@ -54,18 +60,22 @@ struct ServeArgs {
     /// JPEG quality of the frames.
     #[arg(long, default_value_t = 90, value_parser = clap::value_parser!(u8).range(1..=100))]
     jpeg_quality: u8,
-    /// The camera topic.
-    #[arg(long, default_value = "/camera/image_raw/compressed", value_name = "TOPIC")]
-    topic: String,
-    /// Publish raw sensor_msgs/msg/Image (rgb8) instead of JPEG CompressedImage.
+    /// The camera topic [default: the --vehicle's own camera (ardrone, tello), else
+    /// /camera/image_raw/compressed].
+    #[arg(long, value_name = "TOPIC")]
+    topic: Option<String>,
+    /// Publish raw sensor_msgs/msg/Image (rgb8) instead of JPEG CompressedImage (a driver's
+    /// own camera is raw already).
     #[arg(long)]
     raw: bool,
-    /// Velocity commands taken (geometry_msgs/msg/Twist).
-    #[arg(long, default_value = "/cmd_vel", value_name = "TOPIC")]
-    cmd_topic: String,
-    /// Land taken (std_msgs/msg/Empty).
-    #[arg(long, default_value = "/land", value_name = "TOPIC")]
-    land_topic: String,
+    /// Velocity commands taken (default: the --vehicle's).
+    #[arg(long, value_name = "TOPIC")]
+    cmd_topic: Option<String>,
+    /// Land taken, std_msgs/msg/Empty (default: the --vehicle's land topic).
+    #[arg(long, value_name = "TOPIC")]
+    land_topic: Option<String>,
+    #[command(flatten)]
+    vehicle: VehicleArgs,
     #[command(flatten)]
     wire: WireArgs,
     /// Stop after this many seconds.
@@ -385,23 +395,31 @@ fn serve(args: ServeArgs) -> Result<Outcome> {
         .simulated
         .setup(args.vehicle_model, args.jpeg_quality)?;
     let mut options = ros2link::ServeOptions::new(args.wire.wire()?);
-    options.camera_topic = args.topic.clone();
-    options.camera_type = if args.raw {
-        ros2link::CameraType::Raw
-    } else {
-        ros2link::CameraType::Compressed
+    options.vehicle = args
+        .vehicle
+        .profile(args.cmd_topic.as_deref(), args.land_topic.as_deref())?;
+    let own_camera = options.vehicle.camera.clone();
+    (options.camera_topic, options.camera_type) = match (&args.topic, own_camera) {
+        (Some(topic), _) => (topic.clone(), ros2link::CameraType::Compressed),
+        (None, Some((topic, kind))) => (topic, kind),
+        (None, None) => (
+            "/camera/image_raw/compressed".into(),
+            ros2link::CameraType::Compressed,
+        ),
     };
-    options.cmd_topic = args.cmd_topic.clone();
-    options.land_topic = args.land_topic.clone();
+    if args.raw {
+        options.camera_type = ros2link::CameraType::Raw;
+    }
     options.max_duration = std::time::Duration::from_secs_f64(args.duration);
     let stop = flightloop::stop_on_signals()?;
     errln!(
-        "cbl: serving {} on {} (domain {}); commands on {} and {}",
+        "cbl: serving {} as a {} on {} (domain {}); commands on {}, land by {}",
         setup.corridor_name(),
+        options.vehicle.vehicle.name(),
         options.camera_topic,
         options.wire.domain,
-        options.cmd_topic,
-        options.land_topic
+        options.vehicle.command.topic(),
+        options.vehicle.land.describe()
     );
     let bar = crate::shared::output::spinner();
     let report = ros2link::serve(&setup, &options, &stop, &mut |r| {
@@ -417,6 +435,7 @@ fn serve(args: ServeArgs) -> Result<Outcome> {
         print_json(&json!({
             "frames": report.frames,
             "commands": report.commands,
+            "requests": report.requests,
             "ending": report.ending,
             "distance_flown_m": report.distance_flown_m,
             "seconds": report.seconds,

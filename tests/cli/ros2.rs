@@ -452,3 +452,110 @@ fn a_publisher_this_subscription_does_not_take_is_named_not_silently_missed() {
         "{err}"
     );
 }
+
+/// `cbl sim serve --vehicle X` is that driver on the wire and `cbl fly --vehicle X` flies it:
+/// the driver's camera, commands in its units, land (and take-off) through its services with
+/// the Fast DDS mapping (`--rmw` default), a land confirmed and the served vehicle landed.
+#[test]
+fn each_driver_profile_flies_the_simulator_served_as_that_driver() {
+    let Some(ns) = Netns::new() else { return };
+    let dir = tempfile::tempdir().unwrap();
+    let cases: [(&str, &[&str], &[&str], &[&str]); 3] = [
+        (
+            "tello",
+            &["--source", "ros2", "--takeoff"],
+            &["tello_action: \"takeoff\"", "tello_action: \"land\""],
+            &[],
+        ),
+        (
+            "mavros",
+            &[
+                "--source",
+                "ros2:/camera/image_raw/compressed",
+                "--max-speed",
+                "0.5",
+            ],
+            &["cmd/land"],
+            &["--max-speed", "0.5"],
+        ),
+        (
+            "crazyflie",
+            &["--source", "ros2:/camera/image_raw/compressed", "--takeoff"],
+            &["takeoff", "notify_setpoints_stop", "land"],
+            &[],
+        ),
+    ];
+    for (vehicle, fly_args, requests, serve_args) in cases {
+        let out = dir.path().join(format!("{vehicle}.mcap"));
+        let server = serve(
+            &ns,
+            &[
+                &[
+                    "--corridor",
+                    "3",
+                    "--duration",
+                    "30",
+                    "--json",
+                    "--vehicle",
+                    vehicle,
+                ],
+                serve_args,
+            ]
+            .concat(),
+        );
+        let fly = ns
+            .cbl(
+                &[
+                    &[
+                        "fly",
+                        "--vehicle",
+                        vehicle,
+                        "--duration",
+                        "4",
+                        "-o",
+                        out.to_str().unwrap(),
+                        "--json",
+                    ],
+                    fly_args,
+                ]
+                .concat(),
+            )
+            .output()
+            .unwrap();
+        let served = finish(server);
+        assert_eq!(
+            fly.status.code(),
+            Some(0),
+            "{vehicle}: fly: {}",
+            stderr(&fly)
+        );
+        assert!(
+            served.status.success(),
+            "{vehicle}: serve: {}",
+            stderr(&served)
+        );
+        let summary: serde_json::Value = serde_json::from_slice(&fly.stdout).unwrap();
+        let report: serde_json::Value = serde_json::from_slice(&served.stdout).unwrap();
+        assert!(
+            summary["land_not_confirmed"].is_null(),
+            "{vehicle}: {summary}"
+        );
+        assert_eq!(report["ending"], "landed", "{vehicle}: {report}");
+        let taken: Vec<&str> = report["requests"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|r| r.as_str().unwrap())
+            .collect();
+        assert_eq!(taken, requests.to_vec(), "{vehicle}: {report}");
+        // Every decision reached the served vehicle (and the hover and land after them).
+        assert!(
+            report["commands"].as_u64().unwrap() >= summary["processed"].as_u64().unwrap(),
+            "{vehicle}: {report} {summary}"
+        );
+        assert!(
+            summary["processed"].as_u64().unwrap() > 20,
+            "{vehicle}: {summary}"
+        );
+    }
+}
