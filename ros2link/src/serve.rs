@@ -89,18 +89,19 @@ enum CommandsIn {
     Hover(Subscription<Hover>, Scale),
 }
 
-/// How the served vehicle is landed and taken off: a topic, or the driver's services.
+/// How the served vehicle is landed and taken off: a topic, or the driver's services (boxed:
+/// servers are large, and of different sizes).
 enum DriverIn {
-    Topic(Subscription<Empty>),
+    Topic(Box<Subscription<Empty>>),
     Tello {
-        action: Server<TelloActionRequest, TelloActionResponse>,
-        answers: Publisher<TelloResponse>,
+        action: Box<Server<TelloActionRequest, TelloActionResponse>>,
+        answers: Box<Publisher<TelloResponse>>,
     },
-    Mavros(Server<CommandTolRequest, CommandTolResponse>),
+    Mavros(Box<Server<CommandTolRequest, CommandTolResponse>>),
     Crazyflie {
-        stop: Server<NotifySetpointsStopRequest, Empty>,
-        land: Server<CrazyflieMoveRequest, Empty>,
-        takeoff: Server<CrazyflieMoveRequest, Empty>,
+        stop: Box<Server<NotifySetpointsStopRequest, Empty>>,
+        land: Box<Server<CrazyflieMoveRequest, Empty>>,
+        takeoff: Box<Server<CrazyflieMoveRequest, Empty>>,
     },
 }
 
@@ -109,7 +110,7 @@ fn server<Req: Message + Clone + 'static, Resp: Message + 'static>(
     profile: &VehicleProfile,
     name: &str,
     (package, type_name): (&str, &str),
-) -> Result<Server<Req, Resp>> {
+) -> Result<Box<Server<Req, Resp>>> {
     let parsed = Name::parse(name).map_err(|e| Error::Wire(format!("service {name:?}: {e}")))?;
     let qos = wire::command_qos();
     node.create_server::<Req, Resp>(
@@ -119,6 +120,7 @@ fn server<Req: Message + Clone + 'static, Resp: Message + 'static>(
         qos.clone(),
         qos,
     )
+    .map(Box::new)
     .map_err(|e| Error::Wire(format!("service {name}: {e}")))
 }
 
@@ -218,10 +220,10 @@ pub fn serve(
     let mut driver = match &profile.land {
         LandRequest::Topic(name) => {
             let t = wire::topic(&node, name, types::EMPTY, &reliable)?;
-            DriverIn::Topic(
+            DriverIn::Topic(Box::new(
                 node.create_subscription::<Empty>(&t, Some(reliable.clone()))
                     .map_err(|e| serr(name, &e))?,
-            )
+            ))
         }
         LandRequest::TelloAction {
             service,
@@ -230,9 +232,10 @@ pub fn serve(
             let t = wire::topic(&node, response_topic, types::TELLO_RESPONSE, &reliable)?;
             DriverIn::Tello {
                 action: server(&mut node, profile, service, ("tello_msgs", "TelloAction"))?,
-                answers: node
-                    .create_publisher(&t, Some(reliable.clone()))
-                    .map_err(|e| perr(response_topic, &e))?,
+                answers: Box::new(
+                    node.create_publisher(&t, Some(reliable.clone()))
+                        .map_err(|e| perr(response_topic, &e))?,
+                ),
             }
         }
         LandRequest::CommandTol { service } => DriverIn::Mavros(server(
@@ -290,17 +293,19 @@ pub fn serve(
         CommandsIn::Hover(s, _) => registry.register(s, COMMANDS, Interest::READABLE),
     }
     .and_then(|()| match &mut driver {
-        DriverIn::Topic(s) => registry.register(s, LAND, Interest::READABLE),
-        DriverIn::Tello { action, .. } => registry.register(action, SERVICES, Interest::READABLE),
-        DriverIn::Mavros(s) => registry.register(s, SERVICES, Interest::READABLE),
+        DriverIn::Topic(s) => registry.register(s.as_mut(), LAND, Interest::READABLE),
+        DriverIn::Tello { action, .. } => {
+            registry.register(action.as_mut(), SERVICES, Interest::READABLE)
+        }
+        DriverIn::Mavros(s) => registry.register(s.as_mut(), SERVICES, Interest::READABLE),
         DriverIn::Crazyflie {
             stop,
             land,
             takeoff,
         } => registry
-            .register(stop, SERVICES, Interest::READABLE)
-            .and_then(|()| registry.register(land, SERVICES, Interest::READABLE))
-            .and_then(|()| registry.register(takeoff, SERVICES, Interest::READABLE)),
+            .register(stop.as_mut(), SERVICES, Interest::READABLE)
+            .and_then(|()| registry.register(land.as_mut(), SERVICES, Interest::READABLE))
+            .and_then(|()| registry.register(takeoff.as_mut(), SERVICES, Interest::READABLE)),
     });
     registered.map_err(|e| Error::Wire(format!("poll: {e}")))?;
 

@@ -460,7 +460,9 @@ fn a_publisher_this_subscription_does_not_take_is_named_not_silently_missed() {
 fn each_driver_profile_flies_the_simulator_served_as_that_driver() {
     let Some(ns) = Netns::new() else { return };
     let dir = tempfile::tempdir().unwrap();
-    let cases: [(&str, &[&str], &[&str], &[&str]); 3] = [
+    // (vehicle, fly's arguments, the requests served in order, serve's arguments)
+    type Case<'a> = (&'a str, &'a [&'a str], &'a [&'a str], &'a [&'a str]);
+    let cases: [Case; 3] = [
         (
             "tello",
             &["--source", "ros2", "--takeoff"],
