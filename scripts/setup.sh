@@ -1,12 +1,12 @@
 #!/usr/bin/env bash
 # Sets up what cbl's tests and demo need beyond cargo: cmake and nasm (Debian packages, to build
-# libjpeg-turbo), and inside the clone:
+# libjpeg-turbo), libssl-dev and pkg-config (the keystore crate), and inside the clone:
 #   .venv/   Python tools we did not write (mcap, mcap-ros2-support, rerun-sdk, onnx), for
 #            interop checks and test fixtures
 #   .ort/    the ONNX Runtime library (libonnxruntime.so) from the onnxruntime wheel on PyPI,
 #            at the version matching ort's API level; the cbl binary finds it here by itself
 # Idempotent: a second run only checks. Needs python3 with venv and pip, and PyPI.
-# `scripts/setup.sh --build-tools` stops after cmake and nasm (what `cargo build` needs), so
+# `scripts/setup.sh --build-tools` stops after those (what `cargo build` needs), so
 # the demo can build while the Python tools install.
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
@@ -25,6 +25,18 @@ if ((${#missing[@]})); then
   else
     echo "setup: ${missing[*]} missing: install them (the build compiles libjpeg-turbo with cmake, and nasm for its SIMD code)" >&2
     command -v cmake > /dev/null || exit 1
+  fi
+fi
+# OpenSSL's headers for the keystore crate (`cbl security`: keys, certificates, S/MIME through
+# the system's OpenSSL, found with pkg-config). Debian packages; root installs them.
+if ! { command -v pkg-config > /dev/null && pkg-config --exists openssl; }; then
+  if [[ $(id -u) -eq 0 ]] && command -v apt-get > /dev/null; then
+    echo "setup: installing libssl-dev and pkg-config (Debian) for cbl security" >&2
+    apt-get install -y --no-install-recommends libssl-dev pkg-config > /dev/null \
+      || { apt-get update > /dev/null && apt-get install -y --no-install-recommends libssl-dev pkg-config > /dev/null; }
+  else
+    echo "setup: OpenSSL's headers missing: install libssl-dev and pkg-config" >&2
+    exit 1
   fi
 fi
 if [[ "${1:-}" == --build-tools ]]; then exit 0; fi

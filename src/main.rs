@@ -72,6 +72,7 @@ commands! {
     ["analysis"] Eval => eval,
     Replay => replay,
     Refly => refly,
+    Security => security,
     ["analysis"] Sweep => sweep,
     ["analysis"] Analyze => analyze,
     ["rerun"] Rerun => rerun,

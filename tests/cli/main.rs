@@ -15,6 +15,7 @@ mod report;
 mod rerun;
 mod ros2;
 mod samples;
+mod security;
 mod sim;
 mod untrusted;
 

@@ -154,3 +154,43 @@ def test_an_ardrone_on_its_own_topics_takes_off_flies_and_lands(
     info = json.loads(run_cbl(cbl_bin, "info", out, "--json").stdout)[0]["metadata"]["cbl.flight"]
     assert (info["ros2_vehicle"], info["ros2_topic"], info["ros2_land_topic"]) == \
         ("ardrone", "/ardrone/front/image_raw", "/ardrone/land"), info
+
+
+@pytest.fixture(scope="module")
+def fastdds_secure(tmp_path_factory):
+    if not Path("/usr/include/fastdds/dds/topic/TopicDataType.hpp").exists() or \
+            shutil.which("g++") is None:
+        pytest.skip("a Fast DDS peer needs Debian's libfastrtps-dev and g++")
+    binary = tmp_path_factory.mktemp("fastdds") / "fastdds_secure"
+    subprocess.run(["g++", "-std=c++17", "-O1", str(HERE / "fastdds" / "fastdds_secure.cpp"),
+                    "-o", str(binary), "-lfastrtps", "-lfastcdr"], check=True)
+    return binary
+
+
+def test_a_keystore_made_by_cbl_secures_fast_dds_and_keeps_out_another_ca(
+        cbl_bin, fastdds_secure, netns, tmp_path):
+    """`cbl security create-keystore` / `create-enclave`, read by Fast DDS's own DDS Security
+    plugins (PKI-DH, Access-Permissions, AES-GCM-GMAC): two enclaves of one keystore
+    authenticate each other and every sample passes; an enclave of another keystore (another
+    CA) reaches nothing."""
+    ks, other = tmp_path / "keystore", tmp_path / "other"
+    run_cbl(cbl_bin, "security", "create-keystore", ks)
+    for name in ("/cbl/camera", "/cbl/pilot"):
+        run_cbl(cbl_bin, "security", "create-enclave", ks, name)
+    run_cbl(cbl_bin, "security", "create-keystore", other)
+    run_cbl(cbl_bin, "security", "create-enclave", other, "/cbl/camera")
+
+    def exchange(publisher_enclave):
+        sub = subprocess.Popen(["ip", "netns", "exec", netns, str(fastdds_secure), "sub",
+                                str(ks / "enclaves/cbl/pilot"), "7"],
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        pub = subprocess.run(["ip", "netns", "exec", netns, str(fastdds_secure), "pub",
+                              str(publisher_enclave), "50"],
+                             capture_output=True, text=True, timeout=60)
+        out, err = sub.communicate(timeout=60)
+        assert sub.returncode == 0, out + err
+        assert pub.returncode == 0 and json.loads(pub.stdout)["written"] == 50, pub.stdout
+        return json.loads(out)["taken"]
+
+    assert exchange(ks / "enclaves/cbl/camera") == 50
+    assert exchange(other / "enclaves/cbl/camera") == 0

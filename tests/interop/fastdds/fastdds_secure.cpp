@@ -1,0 +1,194 @@
+// Two Fast DDS participants under DDS Security (Debian's Fast DDS 2.9 with its builtin
+// PKI-DH, Access-Permissions and AES-GCM-GMAC plugins), each with an SROS2 enclave directory:
+// the test of the keystores `cbl security` makes, by the plugins ROS 2 uses by default.
+//
+//   fastdds_secure pub ENCLAVE_DIR COUNT     publishes COUNT samples at 20 Hz on rt/cbl_secure
+//   fastdds_secure sub ENCLAVE_DIR SECONDS   prints how many it took in SECONDS
+//
+// Exit 1 when the secured participant cannot be made (its identity or permissions refused).
+#include <fastdds/dds/domain/DomainParticipant.hpp>
+#include <fastdds/dds/domain/DomainParticipantFactory.hpp>
+#include <fastdds/dds/publisher/DataWriter.hpp>
+#include <fastdds/dds/publisher/Publisher.hpp>
+#include <fastdds/dds/publisher/qos/DataWriterQos.hpp>
+#include <fastdds/dds/subscriber/DataReader.hpp>
+#include <fastdds/dds/subscriber/SampleInfo.hpp>
+#include <fastdds/dds/subscriber/Subscriber.hpp>
+#include <fastdds/dds/subscriber/qos/DataReaderQos.hpp>
+#include <fastdds/dds/topic/TopicDataType.hpp>
+#include <fastdds/rtps/common/WriteParams.h>
+
+#include <chrono>
+#include <cmath>
+#include <cstdint>
+#include <cstdio>
+#include <cstring>
+#include <fstream>
+#include <iterator>
+#include <map>
+#include <memory>
+#include <sstream>
+#include <string>
+#include <thread>
+#include <vector>
+
+using namespace eprosima::fastdds::dds;
+using eprosima::fastrtps::rtps::SerializedPayload_t;
+using eprosima::fastrtps::rtps::InstanceHandle_t;
+
+// A payload as it is on the wire: the 4-byte encapsulation header, then XCDR1.
+struct Bytes {
+  std::vector<uint8_t> cdr;
+};
+
+class BytesType : public TopicDataType {
+ public:
+  explicit BytesType(const std::string& name) {
+    setName(name.c_str());
+    m_typeSize = 16u << 20;
+    m_isGetKeyDefined = false;
+  }
+  bool serialize(void* data, SerializedPayload_t* payload) override {
+    auto* b = static_cast<Bytes*>(data);
+    if (b->cdr.size() > payload->max_size) return false;
+    std::memcpy(payload->data, b->cdr.data(), b->cdr.size());
+    payload->length = static_cast<uint32_t>(b->cdr.size());
+    payload->encapsulation = CDR_LE;
+    return true;
+  }
+  bool deserialize(SerializedPayload_t* payload, void* data) override {
+    auto* b = static_cast<Bytes*>(data);
+    b->cdr.assign(payload->data, payload->data + payload->length);
+    return true;
+  }
+  std::function<uint32_t()> getSerializedSizeProvider(void* data) override {
+    return [data]() { return static_cast<uint32_t>(static_cast<Bytes*>(data)->cdr.size()); };
+  }
+  void* createData() override { return new Bytes(); }
+  void deleteData(void* data) override { delete static_cast<Bytes*>(data); }
+  bool getKey(void*, InstanceHandle_t*, bool) override { return false; }
+};
+
+// XCDR1 little-endian, alignment from the end of the encapsulation header.
+class Writer {
+ public:
+  std::vector<uint8_t> b{0x00, 0x01, 0x00, 0x00};
+  void align(size_t n) {
+    while ((b.size() - 4) % n) b.push_back(0);
+  }
+  template <typename T>
+  void put(T v) {
+    align(sizeof(T));
+    uint8_t raw[sizeof(T)];
+    std::memcpy(raw, &v, sizeof(T));
+    b.insert(b.end(), raw, raw + sizeof(T));
+  }
+  void str(const std::string& s) {
+    put<uint32_t>(static_cast<uint32_t>(s.size() + 1));
+    b.insert(b.end(), s.begin(), s.end());
+    b.push_back(0);
+  }
+  void bytes(const std::vector<uint8_t>& v) {
+    put<uint32_t>(static_cast<uint32_t>(v.size()));
+    b.insert(b.end(), v.begin(), v.end());
+  }
+};
+
+class Reader {
+ public:
+  explicit Reader(const std::vector<uint8_t>& b) : b_(b) {}
+  bool ok = true;
+  template <typename T>
+  T get() {
+    while ((pos_ - 4) % sizeof(T)) pos_++;
+    T v{};
+    if (pos_ + sizeof(T) > b_.size()) {
+      ok = false;
+      return v;
+    }
+    std::memcpy(&v, b_.data() + pos_, sizeof(T));
+    pos_ += sizeof(T);
+    return v;
+  }
+  std::string str() {
+    uint32_t n = get<uint32_t>();
+    if (!ok || n == 0 || pos_ + n > b_.size()) {
+      ok = false;
+      return {};
+    }
+    std::string s(reinterpret_cast<const char*>(b_.data() + pos_), n - 1);
+    pos_ += n;
+    return s;
+  }
+
+ private:
+  const std::vector<uint8_t>& b_;
+  size_t pos_ = 4;
+};
+
+
+int main(int argc, char** argv) {
+  if (argc < 4) return 2;
+  std::string mode = argv[1], dir = argv[2];
+  double n = std::stod(argv[3]);
+  DomainParticipantQos pq = PARTICIPANT_QOS_DEFAULT;
+  auto& p = pq.properties().properties();
+  auto f = [&](const char* name) { return "file://" + dir + "/" + name; };
+  p.emplace_back("dds.sec.auth.plugin", "builtin.PKI-DH");
+  p.emplace_back("dds.sec.auth.builtin.PKI-DH.identity_ca", f("identity_ca.cert.pem"));
+  p.emplace_back("dds.sec.auth.builtin.PKI-DH.identity_certificate", f("cert.pem"));
+  p.emplace_back("dds.sec.auth.builtin.PKI-DH.private_key", f("key.pem"));
+  p.emplace_back("dds.sec.access.plugin", "builtin.Access-Permissions");
+  p.emplace_back("dds.sec.access.builtin.Access-Permissions.permissions_ca", f("permissions_ca.cert.pem"));
+  p.emplace_back("dds.sec.access.builtin.Access-Permissions.governance", f("governance.p7s"));
+  p.emplace_back("dds.sec.access.builtin.Access-Permissions.permissions", f("permissions.p7s"));
+  p.emplace_back("dds.sec.crypto.plugin", "builtin.AES-GCM-GMAC");
+  auto* dp = DomainParticipantFactory::get_instance()->create_participant(0, pq);
+  if (!dp) {
+    std::printf("{\"error\":\"the secured participant was refused\"}\n");
+    return 1;
+  }
+  TypeSupport t(new BytesType("std_msgs::msg::dds_::String_"));
+  t.register_type(dp);
+  auto* topic = dp->create_topic("rt/cbl_secure", "std_msgs::msg::dds_::String_", TOPIC_QOS_DEFAULT);
+  int count = 0;
+  if (mode == "pub") {
+    auto* w = dp->create_publisher(PUBLISHER_QOS_DEFAULT)->create_datawriter(topic, DATAWRITER_QOS_DEFAULT);
+    if (!w) {
+      std::printf("{\"error\":\"the writer was refused\"}\n");
+      return 1;
+    }
+    std::this_thread::sleep_for(std::chrono::seconds(2));  // the handshake
+    for (int i = 0; i < static_cast<int>(n); ++i) {
+      Writer cdr;
+      cdr.str("secret frame " + std::to_string(i));
+      Bytes b{cdr.b};
+      if (w->write(&b)) count++;
+      std::this_thread::sleep_for(std::chrono::milliseconds(50));
+    }
+    std::this_thread::sleep_for(std::chrono::seconds(1));
+    std::printf("{\"written\":%d}\n", count);
+  } else {
+    DataReaderQos q = DATAREADER_QOS_DEFAULT;
+    q.reliability().kind = RELIABLE_RELIABILITY_QOS;
+    q.history().kind = KEEP_ALL_HISTORY_QOS;
+    auto* r = dp->create_subscriber(SUBSCRIBER_QOS_DEFAULT)->create_datareader(topic, q);
+    if (!r) {
+      std::printf("{\"error\":\"the reader was refused\"}\n");
+      return 1;
+    }
+    auto end = std::chrono::steady_clock::now() + std::chrono::milliseconds(static_cast<long>(n * 1000));
+    Bytes m;
+    SampleInfo info;
+    while (std::chrono::steady_clock::now() < end) {
+      while (r->take_next_sample(&m, &info) == ReturnCode_t::RETCODE_OK) {
+        if (info.valid_data) count++;
+      }
+      std::this_thread::sleep_for(std::chrono::milliseconds(10));
+    }
+    std::printf("{\"taken\":%d}\n", count);
+  }
+  dp->delete_contained_entities();
+  DomainParticipantFactory::get_instance()->delete_participant(dp);
+  return 0;
+}
