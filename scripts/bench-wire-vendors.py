@@ -59,7 +59,18 @@ def run(cbl, peer_cmd, source, vehicle, work, env):
     return published, latencies(out), json.loads(stdout)["processed"]
 
 
+def in_own_namespace() -> bool:
+    """Whether this process runs in a named network namespace (`ip netns exec`)."""
+    named = subprocess.run(["ip", "netns", "identify", str(os.getpid())],
+                           capture_output=True, text=True)
+    return named.returncode == 0 and named.stdout.strip() != ""
+
+
 def main() -> int:
+    if not in_own_namespace():
+        print("bench-wire-vendors: run it inside a network namespace (`ip netns exec NS …`, as "
+              "scripts/bench.sh does): DDS discovery must not leave the machine", file=sys.stderr)
+        return 1
     cbl = sys.argv[1] if len(sys.argv) > 1 else str(ROOT / "target" / "release" / "cbl")
     frames = int(sys.argv[2]) if len(sys.argv) > 2 else 300
     py = sys.executable

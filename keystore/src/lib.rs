@@ -126,12 +126,7 @@ pub fn create_keystore(dir: &Path, domain: u16) -> Result<Vec<PathBuf>> {
     }
     let mut written = Vec::new();
     let key = new_key()?;
-    let name = X509NameBuilder::new()
-        .and_then(|mut b| {
-            b.append_entry_by_nid(Nid::COMMONNAME, CA_COMMON_NAME)?;
-            Ok(b.build())
-        })
-        .map_err(crypto("the CA's name"))?;
+    let name = common_name(CA_COMMON_NAME)?;
     let cert = certificate(&name, &name, &key, &key, true)?;
     let key_path = dir.join("private/ca.key.pem");
     write_file(&key_path, &key_pem(&key)?)?;
@@ -228,12 +223,7 @@ pub fn create_enclave(dir: &Path, name: &str, domain: u16) -> Result<Vec<PathBuf
         read_cert(&cert_path)?
     } else {
         let key = new_key()?;
-        let subject = X509NameBuilder::new()
-            .and_then(|mut b| {
-                b.append_entry_by_nid(Nid::COMMONNAME, name)?;
-                Ok(b.build())
-            })
-            .map_err(crypto("the enclave's name"))?;
+        let subject = common_name(name)?;
         let cert = certificate(
             &subject,
             identity_ca.subject_name(),
@@ -266,6 +256,19 @@ pub fn create_enclave(dir: &Path, name: &str, domain: u16) -> Result<Vec<PathBuf
     )?;
     written.extend([xml_path, p7s_path]);
     Ok(written)
+}
+
+/// The X.509 name `CN=cn`.
+fn common_name(cn: &str) -> Result<openssl::x509::X509Name> {
+    X509NameBuilder::new()
+        .and_then(|mut b| {
+            b.append_entry_by_nid(Nid::COMMONNAME, cn)?;
+            Ok(b.build())
+        })
+        .map_err(|source| Error::Crypto {
+            what: format!("the name CN={cn}"),
+            source,
+        })
 }
 
 /// An ECDSA P-256 key (prime256v1, as DDS Security 9.3.1 asks).

@@ -101,7 +101,7 @@ enum DriverIn {
     Crazyflie {
         stop: Box<Server<NotifySetpointsStopRequest, Empty>>,
         land: Box<Server<CrazyflieMoveRequest, Empty>>,
-        takeoff: Box<Server<CrazyflieMoveRequest, Empty>>,
+        takeoff: Option<Box<Server<CrazyflieMoveRequest, Empty>>>,
     },
 }
 
@@ -248,9 +248,14 @@ pub fn serve(
             stop_service,
             land_service,
         } => {
-            let takeoff_service = match &profile.takeoff {
-                Some(TakeoffRequest::Crazyflie { service, .. }) => service.clone(),
-                _ => format!("{}/takeoff", land_service.trim_end_matches("/land")),
+            let takeoff = match &profile.takeoff {
+                Some(TakeoffRequest::Crazyflie { service, .. }) => Some(server(
+                    &mut node,
+                    profile,
+                    service,
+                    ("crazyflie_interfaces", "Takeoff"),
+                )?),
+                _ => None,
             };
             DriverIn::Crazyflie {
                 stop: server(
@@ -265,12 +270,7 @@ pub fn serve(
                     land_service,
                     ("crazyflie_interfaces", "Land"),
                 )?,
-                takeoff: server(
-                    &mut node,
-                    profile,
-                    &takeoff_service,
-                    ("crazyflie_interfaces", "Takeoff"),
-                )?,
+                takeoff,
             }
         }
     };
@@ -305,7 +305,10 @@ pub fn serve(
         } => registry
             .register(stop.as_mut(), SERVICES, Interest::READABLE)
             .and_then(|()| registry.register(land.as_mut(), SERVICES, Interest::READABLE))
-            .and_then(|()| registry.register(takeoff.as_mut(), SERVICES, Interest::READABLE)),
+            .and_then(|()| match takeoff {
+                Some(t) => registry.register(t.as_mut(), SERVICES, Interest::READABLE),
+                None => Ok(()),
+            }),
     });
     registered.map_err(|e| Error::Wire(format!("poll: {e}")))?;
 
@@ -530,9 +533,11 @@ fn answer_driver(driver: &DriverIn, requests: &mut Vec<String>) -> bool {
                 let _ = stop.send_response(id, Empty::default());
                 requests.push("notify_setpoints_stop".into());
             }
-            while let Ok(Some((id, _))) = takeoff.receive_request() {
-                let _ = takeoff.send_response(id, Empty::default());
-                requests.push("takeoff".into());
+            if let Some(takeoff) = takeoff {
+                while let Ok(Some((id, _))) = takeoff.receive_request() {
+                    let _ = takeoff.send_response(id, Empty::default());
+                    requests.push("takeoff".into());
+                }
             }
             while let Ok(Some((id, _))) = lander.receive_request() {
                 let _ = lander.send_response(id, Empty::default());

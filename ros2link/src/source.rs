@@ -652,10 +652,10 @@ impl Ros2Source {
         if own {
             self.record_own(Action::Land);
         }
-        let Commands::Sent(driver) = &mut self.commands else {
-            return;
+        let outcome = match &mut self.commands {
+            Commands::Sent(driver) => driver.land(),
+            Commands::Watched { .. } => return,
         };
-        let outcome = driver.land();
         if let Some(why) = event {
             self.event(EventKind::Land, format!("{why}: {}", outcome.detail));
         }

@@ -20,15 +20,20 @@ from test_ros2_peer import netns  # noqa: F401  (the fixture)
 HERE = Path(__file__).resolve().parent
 
 
-@pytest.fixture(scope="module")
-def fastdds_peer(tmp_path_factory):
+def build(tmp_path_factory, name):
+    """tests/interop/fastdds/NAME.cpp built with g++ against Debian's Fast DDS."""
     if not Path("/usr/include/fastdds/dds/topic/TopicDataType.hpp").exists() or \
             shutil.which("g++") is None:
         pytest.skip("a Fast DDS peer needs Debian's libfastrtps-dev and g++")
-    binary = tmp_path_factory.mktemp("fastdds") / "fastdds_peer"
-    subprocess.run(["g++", "-std=c++17", "-O1", str(HERE / "fastdds" / "fastdds_peer.cpp"),
+    binary = tmp_path_factory.mktemp("fastdds") / name
+    subprocess.run(["g++", "-std=c++17", "-O1", str(HERE / "fastdds" / f"{name}.cpp"),
                     "-o", str(binary), "-lfastrtps", "-lfastcdr"], check=True)
     return binary
+
+
+@pytest.fixture(scope="module")
+def fastdds_peer(tmp_path_factory):
+    return build(tmp_path_factory, "fastdds_peer")
 
 
 def camera_images(cbl_bin, tmp_path):
@@ -158,13 +163,7 @@ def test_an_ardrone_on_its_own_topics_takes_off_flies_and_lands(
 
 @pytest.fixture(scope="module")
 def fastdds_secure(tmp_path_factory):
-    if not Path("/usr/include/fastdds/dds/topic/TopicDataType.hpp").exists() or \
-            shutil.which("g++") is None:
-        pytest.skip("a Fast DDS peer needs Debian's libfastrtps-dev and g++")
-    binary = tmp_path_factory.mktemp("fastdds") / "fastdds_secure"
-    subprocess.run(["g++", "-std=c++17", "-O1", str(HERE / "fastdds" / "fastdds_secure.cpp"),
-                    "-o", str(binary), "-lfastrtps", "-lfastcdr"], check=True)
-    return binary
+    return build(tmp_path_factory, "fastdds_secure")
 
 
 def test_a_keystore_made_by_cbl_secures_fast_dds_and_keeps_out_another_ca(

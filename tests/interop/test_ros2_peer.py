@@ -271,23 +271,9 @@ def test_a_lossy_link_is_flown_its_loss_reported_as_a_rate_and_the_land_arrives(
              f"add rule inet loss in meta l4proto udp numgen random mod 100 < {percent} drop"]
     for rule in rules:
         subprocess.run(["ip", "netns", "exec", netns, "nft", *rule.split()], check=True)
-    jpg = tmp_path / "frame.jpg"
-    run_cbl(cbl_bin, "sim", "frame", "-o", jpg)
-    out = tmp_path / "lossy.mcap"
-    env = {k: v for k, v in os.environ.items() if k != "ROS_DOMAIN_ID"}
-    fly = subprocess.Popen(
-        ["ip", "netns", "exec", netns, str(cbl_bin), "fly", "--source",
-         "ros2:/camera/image_raw/compressed", "--wait", "20", "--duration", "60", "-o",
-         str(out), "--json"],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
-    peer = subprocess.run(
-        ["ip", "netns", "exec", netns, sys.executable, str(HERE / "ros2_peer.py"), str(jpg),
-         "--frames", "240", "--fps", "30", "--listen", "6", "--best-effort"],
-        capture_output=True, text=True, timeout=120, env=env)
-    fly_out, fly_err = fly.communicate(timeout=60)
-    assert peer.returncode == 0, peer.stdout + peer.stderr
-    assert fly.returncode == 3, fly_err  # data lost: the frames on the wire
-    summary, report = json.loads(fly_out), json.loads(peer.stdout)
+    code, summary, fly_err, report, out = lossy_flight(
+        cbl_bin, netns, tmp_path, ["--frames", "240", "--listen", "6"])
+    assert code == 3, fly_err  # data lost: the frames on the wire
     assert report["lands"] >= 1, report  # reliable: repaired through the loss
     link = summary["link"]
     # A frame is one datagram or a few: lost about as often as a datagram, or more.
