@@ -11,7 +11,7 @@ use ros2_client::{Message, Name, ServiceTypeName};
 use serde::{Deserialize, Serialize};
 
 use crate::vehicle::{CommandOutput, LandRequest, TakeoffRequest, VehicleProfile};
-use crate::wire::{self, AcknowledgedPublisher, Empty, Twist, types};
+use crate::wire::{self, AcknowledgedPublisher, Delivery, Empty, Twist, types};
 use crate::{Error, Result};
 
 /// How many times a service is asked before the land (or take-off) is given up.
@@ -504,7 +504,7 @@ impl Driver {
             }
         };
         match lander {
-            Lander::Topic(land) => topic_land(land, &profile.land),
+            Lander::Topic(land) => topic_land(land, &profile.land, &mut idle),
             Lander::Tello => match tello {
                 Some(t) => tello_command(t, context, "land", &mut idle),
                 None => Outcome {
@@ -590,19 +590,13 @@ impl Driver {
         match launcher {
             None => Err("no take-off in this profile".into()),
             Some(Launcher::Topic(w)) => {
-                if !w.publish(Empty::default()) {
-                    return Err("the take-off could not be published".into());
-                }
-                if !w.wait_acknowledged(LAND_ACK_WAIT) {
-                    return Err(format!(
-                        "{}: the take-off was not acknowledged by the driver within {:.1} s",
-                        self.profile
-                            .takeoff
-                            .as_ref()
-                            .map(TakeoffRequest::describe)
-                            .unwrap_or_default(),
-                        LAND_ACK_WAIT.as_secs_f64()
-                    ));
+                let topic = match &self.profile.takeoff {
+                    Some(TakeoffRequest::Topic(t)) => t.as_str(),
+                    _ => "",
+                };
+                match w.deliver(Empty::default(), LAND_ACK_WAIT, &mut idle) {
+                    Delivery::Acknowledged => {}
+                    failed => return Err(delivery_failure(topic, "take-off", failed)),
                 }
                 std::thread::sleep(settle);
                 Ok(format!(
@@ -712,29 +706,45 @@ fn retry<Req: Message + Clone + 'static>(
     Err(given_up(&why).detail)
 }
 
-fn topic_land(land: &AcknowledgedPublisher<Empty>, request: &LandRequest) -> Outcome {
+/// A land on a topic: sent and waited on until the driver's reader acknowledged it (the flight
+/// ends after a land, and the process soon after: reliable delivery, not only queued), sent
+/// again up to [`ATTEMPTS`] times on a link that loses it, the hover streamed meanwhile.
+fn topic_land(
+    land: &AcknowledgedPublisher<Empty>,
+    request: &LandRequest,
+    idle: &mut dyn FnMut(),
+) -> Outcome {
     let topic = request.topic().unwrap_or_default();
-    if !land.publish(Empty::default()) {
-        return Outcome {
-            confirmed: false,
-            detail: format!("{topic}: the land could not be published"),
-        };
+    let mut why = Vec::new();
+    for attempt in 1..=ATTEMPTS {
+        match land.deliver(Empty::default(), LAND_ACK_WAIT, idle) {
+            Delivery::Acknowledged => {
+                return Outcome {
+                    confirmed: true,
+                    detail: format!(
+                        "land on {topic} acknowledged by the driver (attempt {attempt})"
+                    ),
+                };
+            }
+            failed => why.push(delivery_failure(topic, "land", failed)),
+        }
     }
-    // The flight ends after a land, and the process soon after: wait until the vehicle's
-    // reader has the land (reliable delivery), not only until it is queued.
-    if land.wait_acknowledged(LAND_ACK_WAIT) {
-        Outcome {
-            confirmed: true,
-            detail: format!("land on {topic} acknowledged by the driver"),
+    given_up(&why)
+}
+
+/// Why a message on a topic did not get through, in words.
+fn delivery_failure(topic: &str, what: &str, delivery: Delivery) -> String {
+    let wait = LAND_ACK_WAIT.as_secs_f64();
+    match delivery {
+        Delivery::Acknowledged => String::new(),
+        Delivery::NoReader => format!(
+            "no reader of {topic} on the graph within {wait:.1} s (is the driver running, on \
+             this domain?)"
+        ),
+        Delivery::NotAcknowledged => {
+            format!("{topic}: the {what} was sent but not acknowledged within {wait:.1} s")
         }
-    } else {
-        Outcome {
-            confirmed: false,
-            detail: format!(
-                "{topic}: the land was sent but not acknowledged within {:.1} s",
-                LAND_ACK_WAIT.as_secs_f64()
-            ),
-        }
+        Delivery::NotSent => format!("{topic}: the {what} could not be published"),
     }
 }
 

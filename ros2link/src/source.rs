@@ -641,7 +641,7 @@ impl Ros2Source {
 
     /// Tells the vehicle to land, once, the profile's way; `event` records why as a LAND
     /// event (the loop records a land the pilot decided itself). A land the driver did not
-    /// take is a WARNING event and damage, and [`Source::left_flying`] says so.
+    /// take is a WARNING event, and [`Source::left_flying`] says so.
     fn land_vehicle(&mut self, event: Option<String>, own: bool) {
         if self.landing.is_some() {
             return;
@@ -665,8 +665,8 @@ impl Ros2Source {
                 self.options.vehicle.land.describe(),
                 outcome.detail
             );
-            self.event(EventKind::Warning, warning.clone());
-            self.damage.push(warning);
+            // One WARNING event; `cbl fly` names it on stderr (Source::left_flying).
+            self.event(EventKind::Warning, warning);
         }
         self.landing = Some(outcome);
     }

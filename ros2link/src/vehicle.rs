@@ -337,7 +337,8 @@ impl CommandOutput {
 /// How the vehicle is told to land.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub enum LandRequest {
-    /// `std_msgs/msg/Empty` on a topic, waited on until the driver's reader acknowledged it.
+    /// `std_msgs/msg/Empty` on a topic, waited on until the driver's reader acknowledged it
+    /// (sent again up to 3 times).
     Topic(String),
     /// tello_ros: `tello_msgs/srv/TelloAction` `{cmd: "land"}`, then the drone's answer on
     /// `tello_msgs/msg/TelloResponse`.

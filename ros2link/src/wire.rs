@@ -70,33 +70,78 @@ pub fn join(options: &WireOptions, name: &str) -> Result<(Context, Node)> {
 
 /// A reliable writer whose messages can be waited on until every matched reader has
 /// acknowledged them — ros2-client's `Publisher` cannot — for what must reach the vehicle
-/// before the process ends (the land).
+/// before the process ends (the land, a take-off).
 pub struct AcknowledgedPublisher<M: Serialize> {
     writer: ros2_client::dds::rustdds::no_key::DataWriterCdr<M>,
+    context: Context,
+    /// The topic's DDS name (`rt/land`), to find its readers on the graph.
+    dds_topic: String,
+}
+
+/// What became of a message sent with [`AcknowledgedPublisher::deliver`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Delivery {
+    /// Every matched reader acknowledged it.
+    Acknowledged,
+    /// No reader of the topic on the graph: nothing was sent (an acknowledgment from no
+    /// reader would mean nothing).
+    NoReader,
+    /// Sent; not acknowledged in time.
+    NotAcknowledged,
+    /// It could not be written.
+    NotSent,
 }
 
 impl<M: Serialize> AcknowledgedPublisher<M> {
     /// A writer on `topic` (ROS name `name`) in `context`'s participant, with `qos` (reliable
     /// for the wait to mean anything).
     pub fn new(context: &Context, topic: &Topic, name: &str, qos: &QosProfile) -> Result<Self> {
+        use ros2_client::dds::rustdds::TopicDescription;
         let policies = QosPolicies::from(qos);
         let writer = context
             .domain_participant()
             .create_publisher(&policies)
             .and_then(|p| p.create_datawriter_no_key_cdr::<M>(topic, Some(policies.clone())))
             .map_err(|e| Error::Wire(format!("cannot publish {name}: {e}")))?;
-        Ok(Self { writer })
+        Ok(Self {
+            writer,
+            context: context.clone(),
+            dds_topic: TopicDescription::name(topic),
+        })
     }
 
-    /// Sends `message`; false when it could not be written.
-    pub fn publish(&self, message: M) -> bool {
-        self.writer.write(message, None).is_ok()
+    /// Whether a reader of the topic is on the graph.
+    pub fn has_reader(&self) -> bool {
+        self.context
+            .domain_participant()
+            .discovered_readers()
+            .iter()
+            .any(|r| r.subscription_topic_data.topic_name == self.dds_topic)
     }
 
-    /// Waits up to `at_most` until every matched reader has acknowledged all that was sent;
-    /// false on timeout (or no answer from a reader that went away).
-    pub fn wait_acknowledged(&self, at_most: std::time::Duration) -> bool {
-        matches!(self.writer.wait_for_acknowledgments(at_most), Ok(true))
+    /// Waits up to `at_most` for a reader of the topic (calling `idle` meanwhile), sends
+    /// `message`, and waits up to `at_most` until every matched reader has acknowledged it.
+    pub fn deliver(
+        &self,
+        message: M,
+        at_most: std::time::Duration,
+        idle: &mut dyn FnMut(),
+    ) -> Delivery {
+        let until = std::time::Instant::now() + at_most;
+        while !self.has_reader() {
+            if std::time::Instant::now() >= until {
+                return Delivery::NoReader;
+            }
+            idle();
+            std::thread::sleep(std::time::Duration::from_millis(20));
+        }
+        if self.writer.write(message, None).is_err() {
+            return Delivery::NotSent;
+        }
+        match self.writer.wait_for_acknowledgments(at_most) {
+            Ok(true) => Delivery::Acknowledged,
+            _ => Delivery::NotAcknowledged,
+        }
     }
 }
 

@@ -271,10 +271,11 @@ def test_a_lossy_link_is_flown_its_loss_reported_as_a_rate_and_the_land_arrives(
              f"add rule inet loss in meta l4proto udp numgen random mod 100 < {percent} drop"]
     for rule in rules:
         subprocess.run(["ip", "netns", "exec", netns, "nft", *rule.split()], check=True)
+    # Discovery itself goes through the loss: slower at 20 %.
     code, summary, fly_err, report, out = lossy_flight(
-        cbl_bin, netns, tmp_path, ["--frames", "240", "--listen", "6"])
+        cbl_bin, netns, tmp_path, ["--frames", "240", "--listen", "6"], wait=40)
     assert code == 3, fly_err  # data lost: the frames on the wire
-    assert report["lands"] >= 1, report  # reliable: repaired through the loss
+    assert report["lands"] >= 1, (fly_err, report["lands"])  # reliable: repaired through the loss
     link = summary["link"]
     # A frame is one datagram or a few: lost about as often as a datagram, or more.
     assert link["frames_lost"] > 0, link
@@ -293,9 +294,10 @@ def test_a_lossy_link_is_flown_its_loss_reported_as_a_rate_and_the_land_arrives(
     assert len(gaps) == link["gaps"] and sum(gaps) == link["frames_lost"], (gaps, link)
 
 
-def lossy_flight(cbl_bin, netns, tmp_path, peer_args, fly_args=(), during=None):
+def lossy_flight(cbl_bin, netns, tmp_path, peer_args, fly_args=(), during=None, wait=20):
     """cbl against ros2_peer.py (a best-effort camera, 30 frames/s); `during(peer)` runs while
-    the peer publishes. (exit code, summary, stderr, peer report, file)."""
+    the peer publishes; both give discovery `wait` seconds. (exit code, summary, stderr, peer
+    report, file)."""
     import threading
     jpg = tmp_path / "frame.jpg"
     run_cbl(cbl_bin, "sim", "frame", "-o", jpg)
@@ -303,12 +305,12 @@ def lossy_flight(cbl_bin, netns, tmp_path, peer_args, fly_args=(), during=None):
     env = {k: v for k, v in os.environ.items() if k != "ROS_DOMAIN_ID"}
     fly = subprocess.Popen(
         ["ip", "netns", "exec", netns, str(cbl_bin), "fly", "--source",
-         "ros2:/camera/image_raw/compressed", "--wait", "20", "--duration", "60", "-o",
+         "ros2:/camera/image_raw/compressed", "--wait", str(wait), "--duration", "60", "-o",
          str(out), "--json", *fly_args],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
     peer = subprocess.Popen(
         ["ip", "netns", "exec", netns, sys.executable, str(HERE / "ros2_peer.py"), str(jpg),
-         "--fps", "30", "--best-effort", *peer_args],
+         "--fps", "30", "--best-effort", "--match-timeout", str(wait), *peer_args],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
     worker = threading.Thread(target=during, args=(peer,)) if during else None
     if worker:
@@ -326,8 +328,9 @@ def test_a_camera_restarted_mid_flight_new_guid_and_sequence_numbers_is_taken_on
     """The camera's driver restarts: a new participant and writer, sequence numbers from 1 —
     not out of order, not a gap; the new writer's first frames, sent before cbl's reader
     matched it (best effort: never delivered), are counted lost, never silently missing."""
+    # The peer listens past cbl's land (3 s of --link-timeout, then 2 s).
     code, summary, err, report, out = lossy_flight(
-        cbl_bin, netns, tmp_path, ["--frames", "120", "--restart-at", "60", "--listen", "5"],
+        cbl_bin, netns, tmp_path, ["--frames", "120", "--restart-at", "60", "--listen", "8"],
         fly_args=["--link-timeout", "3"])
     assert code in (0, 3), err
     assert report["restarted"] == 60, report
