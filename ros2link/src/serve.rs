@@ -342,8 +342,10 @@ pub fn serve(
         if wall0.elapsed() >= options.max_duration {
             break;
         }
-        // After a land the vehicle is down: the camera goes on briefly, then the serve ends.
-        if landed_at.is_some_and(|t| t.elapsed() > Duration::from_millis(500)) {
+        // After a land the vehicle is down: the camera goes on briefly, then the serve ends
+        // (still there for the second copy of a topic land, sent once the first is
+        // acknowledged, and for a service's repeated request).
+        if landed_at.is_some_and(|t| t.elapsed() > Duration::from_millis(1500)) {
             report.ending = "landed".into();
             break;
         }

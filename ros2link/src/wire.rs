@@ -71,11 +71,23 @@ pub fn join(options: &WireOptions, name: &str) -> Result<(Context, Node)> {
 /// A reliable writer whose messages can be waited on until every matched reader has
 /// acknowledged them — ros2-client's `Publisher` cannot — for what must reach the vehicle
 /// before the process ends (the land, a take-off).
-pub struct AcknowledgedPublisher<M: Serialize> {
+///
+/// Its first message is written twice: a reader that has not yet seen a heartbeat of this
+/// writer acknowledges a first sample it never delivered. Cyclone DDS starts a volatile
+/// reader at the writer's first heartbeat (everything up to its last sequence number is a gap),
+/// and RustDDS heartbeats an empty writer only once, when it matches the reader — a datagram
+/// that can be lost, or arrive before the reader knows the writer. Once the first copy is
+/// acknowledged the reader is in step with the writer, and the second is delivered before it
+/// is acknowledged: the driver gets the message once or twice, never not at all.
+pub struct AcknowledgedPublisher<M: Serialize + Clone> {
     writer: ros2_client::dds::rustdds::no_key::DataWriterCdr<M>,
     context: Context,
     /// The topic's DDS name (`rt/land`), to find its readers on the graph.
     dds_topic: String,
+    /// Whether a message of this writer was acknowledged: its readers are in step with it.
+    in_step: std::sync::atomic::AtomicBool,
+    /// Readers matched to this writer, from its last publication-matched status.
+    matched: std::sync::atomic::AtomicI32,
 }
 
 /// What became of a message sent with [`AcknowledgedPublisher::deliver`].
@@ -92,7 +104,7 @@ pub enum Delivery {
     NotSent,
 }
 
-impl<M: Serialize> AcknowledgedPublisher<M> {
+impl<M: Serialize + Clone> AcknowledgedPublisher<M> {
     /// A writer on `topic` (ROS name `name`) in `context`'s participant, with `qos` (reliable
     /// for the wait to mean anything).
     pub fn new(context: &Context, topic: &Topic, name: &str, qos: &QosProfile) -> Result<Self> {
@@ -107,20 +119,34 @@ impl<M: Serialize> AcknowledgedPublisher<M> {
             writer,
             context: context.clone(),
             dds_topic: TopicDescription::name(topic),
+            in_step: std::sync::atomic::AtomicBool::new(false),
+            matched: std::sync::atomic::AtomicI32::new(0),
         })
     }
 
-    /// Whether a reader of the topic is on the graph.
+    /// Whether a reader of the topic is on the graph and matched to this writer (a reader
+    /// discovered but not yet matched would be told nothing, and an acknowledgment from no
+    /// matched reader means nothing).
     pub fn has_reader(&self) -> bool {
-        self.context
-            .domain_participant()
-            .discovered_readers()
-            .iter()
-            .any(|r| r.subscription_topic_data.topic_name == self.dds_topic)
+        use ros2_client::dds::rustdds::{DataWriterStatus, StatusEvented};
+        use std::sync::atomic::Ordering;
+        while let Some(status) = self.writer.try_recv_status() {
+            if let DataWriterStatus::PublicationMatched { current, .. } = status {
+                self.matched.store(current.count(), Ordering::Release);
+            }
+        }
+        self.matched.load(Ordering::Acquire) > 0
+            && self
+                .context
+                .domain_participant()
+                .discovered_readers()
+                .iter()
+                .any(|r| r.subscription_topic_data.topic_name == self.dds_topic)
     }
 
     /// Waits up to `at_most` for a reader of the topic (calling `idle` meanwhile), sends
-    /// `message`, and waits up to `at_most` until every matched reader has acknowledged it.
+    /// `message`, and waits up to `at_most` until every matched reader has acknowledged it —
+    /// the first message of this writer twice (see [`AcknowledgedPublisher`]).
     pub fn deliver(
         &self,
         message: M,
@@ -135,13 +161,22 @@ impl<M: Serialize> AcknowledgedPublisher<M> {
             idle();
             std::thread::sleep(std::time::Duration::from_millis(20));
         }
-        if self.writer.write(message, None).is_err() {
-            return Delivery::NotSent;
+        use std::sync::atomic::Ordering;
+        let copies = if self.in_step.load(Ordering::Acquire) {
+            1
+        } else {
+            2
+        };
+        for _ in 0..copies {
+            if self.writer.write(message.clone(), None).is_err() {
+                return Delivery::NotSent;
+            }
+            match self.writer.wait_for_acknowledgments(at_most) {
+                Ok(true) => self.in_step.store(true, Ordering::Release),
+                _ => return Delivery::NotAcknowledged,
+            }
         }
-        match self.writer.wait_for_acknowledgments(at_most) {
-            Ok(true) => Delivery::Acknowledged,
-            _ => Delivery::NotAcknowledged,
-        }
+        Delivery::Acknowledged
     }
 }
 
