@@ -77,6 +77,14 @@ pub enum Error {
         /// The first file missing.
         missing: String,
     },
+    /// An enclave that the DDS Security plugins would refuse (or that would reach nothing).
+    #[error("enclave {dir}: {why}")]
+    BadEnclave {
+        /// The enclave's directory.
+        dir: PathBuf,
+        /// What is wrong, in words.
+        why: String,
+    },
     /// An enclave name that is not a ROS namespace.
     #[error(
         "enclave {0:?}: a name is a ROS namespace: `/` then names of letters, digits and `_` separated by `/` (e.g. /cbl/pilot)"
@@ -256,6 +264,141 @@ pub fn create_enclave(dir: &Path, name: &str, domain: u16) -> Result<Vec<PathBuf
     )?;
     written.extend([xml_path, p7s_path]);
     Ok(written)
+}
+
+/// The files an enclave directory holds, under the names rmw gives the DDS Security plugins.
+pub const ENCLAVE_FILES: [&str; 6] = [
+    "identity_ca.cert.pem",
+    "cert.pem",
+    "key.pem",
+    "permissions_ca.cert.pem",
+    "governance.p7s",
+    "permissions.p7s",
+];
+
+/// What [`check_enclave`] found in a usable enclave.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct EnclaveIdentity {
+    /// The identity's subject (`CN=/cbl/fly`).
+    pub subject: String,
+    /// Its certificate's last day (`2036-12-18T09:54:56`).
+    pub not_after: String,
+}
+
+/// Whether the enclave in `dir` can join a secured graph: every file there, the key a PKCS#8
+/// key without a password (what RustDDS reads) that belongs to the certificate, the certificate
+/// issued by the identity CA and valid now, the governance and permissions signed by the
+/// permissions CA. The first problem found, named, is the error.
+pub fn check_enclave(dir: &Path) -> Result<EnclaveIdentity> {
+    let bad = |why: String| Error::BadEnclave {
+        dir: dir.to_path_buf(),
+        why,
+    };
+    if !dir.is_dir() {
+        return Err(bad("no such directory".into()));
+    }
+    let missing: Vec<&str> = ENCLAVE_FILES
+        .into_iter()
+        .filter(|f| !dir.join(f).is_file())
+        .collect();
+    if !missing.is_empty() {
+        return Err(bad(format!(
+            "{} missing (an enclave has {}; `cbl security create-enclave` makes one)",
+            missing.join(", "),
+            ENCLAVE_FILES.join(", ")
+        )));
+    }
+    let read = |name: &str| std::fs::read(dir.join(name)).map_err(io(&dir.join(name)));
+    let pem_cert = |name: &str| -> Result<X509> {
+        X509::from_pem(&read(name)?).map_err(|_| bad(format!("{name} is not a PEM certificate")))
+    };
+    let identity_ca = pem_cert("identity_ca.cert.pem")?;
+    let permissions_ca = pem_cert("permissions_ca.cert.pem")?;
+    let cert = pem_cert("cert.pem")?;
+    let key_pem = read("key.pem")?;
+    let key_text = String::from_utf8_lossy(&key_pem);
+    if key_text.contains("BEGIN EC PRIVATE KEY") {
+        return Err(bad(
+            "key.pem is a SEC1 \"EC PRIVATE KEY\"; the DDS Security of cbl (RustDDS) reads \
+             PKCS#8: `openssl pkcs8 -topk8 -nocrypt -in key.pem -out key8.pem`, then use key8.pem"
+                .into(),
+        ));
+    }
+    if key_text.contains("BEGIN ENCRYPTED PRIVATE KEY") {
+        return Err(bad(
+            "key.pem is encrypted; rmw reads the enclave's key without a password".into(),
+        ));
+    }
+    let key = PKey::private_key_from_pem(&key_pem)
+        .map_err(|_| bad("key.pem is not a PEM private key".into()))?;
+    let public = cert
+        .public_key()
+        .map_err(|_| bad("cert.pem has no usable public key".into()))?;
+    if !public.public_eq(&key) {
+        return Err(bad("key.pem is not the key of cert.pem".into()));
+    }
+    let ca_key = identity_ca
+        .public_key()
+        .map_err(|_| bad("identity_ca.cert.pem has no usable public key".into()))?;
+    if !cert.verify(&ca_key).unwrap_or(false) {
+        return Err(bad(
+            "cert.pem was not issued by identity_ca.cert.pem (another keystore's identity?)"
+                .into(),
+        ));
+    }
+    let now = Asn1Time::days_from_now(0).map_err(crypto("the time now"))?;
+    if cert.not_after() < now {
+        return Err(bad(format!(
+            "cert.pem expired on {} (UTC)",
+            asn1_iso(cert.not_after())
+        )));
+    }
+    if cert.not_before() > now {
+        return Err(bad(format!(
+            "cert.pem is not valid before {} (UTC)",
+            asn1_iso(cert.not_before())
+        )));
+    }
+    for document in ["governance.p7s", "permissions.p7s"] {
+        verify_smime(&read(document)?, &permissions_ca).map_err(|why| {
+            bad(format!(
+                "{document} is not signed by permissions_ca.cert.pem ({why})"
+            ))
+        })?;
+    }
+    let subject = cert
+        .subject_name()
+        .entries()
+        .map(|e| {
+            let key = e.object().nid().short_name().unwrap_or("?");
+            let value = e.data().to_string().unwrap_or_default();
+            format!("{key}={value}")
+        })
+        .collect::<Vec<_>>()
+        .join(", ");
+    Ok(EnclaveIdentity {
+        subject,
+        not_after: asn1_iso(cert.not_after()),
+    })
+}
+
+/// Verifies an S/MIME document signed by `ca` (as `openssl smime -verify -CAfile ca`).
+fn verify_smime(document: &[u8], ca: &X509) -> std::result::Result<(), String> {
+    use openssl::x509::store::X509StoreBuilder;
+    let (p7, content) = Pkcs7::from_smime(document).map_err(|_| "not S/MIME".to_string())?;
+    let mut store = X509StoreBuilder::new().map_err(|e| e.to_string())?;
+    store.add_cert(ca.clone()).map_err(|e| e.to_string())?;
+    let store = store.build();
+    let certs = Stack::new().map_err(|e| e.to_string())?;
+    let mut out = Vec::new();
+    p7.verify(
+        &certs,
+        &store,
+        content.as_deref(),
+        Some(&mut out),
+        Pkcs7Flags::TEXT,
+    )
+    .map_err(|_| "its signature does not verify".to_string())
 }
 
 /// The X.509 name `CN=cn`.
@@ -572,5 +715,72 @@ mod tests {
             create_enclave(dir.path(), "/a", 7),
             Err(Error::NotAKeystore { .. })
         ));
+    }
+
+    #[test]
+    fn an_enclave_is_checked_as_the_security_plugins_would() {
+        let dir = tempfile::tempdir().unwrap();
+        let ks = dir.path().join("ks");
+        create_keystore(&ks, 0).unwrap();
+        create_enclave(&ks, "/cbl/fly", 0).unwrap();
+        let enclave = ks.join("enclaves/cbl/fly");
+        let identity = check_enclave(&enclave).unwrap();
+        assert_eq!(identity.subject, "CN=/cbl/fly");
+        let why = |dir: &Path| check_enclave(dir).unwrap_err().to_string();
+        assert!(why(&ks.join("enclaves/nothing")).contains("no such directory"));
+        // Another keystore's identity in this one's enclave.
+        let other = dir.path().join("other");
+        create_keystore(&other, 0).unwrap();
+        create_enclave(&other, "/cbl/fly", 0).unwrap();
+        let mixed = dir.path().join("mixed");
+        std::fs::create_dir(&mixed).unwrap();
+        for f in ENCLAVE_FILES {
+            let from = if f == "cert.pem" || f == "key.pem" { &other } else { &ks };
+            std::fs::copy(from.join("enclaves/cbl/fly").join(f), mixed.join(f)).unwrap();
+        }
+        assert!(why(&mixed).contains("not issued by identity_ca.cert.pem"), "{}", why(&mixed));
+        // The other keystore's key with this one's certificate.
+        std::fs::copy(enclave.join("cert.pem"), mixed.join("cert.pem")).unwrap();
+        assert!(why(&mixed).contains("not the key of cert.pem"), "{}", why(&mixed));
+        // Permissions signed by another CA.
+        std::fs::copy(enclave.join("key.pem"), mixed.join("key.pem")).unwrap();
+        std::fs::copy(
+            other.join("enclaves/cbl/fly/permissions.p7s"),
+            mixed.join("permissions.p7s"),
+        )
+        .unwrap();
+        assert!(why(&mixed).contains("permissions.p7s is not signed"), "{}", why(&mixed));
+        // A SEC1 key, a missing file, garbage.
+        let key = PKey::private_key_from_pem(&std::fs::read(enclave.join("key.pem")).unwrap())
+            .unwrap();
+        let sec1 = key.ec_key().unwrap().private_key_to_pem().unwrap();
+        std::fs::write(mixed.join("key.pem"), sec1).unwrap();
+        assert!(why(&mixed).contains("SEC1"), "{}", why(&mixed));
+        std::fs::write(mixed.join("key.pem"), b"junk").unwrap();
+        assert!(why(&mixed).contains("not a PEM private key"), "{}", why(&mixed));
+        std::fs::remove_file(mixed.join("governance.p7s")).unwrap();
+        assert!(why(&mixed).contains("governance.p7s missing"), "{}", why(&mixed));
+        // An expired certificate.
+        let ca_key = read_key(&ks.join("private/identity_ca.key.pem")).unwrap();
+        let ca = read_cert(&ks.join("public/identity_ca.cert.pem")).unwrap();
+        let mut b = X509::builder().unwrap();
+        b.set_version(2).unwrap();
+        b.set_subject_name(cert_subject(&enclave).as_ref()).unwrap();
+        b.set_issuer_name(ca.subject_name()).unwrap();
+        b.set_pubkey(&key).unwrap();
+        b.set_not_before(&Asn1Time::from_unix(1_600_000_000).unwrap()).unwrap();
+        b.set_not_after(&Asn1Time::from_unix(1_700_000_000).unwrap()).unwrap();
+        b.sign(&ca_key, MessageDigest::sha256()).unwrap();
+        std::fs::write(enclave.join("cert.pem"), b.build().to_pem().unwrap()).unwrap();
+        assert!(why(&enclave).contains("expired on 2023-11-14T22:13:20"), "{}", why(&enclave));
+    }
+
+    fn cert_subject(enclave: &Path) -> openssl::x509::X509Name {
+        let cert = read_cert(&enclave.join("cert.pem")).unwrap();
+        let mut name = X509NameBuilder::new().unwrap();
+        for e in cert.subject_name().entries() {
+            name.append_entry(e).unwrap();
+        }
+        name.build()
     }
 }

@@ -45,6 +45,7 @@ where
     let options = WireOptions {
         domain: 77,
         loopback_only: true,
+        security: None,
     };
     let profile = wire::camera_qos(qos);
     let mut sub_node = wire::node(&options, "bench_sub").expect("subscriber node");

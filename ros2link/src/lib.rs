@@ -20,12 +20,14 @@
 )]
 
 pub mod driver;
+pub mod security;
 pub mod serve;
 pub mod source;
 pub mod state;
 pub mod vehicle;
 pub mod wire;
 
+pub use security::{Decision as SecurityDecision, Security, Strategy};
 pub use serve::{ServeOptions, ServeReport, serve};
 pub use source::{CameraType, LinkOptions, Ros2Source};
 pub use state::{StateOptions, StatePublisher, StateSummary, StateTap};
@@ -47,6 +49,9 @@ pub enum Error {
     /// No frame came.
     #[error("{0}")]
     NoFrames(String),
+    /// A secured graph cannot be joined (the keystore, the enclave, the strategy).
+    #[error("ROS 2 security: {0}")]
+    Security(String),
 }
 
 /// Result with this crate's [`Error`].

@@ -772,6 +772,13 @@ impl Source for Ros2Source {
         );
         extra.insert("ros2_vehicle".into(), o.vehicle.vehicle.name().into());
         extra.insert("ros2_rmw".into(), o.vehicle.rmw.name().into());
+        extra.insert(
+            "ros2_security".into(),
+            match &o.wire.security {
+                Some(security) => security.describe(),
+                None => "off".into(),
+            },
+        );
         let cmd_topic = match (&o.shadow_cmd_topic, o.shadow) {
             (Some(t), true) => t.clone(),
             _ => o.vehicle.command.topic().to_string(),

@@ -20,6 +20,9 @@ pub struct WireOptions {
     /// Announce and listen on 127.0.0.1 only (peers on this machine); otherwise every
     /// multicast-capable interface, as ROS 2 does.
     pub loopback_only: bool,
+    /// A secured graph: the enclave the participant joins with (DDS Security's builtin
+    /// plugins); `None` is unsecured.
+    pub security: Option<crate::Security>,
 }
 
 impl WireOptions {
@@ -55,9 +58,26 @@ pub fn join(options: &WireOptions, name: &str) -> Result<(Context, Node)> {
     if options.loopback_only {
         builder = builder.with_only_networks([IpAddr::V4(Ipv4Addr::LOCALHOST)]);
     }
+    if let Some(security) = &options.security {
+        // rmw's file names in the enclave directory; sros2 keys have no password.
+        builder = builder.builtin_security(
+            ros2_client::dds::rustdds::DomainParticipantSecurityConfigFiles::with_ros_default_names(
+                &security.enclave_dir,
+                String::new(),
+            ),
+        );
+    }
     let participant = builder
         .build()
-        .map_err(|e| Error::Wire(format!("cannot join DDS domain {}: {e}", options.domain)))?;
+        .map_err(|e| match &options.security {
+            Some(security) => Error::Security(format!(
+                "cannot join DDS domain {} with enclave {} ({}): {e}",
+                options.domain,
+                security.enclave,
+                security.enclave_dir.display()
+            )),
+            None => Error::Wire(format!("cannot join DDS domain {}: {e}", options.domain)),
+        })?;
     let context = Context::from_domain_participant(participant)
         .map_err(|e| Error::Wire(format!("ROS 2 context: {e}")))?;
     let node_name =

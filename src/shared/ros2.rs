@@ -14,14 +14,39 @@ pub struct WireArgs {
     /// interfaces.
     #[arg(long)]
     pub loopback: bool,
+    /// Join a secured graph (SROS2) with this keystore, as `ros2 security` lays it out
+    /// (default: ROS_SECURITY_KEYSTORE when ROS_SECURITY_ENABLE=true). Given here, security is
+    /// enforced: a missing or bad enclave is an error, never an unsecured flight.
+    #[arg(long, value_name = "DIR")]
+    pub keystore: Option<std::path::PathBuf>,
+    /// The enclave to join with, a ROS namespace (`/cbl/fly`: KEYSTORE/enclaves/cbl/fly;
+    /// default: ROS_SECURITY_ENCLAVE_OVERRIDE, else `/`). Implies security, enforced.
+    #[arg(long, value_name = "NAME")]
+    pub enclave: Option<String>,
 }
 
 impl WireArgs {
-    /// The wire options.
+    /// The wire options: the domain, the network, and security decided as rcl does
+    /// (`ROS_SECURITY_ENABLE`, `ROS_SECURITY_STRATEGY`, `--keystore`, `--enclave`; a
+    /// Permissive fall-back to unsecured is one warning on stderr).
     pub fn wire(&self) -> Result<WireOptions> {
+        let env = |name: &str| std::env::var(name).ok();
+        let security = match ros2link::security::decide(
+            self.keystore.as_deref(),
+            self.enclave.as_deref(),
+            &env,
+        )? {
+            ros2link::SecurityDecision::Off => None,
+            ros2link::SecurityDecision::Secured(security) => Some(security),
+            ros2link::SecurityDecision::Unsecured { warning } => {
+                eprintln!("cbl: warning: {warning}");
+                None
+            }
+        };
         Ok(WireOptions {
             domain: WireOptions::domain_from(self.domain)?,
             loopback_only: self.loopback,
+            security,
         })
     }
 }

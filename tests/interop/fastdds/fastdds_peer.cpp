@@ -118,6 +118,7 @@ int main(int argc, char** argv) {
   int frames = 60, busy = 0, refuse = 0, raw_w = 0, raw_h = 0;
   double fps = 30, listen = 5, match_timeout = 20;
   bool best_effort = false;
+  std::string security;  // an enclave directory: join under DDS Security
   for (int i = 1; i < argc; ++i) {
     std::string a = argv[i];
     auto next = [&]() { return std::string(i + 1 < argc ? argv[++i] : ""); };
@@ -128,6 +129,7 @@ int main(int argc, char** argv) {
     else if (a == "--listen") listen = std::stod(next());
     else if (a == "--best-effort") best_effort = true;
     else if (a == "--match-timeout") match_timeout = std::stod(next());
+    else if (a == "--security") security = next();
     else if (a == "--busy") busy = std::stoi(next());
     else if (a == "--refuse") refuse = std::stoi(next());
     else if (a == "--raw") {
@@ -151,8 +153,26 @@ int main(int argc, char** argv) {
   }
 
   Peer p;
-  p.dp = DomainParticipantFactory::get_instance()->create_participant(0, PARTICIPANT_QOS_DEFAULT);
-  if (!p.dp) return 1;
+  DomainParticipantQos pq = PARTICIPANT_QOS_DEFAULT;
+  if (!security.empty()) {
+    // The builtin plugins on an enclave directory (rmw_fastrtps's names; Fast DDS wants URIs).
+    auto& props = pq.properties().properties();
+    auto f = [&](const char* name) { return "file://" + security + "/" + name; };
+    props.emplace_back("dds.sec.auth.plugin", "builtin.PKI-DH");
+    props.emplace_back("dds.sec.auth.builtin.PKI-DH.identity_ca", f("identity_ca.cert.pem"));
+    props.emplace_back("dds.sec.auth.builtin.PKI-DH.identity_certificate", f("cert.pem"));
+    props.emplace_back("dds.sec.auth.builtin.PKI-DH.private_key", f("key.pem"));
+    props.emplace_back("dds.sec.access.plugin", "builtin.Access-Permissions");
+    props.emplace_back("dds.sec.access.builtin.Access-Permissions.permissions_ca", f("permissions_ca.cert.pem"));
+    props.emplace_back("dds.sec.access.builtin.Access-Permissions.governance", f("governance.p7s"));
+    props.emplace_back("dds.sec.access.builtin.Access-Permissions.permissions", f("permissions.p7s"));
+    props.emplace_back("dds.sec.crypto.plugin", "builtin.AES-GCM-GMAC");
+  }
+  p.dp = DomainParticipantFactory::get_instance()->create_participant(0, pq);
+  if (!p.dp) {
+    std::printf("{\"error\":\"the participant was refused\"}\n");
+    return 1;
+  }
   p.pub = p.dp->create_publisher(PUBLISHER_QOS_DEFAULT);
   p.sub = p.dp->create_subscriber(SUBSCRIBER_QOS_DEFAULT);
 
@@ -163,6 +183,10 @@ int main(int argc, char** argv) {
   std::string camera_type =
       raw ? "sensor_msgs::msg::dds_::Image_" : "sensor_msgs::msg::dds_::CompressedImage_";
   DataWriter* camera = p.writer(camera_topic, camera_type, !best_effort, 5);
+  if (!camera) {  // DDS Security's own check: not permitted to publish it
+    std::printf("{\"error\":\"the camera writer was refused\"}\n");
+    return 1;
+  }
   std::string cmd_topic =
       vehicle == "mavros" ? "rt/mavros/setpoint_velocity/cmd_vel_unstamped" : "rt/cmd_vel";
   // MAVROS subscribes best effort (sensor data); the others reliable.
