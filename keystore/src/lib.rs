@@ -342,8 +342,7 @@ pub fn check_enclave(dir: &Path) -> Result<EnclaveIdentity> {
         .map_err(|_| bad("identity_ca.cert.pem has no usable public key".into()))?;
     if !cert.verify(&ca_key).unwrap_or(false) {
         return Err(bad(
-            "cert.pem was not issued by identity_ca.cert.pem (another keystore's identity?)"
-                .into(),
+            "cert.pem was not issued by identity_ca.cert.pem (another keystore's identity?)".into(),
         ));
     }
     let now = Asn1Time::days_from_now(0).map_err(crypto("the time now"))?;
@@ -735,13 +734,25 @@ mod tests {
         let mixed = dir.path().join("mixed");
         std::fs::create_dir(&mixed).unwrap();
         for f in ENCLAVE_FILES {
-            let from = if f == "cert.pem" || f == "key.pem" { &other } else { &ks };
+            let from = if f == "cert.pem" || f == "key.pem" {
+                &other
+            } else {
+                &ks
+            };
             std::fs::copy(from.join("enclaves/cbl/fly").join(f), mixed.join(f)).unwrap();
         }
-        assert!(why(&mixed).contains("not issued by identity_ca.cert.pem"), "{}", why(&mixed));
+        assert!(
+            why(&mixed).contains("not issued by identity_ca.cert.pem"),
+            "{}",
+            why(&mixed)
+        );
         // The other keystore's key with this one's certificate.
         std::fs::copy(enclave.join("cert.pem"), mixed.join("cert.pem")).unwrap();
-        assert!(why(&mixed).contains("not the key of cert.pem"), "{}", why(&mixed));
+        assert!(
+            why(&mixed).contains("not the key of cert.pem"),
+            "{}",
+            why(&mixed)
+        );
         // Permissions signed by another CA.
         std::fs::copy(enclave.join("key.pem"), mixed.join("key.pem")).unwrap();
         std::fs::copy(
@@ -749,17 +760,29 @@ mod tests {
             mixed.join("permissions.p7s"),
         )
         .unwrap();
-        assert!(why(&mixed).contains("permissions.p7s is not signed"), "{}", why(&mixed));
+        assert!(
+            why(&mixed).contains("permissions.p7s is not signed"),
+            "{}",
+            why(&mixed)
+        );
         // A SEC1 key, a missing file, garbage.
-        let key = PKey::private_key_from_pem(&std::fs::read(enclave.join("key.pem")).unwrap())
-            .unwrap();
+        let key =
+            PKey::private_key_from_pem(&std::fs::read(enclave.join("key.pem")).unwrap()).unwrap();
         let sec1 = key.ec_key().unwrap().private_key_to_pem().unwrap();
         std::fs::write(mixed.join("key.pem"), sec1).unwrap();
         assert!(why(&mixed).contains("SEC1"), "{}", why(&mixed));
         std::fs::write(mixed.join("key.pem"), b"junk").unwrap();
-        assert!(why(&mixed).contains("not a PEM private key"), "{}", why(&mixed));
+        assert!(
+            why(&mixed).contains("not a PEM private key"),
+            "{}",
+            why(&mixed)
+        );
         std::fs::remove_file(mixed.join("governance.p7s")).unwrap();
-        assert!(why(&mixed).contains("governance.p7s missing"), "{}", why(&mixed));
+        assert!(
+            why(&mixed).contains("governance.p7s missing"),
+            "{}",
+            why(&mixed)
+        );
         // An expired certificate.
         let ca_key = read_key(&ks.join("private/identity_ca.key.pem")).unwrap();
         let ca = read_cert(&ks.join("public/identity_ca.cert.pem")).unwrap();
@@ -768,11 +791,17 @@ mod tests {
         b.set_subject_name(cert_subject(&enclave).as_ref()).unwrap();
         b.set_issuer_name(ca.subject_name()).unwrap();
         b.set_pubkey(&key).unwrap();
-        b.set_not_before(&Asn1Time::from_unix(1_600_000_000).unwrap()).unwrap();
-        b.set_not_after(&Asn1Time::from_unix(1_700_000_000).unwrap()).unwrap();
+        b.set_not_before(&Asn1Time::from_unix(1_600_000_000).unwrap())
+            .unwrap();
+        b.set_not_after(&Asn1Time::from_unix(1_700_000_000).unwrap())
+            .unwrap();
         b.sign(&ca_key, MessageDigest::sha256()).unwrap();
         std::fs::write(enclave.join("cert.pem"), b.build().to_pem().unwrap()).unwrap();
-        assert!(why(&enclave).contains("expired on 2023-11-14T22:13:20"), "{}", why(&enclave));
+        assert!(
+            why(&enclave).contains("expired on 2023-11-14T22:13:20"),
+            "{}",
+            why(&enclave)
+        );
     }
 
     fn cert_subject(enclave: &Path) -> openssl::x509::X509Name {

@@ -116,9 +116,7 @@ pub fn decide(
                  unsecured)"
             ))),
             Strategy::Permissive => Ok(Decision::Unsecured {
-                warning: format!(
-                    "{why}: joining unsecured (ROS_SECURITY_STRATEGY is not Enforce)"
-                ),
+                warning: format!("{why}: joining unsecured (ROS_SECURITY_STRATEGY is not Enforce)"),
             }),
         };
     };
@@ -174,7 +172,10 @@ mod tests {
         let ks_text = ks.to_str().unwrap();
         // Off unless enabled.
         assert_eq!(decide(None, None, &env(&[])).unwrap(), Decision::Off);
-        let off = env(&[("ROS_SECURITY_ENABLE", "True"), ("ROS_SECURITY_KEYSTORE", ks_text)]);
+        let off = env(&[
+            ("ROS_SECURITY_ENABLE", "True"),
+            ("ROS_SECURITY_KEYSTORE", ks_text),
+        ]);
         assert_eq!(decide(None, None, &off).unwrap(), Decision::Off);
         // The environment's enclave.
         let on = env(&[
@@ -189,7 +190,10 @@ mod tests {
         assert_eq!(s.enclave, "/cbl/fly");
         assert_eq!(s.strategy, Strategy::Enforce);
         assert!(s.enclave_dir.join("cert.pem").is_file());
-        assert!(s.describe().starts_with("enclave /cbl/fly (CN=/cbl/fly, valid until "));
+        assert!(
+            s.describe()
+                .starts_with("enclave /cbl/fly (CN=/cbl/fly, valid until ")
+        );
         // The command line: enforced, whatever the environment says.
         let Decision::Secured(s) = decide(Some(&ks), Some("/cbl/fly"), &env(&[])).unwrap() else {
             panic!("secured")
@@ -208,11 +212,17 @@ mod tests {
         let err = decide(Some(&ks), Some("/cbl/other"), &env(&[]))
             .unwrap_err()
             .to_string();
-        assert!(err.contains("no such directory") && err.contains("Enforce"), "{err}");
+        assert!(
+            err.contains("no such directory") && err.contains("Enforce"),
+            "{err}"
+        );
         let err = decide(
             None,
             None,
-            &env(&[("ROS_SECURITY_ENABLE", "true"), ("ROS_SECURITY_STRATEGY", "Enforce")]),
+            &env(&[
+                ("ROS_SECURITY_ENABLE", "true"),
+                ("ROS_SECURITY_STRATEGY", "Enforce"),
+            ]),
         )
         .unwrap_err()
         .to_string();

@@ -67,17 +67,15 @@ pub fn join(options: &WireOptions, name: &str) -> Result<(Context, Node)> {
             ),
         );
     }
-    let participant = builder
-        .build()
-        .map_err(|e| match &options.security {
-            Some(security) => Error::Security(format!(
-                "cannot join DDS domain {} with enclave {} ({}): {e}",
-                options.domain,
-                security.enclave,
-                security.enclave_dir.display()
-            )),
-            None => Error::Wire(format!("cannot join DDS domain {}: {e}", options.domain)),
-        })?;
+    let participant = builder.build().map_err(|e| match &options.security {
+        Some(security) => Error::Security(format!(
+            "cannot join DDS domain {} with enclave {} ({}): {e}",
+            options.domain,
+            security.enclave,
+            security.enclave_dir.display()
+        )),
+        None => Error::Wire(format!("cannot join DDS domain {}: {e}", options.domain)),
+    })?;
     let context = Context::from_domain_participant(participant)
         .map_err(|e| Error::Wire(format!("ROS 2 context: {e}")))?;
     let node_name =

@@ -244,6 +244,14 @@ impl Ros2Args {
             QosArg::BestEffort => ros2link::CameraQos::BestEffort,
             QosArg::Reliable => ros2link::CameraQos::Reliable,
         };
+        if link.wire.security.is_some() && link.camera_qos == ros2link::CameraQos::BestEffort {
+            // Measured: a best-effort Fast DDS camera under DDS Security reached nothing (0 of
+            // 150 frames) where a reliable one reached every frame.
+            errln!(
+                "cbl: warning: a secured best-effort subscription takes no frame yet (RustDDS); \
+                 publish the camera reliable and fly with --qos reliable"
+            );
+        }
         link.wait = seconds("--wait", self.wait)?;
         link.link_timeout = seconds("--link-timeout", self.link_timeout)?;
         Ok(link)

@@ -394,7 +394,18 @@ fn serve(args: ServeArgs) -> Result<Outcome> {
     let setup = args
         .simulated
         .setup(args.vehicle_model, args.jpeg_quality)?;
-    let mut options = ros2link::ServeOptions::new(args.wire.wire()?);
+    let wire = args.wire.wire()?;
+    if let Some(security) = &wire.security {
+        // Measured: a secured `cbl fly` took 126 of 537 best-effort frames of a secured serve,
+        // and a handful of reliable ones, and no land reached it (RustDDS at both ends).
+        bail!(
+            "sim serve on a secured graph ({}): not yet: RustDDS to RustDDS under DDS Security \
+             loses most samples (docs/CONVENTIONS.md, \"A secured graph\"); serve unsecured, \
+             or fly a secured Fast DDS camera",
+            security.enclave
+        );
+    }
+    let mut options = ros2link::ServeOptions::new(wire);
     options.vehicle = args
         .vehicle
         .profile(args.cmd_topic.as_deref(), args.land_topic.as_deref())?;

@@ -125,3 +125,110 @@ fn what_cannot_be_made_is_one_line() {
         assert_eq!(err.trim().lines().count(), 1, "{args:?}: {err}");
     }
 }
+
+/// `cbl` with `args` and these `ROS_SECURITY_*` variables (the others removed).
+fn cbl_secured(args: &[&str], vars: &[(&str, &str)]) -> std::process::Output {
+    let mut command = Command::new(env!("CARGO_BIN_EXE_cbl"));
+    command.args(args).env_remove("RUST_BACKTRACE");
+    for var in [
+        "ROS_SECURITY_ENABLE",
+        "ROS_SECURITY_STRATEGY",
+        "ROS_SECURITY_KEYSTORE",
+        "ROS_SECURITY_ENCLAVE_OVERRIDE",
+    ] {
+        command.env_remove(var);
+    }
+    command.envs(vars.iter().copied());
+    command.output().unwrap()
+}
+
+#[test]
+fn under_enforce_a_missing_or_bad_enclave_is_one_line_and_nothing_joins() {
+    let tmp = tempfile::tempdir().unwrap();
+    let ks = tmp.path().join("keystore");
+    let ks_arg = ks.to_str().unwrap();
+    assert!(
+        cbl(["security", "create-keystore", ks_arg])
+            .status
+            .success()
+    );
+    assert!(
+        cbl(["security", "create-enclave", ks_arg, "/cbl/fly"])
+            .status
+            .success()
+    );
+    assert!(
+        cbl(["security", "create-enclave", ks_arg, "/cbl/sim"])
+            .status
+            .success()
+    );
+    std::fs::write(ks.join("enclaves/cbl/fly/key.pem"), b"not a key").unwrap();
+    let out = tmp.path().join("never.mcap");
+    let out_arg = out.to_str().unwrap();
+    // Loopback only: should one of these join, nothing leaves the machine.
+    let fly = [
+        "fly",
+        "--source",
+        "ros2:/camera",
+        "--loopback",
+        "--wait",
+        "1",
+        "-o",
+        out_arg,
+    ];
+    let serve = ["sim", "serve", "--loopback", "--duration", "1"];
+    type Case<'a> = (Vec<&'a str>, Vec<(&'a str, &'a str)>, &'a str);
+    let cases: Vec<Case> = vec![
+        (
+            [
+                &fly[..],
+                &["--keystore", ks_arg, "--enclave", "/cbl/nobody"],
+            ]
+            .concat(),
+            vec![],
+            "enclaves/cbl/nobody: no such directory (under Enforce nothing joins unsecured)",
+        ),
+        (
+            fly.to_vec(),
+            vec![
+                ("ROS_SECURITY_ENABLE", "true"),
+                ("ROS_SECURITY_STRATEGY", "Enforce"),
+            ],
+            "security is on (ROS_SECURITY_ENABLE=true) but no keystore is named: set \
+             ROS_SECURITY_KEYSTORE or --keystore",
+        ),
+        (
+            fly.to_vec(),
+            vec![
+                ("ROS_SECURITY_ENABLE", "true"),
+                ("ROS_SECURITY_STRATEGY", "Enforce"),
+                ("ROS_SECURITY_KEYSTORE", ks_arg),
+                ("ROS_SECURITY_ENCLAVE_OVERRIDE", "/cbl/fly"),
+            ],
+            "key.pem is not a PEM private key",
+        ),
+        (
+            [&serve[..], &["--keystore", ks_arg, "--enclave", "/cbl/fly"]].concat(),
+            vec![],
+            "key.pem is not a PEM private key",
+        ),
+        (
+            [&serve[..], &["--keystore", ks_arg, "--enclave", "/cbl/sim"]].concat(),
+            vec![],
+            "sim serve on a secured graph (/cbl/sim): not yet",
+        ),
+        (
+            [&fly[..], &["--enclave", "/../../etc"]].concat(),
+            vec![("ROS_SECURITY_KEYSTORE", ks_arg)],
+            "enclave \"/../../etc\" is not a ROS namespace",
+        ),
+    ];
+    for (args, vars, want) in cases {
+        let run = cbl_secured(&args, &vars);
+        let err = stderr(&run);
+        assert_eq!(run.status.code(), Some(1), "{args:?}: {err}");
+        assert_eq!(err.lines().count(), 1, "{args:?}: {err}");
+        assert!(err.contains(want), "{args:?}: {err}");
+        assert!(!out.exists());
+    }
+}

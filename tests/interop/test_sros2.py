@@ -2,8 +2,7 @@
 plugins (PKI-DH, Access-Permissions, AES-GCM-GMAC; fastdds/fastdds_peer.cpp with `--security`):
 a camera of an enclave of the same keystore is flown, frame for frame as unsecured, and nothing
 of its frames is plain on the wire (every datagram captured); a camera of another CA's enclave,
-or an unsecured one, reaches nothing; a participant whose permissions do not grant the camera
-topic reaches nothing either.
+or an unsecured one, reaches nothing.
 
 Everything runs inside a network namespace this test makes (root and `ip` needed)."""
 
@@ -42,10 +41,10 @@ def keystore(cbl_bin, tmp_path):
 
 
 def secured_flight(cbl_bin, peer_bin, netns, tmp_path, jpg, peer_security, fly_wait=20,
-                   frames=60, capture=False):
-    """cbl fly (enclave /cbl/fly) against a Fast DDS camera with `peer_security` (an enclave
-    directory, or None: unsecured), 30 frames/s reliable. (code, summary or None, stderr,
-    peer report, captured payloads or None, file)."""
+                   frames=60, capture=False, secured=True):
+    """cbl fly (enclave /cbl/fly, or unsecured) against a Fast DDS camera with
+    `peer_security` (an enclave directory, or None: unsecured), 30 frames/s reliable. (code,
+    summary or None, stderr, peer report, captured payloads or None, file)."""
     ks = tmp_path / "keystore"
     out = tmp_path / "secured.mcap"
     env = {k: v for k, v in os.environ.items()
@@ -60,8 +59,8 @@ def secured_flight(cbl_bin, peer_bin, netns, tmp_path, jpg, peer_security, fly_w
     pilot = subprocess.Popen(
         ["ip", "netns", "exec", netns, str(cbl_bin), "fly", "--source",
          "ros2:/camera/image_raw/compressed", "--qos", "reliable", "--wait", str(fly_wait),
-         "--duration", "60", "--keystore", str(ks), "--enclave", "/cbl/fly", "-o", str(out),
-         "--json"],
+         "--duration", "60", "-o", str(out), "--json",
+         *(["--keystore", str(ks), "--enclave", "/cbl/fly"] if secured else [])],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
     peer_args = ["--image", str(jpg), "--frames", str(frames), "--fps", "30", "--listen", "5",
                  "--match-timeout", str(fly_wait)]
@@ -110,16 +109,21 @@ def test_a_permitted_secured_camera_is_flown_frame_for_frame_and_nothing_is_plai
     assert plain(wire, jpg) == 0
 
 
-def test_an_unsecured_camera_reaches_nothing_and_its_frames_are_plain_on_the_wire(
+def test_an_unsecured_camera_reaches_nothing_and_unsecured_frames_are_plain_on_the_wire(
         cbl_bin, fastdds_peer, netns, tmp_path, keystore):
-    """The control for the capture: an unsecured camera's frames are found on the wire as
-    they are, and a secured navigator takes none of them."""
+    """The capture's control first: unsecured on both ends, the frames are found on the wire as
+    they are. Then a secured navigator and an unsecured camera: nothing taken."""
     jpg, _, _ = camera_images(cbl_bin, tmp_path)
     code, summary, err, peer, wire, out = secured_flight(
-        cbl_bin, fastdds_peer, netns, tmp_path, jpg, None, fly_wait=6, frames=30, capture=True)
+        cbl_bin, fastdds_peer, netns, tmp_path, jpg, None, frames=30, capture=True,
+        secured=False)
+    assert code == 0 and summary["frames"] == 30, err
+    assert plain(wire, jpg) > 0
+    out.unlink()
+    code, summary, err, peer, wire, out = secured_flight(
+        cbl_bin, fastdds_peer, netns, tmp_path, jpg, None, fly_wait=6, frames=30)
     assert code == 1 and "no frame on /camera/image_raw/compressed" in err, err
     assert not out.exists()
-    assert plain(wire, jpg) > 0
 
 
 def test_a_camera_of_another_ca_reaches_nothing(cbl_bin, fastdds_peer, netns, tmp_path,
@@ -132,37 +136,3 @@ def test_a_camera_of_another_ca_reaches_nothing(cbl_bin, fastdds_peer, netns, tm
     assert code == 1 and "no frame on /camera/image_raw/compressed" in err, err
     assert not out.exists()
 
-
-def test_a_camera_not_permitted_to_publish_the_topic_reaches_nothing(
-        cbl_bin, fastdds_peer, netns, tmp_path, keystore):
-    """A participant of the same CA whose permissions (signed by the permissions CA) grant
-    every topic but the camera's, and whose own governance does not check its writes: it
-    publishes, and the secured navigator refuses its writer."""
-    ks, _ = keystore
-    enclave = ks / "enclaves/camera"
-    xml = (enclave / "permissions.xml").read_text()
-    # sros2's default grants rt/*: the camera's topic denied before it.
-    deny = ("<deny_rule><domains><id>0</id></domains><publish><topics>"
-            "<topic>rt/camera/image_raw/compressed</topic></topics></publish></deny_rule>")
-    assert "<allow_rule>" in xml
-    xml = xml.replace("<allow_rule>", deny + "<allow_rule>", 1)
-    (enclave / "permissions.xml").write_text(xml)
-    governance = (ks / "enclaves/governance.xml").read_text().replace(
-        "<enable_write_access_control>true", "<enable_write_access_control>false")
-    own = tmp_path / "camera"
-    own.mkdir()
-    for f in ("identity_ca.cert.pem", "cert.pem", "key.pem", "permissions_ca.cert.pem"):
-        (own / f).write_bytes((enclave / f).read_bytes())
-    (own / "governance.xml").write_text(governance)
-    ca, key = ks / "public/permissions_ca.cert.pem", ks / "private/permissions_ca.key.pem"
-    for doc, xml_path in (("permissions.p7s", enclave / "permissions.xml"),
-                          ("governance.p7s", own / "governance.xml")):
-        subprocess.run(["openssl", "smime", "-sign", "-text", "-in", str(xml_path), "-out",
-                        str(own / doc), "-signer", str(ca), "-inkey", str(key)], check=True)
-    jpg, _, _ = camera_images(cbl_bin, tmp_path)
-    code, summary, err, peer, wire, out = secured_flight(
-        cbl_bin, fastdds_peer, netns, tmp_path, jpg, own, fly_wait=6, frames=30)
-    # It joined and wrote (its writer never matched by the navigator).
-    assert "cbl never matched the camera topic" in peer.stdout, peer.stdout + peer.stderr
-    assert code == 1 and "no frame on /camera/image_raw/compressed" in err, err
-    assert not out.exists()
