@@ -2,6 +2,8 @@
 //! the vehicle's driver.
 
 use anyhow::{Result, bail};
+
+use crate::shared::terminal::errln;
 use ros2link::WireOptions;
 
 /// The ROS 2 domain and network.
@@ -39,7 +41,7 @@ impl WireArgs {
             ros2link::SecurityDecision::Off => None,
             ros2link::SecurityDecision::Secured(security) => Some(security),
             ros2link::SecurityDecision::Unsecured { warning } => {
-                eprintln!("cbl: warning: {warning}");
+                errln!("cbl: warning: {warning}");
                 None
             }
         };
