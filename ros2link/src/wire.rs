@@ -99,9 +99,6 @@ pub fn join(options: &WireOptions, name: &str) -> Result<(Context, Node)> {
 /// is acknowledged: the driver gets the message once or twice, never not at all.
 pub struct AcknowledgedPublisher<M: Serialize + Clone> {
     writer: ros2_client::dds::rustdds::no_key::DataWriterCdr<M>,
-    context: Context,
-    /// The topic's DDS name (`rt/land`), to find its readers on the graph.
-    dds_topic: String,
     /// Whether a message of this writer was acknowledged: its readers are in step with it.
     in_step: std::sync::atomic::AtomicBool,
     /// Readers matched to this writer, from its last publication-matched status.
@@ -126,7 +123,6 @@ impl<M: Serialize + Clone> AcknowledgedPublisher<M> {
     /// A writer on `topic` (ROS name `name`) in `context`'s participant, with `qos` (reliable
     /// for the wait to mean anything).
     pub fn new(context: &Context, topic: &Topic, name: &str, qos: &QosProfile) -> Result<Self> {
-        use ros2_client::dds::rustdds::TopicDescription;
         let policies = QosPolicies::from(qos);
         let writer = context
             .domain_participant()
@@ -135,16 +131,14 @@ impl<M: Serialize + Clone> AcknowledgedPublisher<M> {
             .map_err(|e| Error::Wire(format!("cannot publish {name}: {e}")))?;
         Ok(Self {
             writer,
-            context: context.clone(),
-            dds_topic: TopicDescription::name(topic),
             in_step: std::sync::atomic::AtomicBool::new(false),
             matched: std::sync::atomic::AtomicI32::new(0),
         })
     }
 
-    /// Whether a reader of the topic is on the graph and matched to this writer (a reader
-    /// discovered but not yet matched would be told nothing, and an acknowledgment from no
-    /// matched reader means nothing).
+    /// Whether a reader of the topic is matched to this writer (one discovered but not yet
+    /// matched would be told nothing, and an acknowledgment from no matched reader means
+    /// nothing).
     pub fn has_reader(&self) -> bool {
         use ros2_client::dds::rustdds::{DataWriterStatus, StatusEvented};
         use std::sync::atomic::Ordering;
@@ -154,12 +148,6 @@ impl<M: Serialize + Clone> AcknowledgedPublisher<M> {
             }
         }
         self.matched.load(Ordering::Acquire) > 0
-            && self
-                .context
-                .domain_participant()
-                .discovered_readers()
-                .iter()
-                .any(|r| r.subscription_topic_data.topic_name == self.dds_topic)
     }
 
     /// Waits up to `at_most` for a reader of the topic (calling `idle` meanwhile), sends

@@ -48,6 +48,18 @@ def camera_images(cbl_bin, tmp_path):
     return jpg, (image.width, image.height, bgr), image
 
 
+def keystores(cbl_bin, tmp_path, enclaves, other_enclave):
+    """`cbl security` keystores: tmp_path/keystore with `enclaves`, and tmp_path/other (another
+    CA) with `other_enclave`."""
+    ks, other = tmp_path / "keystore", tmp_path / "other"
+    run_cbl(cbl_bin, "security", "create-keystore", ks)
+    for name in enclaves:
+        run_cbl(cbl_bin, "security", "create-enclave", ks, name)
+    run_cbl(cbl_bin, "security", "create-keystore", other)
+    run_cbl(cbl_bin, "security", "create-enclave", other, other_enclave)
+    return ks, other
+
+
 def fly(cbl_bin, peer_bin, netns, tmp_path, fly_args, peer_args):
     out = tmp_path / "fastdds.mcap"
     env = {k: v for k, v in os.environ.items() if k not in ("ROS_DOMAIN_ID", "RMW_IMPLEMENTATION")}
@@ -172,12 +184,7 @@ def test_a_keystore_made_by_cbl_secures_fast_dds_and_keeps_out_another_ca(
     plugins (PKI-DH, Access-Permissions, AES-GCM-GMAC): two enclaves of one keystore
     authenticate each other and every sample passes; an enclave of another keystore (another
     CA) reaches nothing."""
-    ks, other = tmp_path / "keystore", tmp_path / "other"
-    run_cbl(cbl_bin, "security", "create-keystore", ks)
-    for name in ("/cbl/camera", "/cbl/pilot"):
-        run_cbl(cbl_bin, "security", "create-enclave", ks, name)
-    run_cbl(cbl_bin, "security", "create-keystore", other)
-    run_cbl(cbl_bin, "security", "create-enclave", other, "/cbl/camera")
+    ks, other = keystores(cbl_bin, tmp_path, ("/cbl/camera", "/cbl/pilot"), "/cbl/camera")
 
     def exchange(publisher_enclave):
         sub = subprocess.Popen(["ip", "netns", "exec", netns, str(fastdds_secure), "sub",

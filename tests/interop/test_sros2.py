@@ -10,13 +10,12 @@ import json
 import os
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
 
 from conftest import run_cbl
-from test_fastdds import build, camera_images
+from test_fastdds import build, camera_images, keystores
 from test_ros2_peer import netns  # noqa: F401  (the fixture)
 
 HERE = Path(__file__).resolve().parent
@@ -31,13 +30,7 @@ def fastdds_peer(tmp_path_factory):
 def keystore(cbl_bin, tmp_path):
     """A keystore with the navigator's enclave and the camera's, and another keystore (another
     CA) with a camera enclave of the same name."""
-    ks, other = tmp_path / "keystore", tmp_path / "other"
-    run_cbl(cbl_bin, "security", "create-keystore", ks)
-    for name in ("/cbl/fly", "/camera"):
-        run_cbl(cbl_bin, "security", "create-enclave", ks, name)
-    run_cbl(cbl_bin, "security", "create-keystore", other)
-    run_cbl(cbl_bin, "security", "create-enclave", other, "/camera")
-    return ks, other
+    return keystores(cbl_bin, tmp_path, ("/cbl/fly", "/camera"), "/camera")
 
 
 def secured_flight(cbl_bin, peer_bin, netns, tmp_path, jpg, peer_security, fly_wait=20,

@@ -1,8 +1,10 @@
 // Fast DDS samples as CDR bytes written and read by hand (no fastddsgen): one TopicDataType that
 // carries a payload as it is under the type name given, and XCDR1 little-endian writing and
-// reading. Shared by fastdds_peer.cpp and fastdds_secure.cpp.
+// reading; and the DDS Security properties of an enclave directory. Shared by fastdds_peer.cpp
+// and fastdds_secure.cpp.
 #pragma once
 
+#include <fastdds/dds/domain/qos/DomainParticipantQos.hpp>
 #include <fastdds/dds/topic/TopicDataType.hpp>
 
 #include <cstdint>
@@ -104,3 +106,20 @@ class Reader {
   const std::vector<uint8_t>& b_;
   size_t pos_ = 4;
 };
+
+// The builtin plugins (PKI-DH, Access-Permissions, AES-GCM-GMAC) on an enclave directory under
+// rmw's file names (Fast DDS wants file:// URIs).
+inline void secure_properties(eprosima::fastdds::dds::DomainParticipantQos& pq,
+                              const std::string& dir) {
+  auto& p = pq.properties().properties();
+  auto f = [&](const char* name) { return "file://" + dir + "/" + name; };
+  p.emplace_back("dds.sec.auth.plugin", "builtin.PKI-DH");
+  p.emplace_back("dds.sec.auth.builtin.PKI-DH.identity_ca", f("identity_ca.cert.pem"));
+  p.emplace_back("dds.sec.auth.builtin.PKI-DH.identity_certificate", f("cert.pem"));
+  p.emplace_back("dds.sec.auth.builtin.PKI-DH.private_key", f("key.pem"));
+  p.emplace_back("dds.sec.access.plugin", "builtin.Access-Permissions");
+  p.emplace_back("dds.sec.access.builtin.Access-Permissions.permissions_ca", f("permissions_ca.cert.pem"));
+  p.emplace_back("dds.sec.access.builtin.Access-Permissions.governance", f("governance.p7s"));
+  p.emplace_back("dds.sec.access.builtin.Access-Permissions.permissions", f("permissions.p7s"));
+  p.emplace_back("dds.sec.crypto.plugin", "builtin.AES-GCM-GMAC");
+}

@@ -154,20 +154,7 @@ int main(int argc, char** argv) {
 
   Peer p;
   DomainParticipantQos pq = PARTICIPANT_QOS_DEFAULT;
-  if (!security.empty()) {
-    // The builtin plugins on an enclave directory (rmw_fastrtps's names; Fast DDS wants URIs).
-    auto& props = pq.properties().properties();
-    auto f = [&](const char* name) { return "file://" + security + "/" + name; };
-    props.emplace_back("dds.sec.auth.plugin", "builtin.PKI-DH");
-    props.emplace_back("dds.sec.auth.builtin.PKI-DH.identity_ca", f("identity_ca.cert.pem"));
-    props.emplace_back("dds.sec.auth.builtin.PKI-DH.identity_certificate", f("cert.pem"));
-    props.emplace_back("dds.sec.auth.builtin.PKI-DH.private_key", f("key.pem"));
-    props.emplace_back("dds.sec.access.plugin", "builtin.Access-Permissions");
-    props.emplace_back("dds.sec.access.builtin.Access-Permissions.permissions_ca", f("permissions_ca.cert.pem"));
-    props.emplace_back("dds.sec.access.builtin.Access-Permissions.governance", f("governance.p7s"));
-    props.emplace_back("dds.sec.access.builtin.Access-Permissions.permissions", f("permissions.p7s"));
-    props.emplace_back("dds.sec.crypto.plugin", "builtin.AES-GCM-GMAC");
-  }
+  if (!security.empty()) secure_properties(pq, security);
   p.dp = DomainParticipantFactory::get_instance()->create_participant(0, pq);
   if (!p.dp) {
     std::printf("{\"error\":\"the participant was refused\"}\n");

@@ -41,17 +41,7 @@ int main(int argc, char** argv) {
   std::string mode = argv[1], dir = argv[2];
   double n = std::stod(argv[3]);
   DomainParticipantQos pq = PARTICIPANT_QOS_DEFAULT;
-  auto& p = pq.properties().properties();
-  auto f = [&](const char* name) { return "file://" + dir + "/" + name; };
-  p.emplace_back("dds.sec.auth.plugin", "builtin.PKI-DH");
-  p.emplace_back("dds.sec.auth.builtin.PKI-DH.identity_ca", f("identity_ca.cert.pem"));
-  p.emplace_back("dds.sec.auth.builtin.PKI-DH.identity_certificate", f("cert.pem"));
-  p.emplace_back("dds.sec.auth.builtin.PKI-DH.private_key", f("key.pem"));
-  p.emplace_back("dds.sec.access.plugin", "builtin.Access-Permissions");
-  p.emplace_back("dds.sec.access.builtin.Access-Permissions.permissions_ca", f("permissions_ca.cert.pem"));
-  p.emplace_back("dds.sec.access.builtin.Access-Permissions.governance", f("governance.p7s"));
-  p.emplace_back("dds.sec.access.builtin.Access-Permissions.permissions", f("permissions.p7s"));
-  p.emplace_back("dds.sec.crypto.plugin", "builtin.AES-GCM-GMAC");
+  secure_properties(pq, dir);
   auto* dp = DomainParticipantFactory::get_instance()->create_participant(0, pq);
   if (!dp) {
     std::printf("{\"error\":\"the secured participant was refused\"}\n");
