@@ -3,7 +3,10 @@
 DDS (tests/interop/ros2_peer.py and driver_peer.py, PyPI cyclonedds) and eProsima Fast DDS
 (tests/interop/fastdds/fastdds_peer.cpp, Debian's 2.9, built here with g++), each publishing
 N frames at 30 Hz best effort to `cbl fly --source ros2:…` flying them with its models, at three
-sizes: a 320×180 JPEG CompressedImage, raw bgr8 Images of 640×360 (691 kB) and 960×720 (2 MB).
+sizes: a 320×180 JPEG CompressedImage, raw bgr8 Images of 640×360 (691 kB) and 960×720 (2 MB);
+and the Fast DDS JPEG camera again on a secured graph (SROS2: an enclave of a `cbl security`
+keystore on each side, sros2's default governance, every payload encrypted), so that secured and
+unsecured are measured side by side.
 
 For every frame `cbl` recorded: the camera's stamp (taken just before it was written) to the
 moment DDS handed it to cbl (its log time in the flight), and how many of those published were
@@ -43,12 +46,12 @@ def latencies(flight: Path):
     return out
 
 
-def run(cbl, peer_cmd, source, vehicle, work, env):
+def run(cbl, peer_cmd, source, vehicle, work, env, fly_extra=()):
     out = work / "flight.mcap"
     out.unlink(missing_ok=True)
     pilot = subprocess.Popen(
         [cbl, "fly", "--source", source, "--vehicle", vehicle, "--wait", "30", "--duration", "120",
-         "--no-publish-state", "-o", str(out), "--json"],
+         "--no-publish-state", "-o", str(out), "--json", *fly_extra],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
     peer = subprocess.run(peer_cmd, capture_output=True, text=True, timeout=300, env=env)
     stdout, stderr = pilot.communicate(timeout=120)
@@ -105,6 +108,15 @@ def main() -> int:
             cases.append(("Fast DDS", "320×180 JPEG", "ros2:/camera/image_raw/compressed",
                           "generic", [str(fastdds), "--image", str(jpg), *common,
                                       "--best-effort"]))
+            ks = work / "keystore"
+            for args in (["create-keystore", ks], ["create-enclave", ks, "/cbl/fly"],
+                         ["create-enclave", ks, "/camera"]):
+                subprocess.run([cbl, "security", *map(str, args)], check=True,
+                               capture_output=True)
+            cases.append(("Fast DDS", "320×180 JPEG, SROS2", "ros2:/camera/image_raw/compressed",
+                          "generic", [str(fastdds), "--image", str(jpg), *common,
+                                      "--best-effort", "--security", str(ks / "enclaves/camera")],
+                          ["--keystore", str(ks), "--enclave", "/cbl/fly"]))
         for w in (640, 960):
             jpg, bgr, w, h = images[w]
             cases.append(("Cyclone DDS", f"{w}×{h} bgr8", "ros2", "tello",
@@ -115,11 +127,12 @@ def main() -> int:
                               [str(fastdds), "--vehicle", "tello", "--image", str(bgr), "--raw",
                                str(w), str(h), *common, "--best-effort"]))
         print(f"{frames} frames at 30 Hz to cbl fly (RustDDS, best effort); stamp → taken, ms")
-        print(f"{'camera':12} {'frame':14} {'taken':>10} {'processed':>9} "
+        print(f"{'camera':12} {'frame':20} {'taken':>10} {'processed':>9} "
               f"{'p50':>7} {'p95':>7} {'max':>7}")
-        for vendor, frame, source, vehicle, cmd in cases:
-            published, lat, processed = run(cbl, cmd, source, vehicle, work, env)
-            print(f"{vendor:12} {frame:14} {len(lat):>4} of {published:<3} {processed:>9} "
+        for vendor, frame, source, vehicle, cmd, *fly_extra in cases:
+            published, lat, processed = run(cbl, cmd, source, vehicle, work, env,
+                                            *fly_extra)
+            print(f"{vendor:12} {frame:20} {len(lat):>4} of {published:<3} {processed:>9} "
                   f"{statistics.median(lat):7.2f} {quantile(lat, 0.95):7.2f} {max(lat):7.2f}",
                   flush=True)
     return 0

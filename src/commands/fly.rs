@@ -244,12 +244,13 @@ impl Ros2Args {
             QosArg::BestEffort => ros2link::CameraQos::BestEffort,
             QosArg::Reliable => ros2link::CameraQos::Reliable,
         };
-        if link.wire.security.is_some() && link.camera_qos == ros2link::CameraQos::BestEffort {
-            // Measured: a best-effort Fast DDS camera under DDS Security reached nothing (0 of
-            // 150 frames) where a reliable one reached every frame.
+        if link.wire.security.is_some() && link.camera_type == ros2link::CameraType::Raw {
+            // Measured: no frame of a secured raw camera, from Fast DDS or from `cbl sim serve`
+            // (third_party/rustdds/PATCHES.md).
             errln!(
-                "cbl: warning: a secured best-effort subscription takes no frame yet (RustDDS); \
-                 publish the camera reliable and fly with --qos reliable"
+                "cbl: warning: a raw camera (sensor_msgs/msg/Image) is fragmented on the wire, and \
+                 RustDDS takes no fragmented sample under DDS Security yet: fly the camera's \
+                 compressed topic"
             );
         }
         link.wait = seconds("--wait", self.wait)?;

@@ -395,16 +395,6 @@ fn serve(args: ServeArgs) -> Result<Outcome> {
         .simulated
         .setup(args.vehicle_model, args.jpeg_quality)?;
     let wire = args.wire.wire()?;
-    if let Some(security) = &wire.security {
-        // Measured: a secured `cbl fly` took 126 of 537 best-effort frames of a secured serve,
-        // and a handful of reliable ones, and no land reached it (RustDDS at both ends).
-        bail!(
-            "sim serve on a secured graph ({}): not yet: RustDDS to RustDDS under DDS Security \
-             loses most samples (docs/CONVENTIONS.md, \"A secured graph\"); serve unsecured, \
-             or fly a secured Fast DDS camera",
-            security.enclave
-        );
-    }
     let mut options = ros2link::ServeOptions::new(wire);
     options.vehicle = args
         .vehicle
@@ -420,6 +410,16 @@ fn serve(args: ServeArgs) -> Result<Outcome> {
     };
     if args.raw {
         options.camera_type = ros2link::CameraType::Raw;
+    }
+    if let Some(security) = &options.wire.security
+        && options.camera_type == ros2link::CameraType::Raw
+    {
+        bail!(
+            "sim serve: a raw camera on a secured graph ({}) is not served yet: its frames are \
+             fragmented on the wire and RustDDS takes no fragmented sample under DDS Security \
+             (third_party/rustdds/PATCHES.md); serve JPEG frames (without --raw)",
+            security.enclave
+        );
     }
     options.max_duration = std::time::Duration::from_secs_f64(args.duration);
     let stop = flightloop::stop_on_signals()?;

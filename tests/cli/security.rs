@@ -213,9 +213,13 @@ fn under_enforce_a_missing_or_bad_enclave_is_one_line_and_nothing_joins() {
             "key.pem is not a PEM private key",
         ),
         (
-            [&serve[..], &["--keystore", ks_arg, "--enclave", "/cbl/sim"]].concat(),
+            [
+                &serve[..],
+                &["--raw", "--keystore", ks_arg, "--enclave", "/cbl/sim"],
+            ]
+            .concat(),
             vec![],
-            "sim serve on a secured graph (/cbl/sim): not yet",
+            "a raw camera on a secured graph (/cbl/sim) is not served yet",
         ),
         (
             [&fly[..], &["--enclave", "/../../etc"]].concat(),

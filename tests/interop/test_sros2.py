@@ -34,9 +34,11 @@ def keystore(cbl_bin, tmp_path):
 
 
 def secured_flight(cbl_bin, peer_bin, netns, tmp_path, jpg, peer_security, fly_wait=20,
-                   frames=60, capture=False, secured=True):
+                   frames=60, capture=False, secured=True, reliable=True, raw=None):
     """cbl fly (enclave /cbl/fly, or unsecured) against a Fast DDS camera with
-    `peer_security` (an enclave directory, or None: unsecured), 30 frames/s reliable. (code,
+    `peer_security` (an enclave directory, or None: unsecured), 30 frames/s, reliable (fly
+    --qos reliable) or best effort (fly's default); JPEG frames whose payloads end at every
+    offset modulo 4 (--pad-frames), or raw bgr8 frames `raw` = (width, height, path). (code,
     summary or None, stderr, peer report, captured payloads or None, file)."""
     ks = tmp_path / "keystore"
     out = tmp_path / "secured.mcap"
@@ -49,16 +51,26 @@ def secured_flight(cbl_bin, peer_bin, netns, tmp_path, jpg, peer_security, fly_w
              str(tmp_path / "wire.bin"), "--seconds", "40"],
             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         assert json.loads(sniffer.stdout.readline())["ready"]
+    topic = "/camera/image_raw" if raw else "/camera/image_raw/compressed"
     pilot = subprocess.Popen(
-        ["ip", "netns", "exec", netns, str(cbl_bin), "fly", "--source",
-         "ros2:/camera/image_raw/compressed", "--qos", "reliable", "--wait", str(fly_wait),
+        ["ip", "netns", "exec", netns, str(cbl_bin), "fly", "--source", f"ros2:{topic}",
+         *(["--qos", "reliable"] if reliable else []), "--wait", str(fly_wait),
          "--duration", "60", "-o", str(out), "--json",
          *(["--keystore", str(ks), "--enclave", "/cbl/fly"] if secured else [])],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
-    peer_args = ["--image", str(jpg), "--frames", str(frames), "--fps", "30", "--listen", "5",
+    peer_args = ["--frames", str(frames), "--fps", "30", "--listen", "5",
                  "--match-timeout", str(fly_wait)]
+    if raw:
+        width, height, bgr = raw
+        peer_args += ["--image", str(bgr), "--raw", str(width), str(height)]
+    else:
+        peer_args += ["--image", str(jpg), "--pad-frames"]
+    if not reliable:
+        peer_args.append("--best-effort")
     if peer_security is not None:
-        peer_args += ["--security", str(peer_security)]
+        # Frames once the vehicle's command reader is keyed too: a Twist written before that
+        # does not reach it (each pair of endpoints is keyed on its own).
+        peer_args += ["--security", str(peer_security), "--wait-commands"]
     peer = subprocess.run(["ip", "netns", "exec", netns, str(peer_bin), *peer_args],
                           capture_output=True, text=True, timeout=120, env=env)
     stdout, stderr = pilot.communicate(timeout=90)
@@ -81,17 +93,26 @@ def plain(wire, jpg):
     return sum(wire.count(n) for n in needles(jpg))
 
 
+@pytest.mark.parametrize("reliable", [True, False], ids=["reliable", "best-effort"])
 def test_a_permitted_secured_camera_is_flown_frame_for_frame_and_nothing_is_plain_on_the_wire(
-        cbl_bin, fastdds_peer, netns, tmp_path, keystore):
+        cbl_bin, fastdds_peer, netns, tmp_path, keystore, reliable):
+    """Reliable or best effort (RustDDS 0.15.1 took no best-effort frame of this camera and a
+    quarter of those of another RustDDS: payloads not a multiple of 4 bytes failed to decrypt;
+    third_party/rustdds/PATCHES.md), every frame is taken."""
     ks, _ = keystore
     jpg, _, _ = camera_images(cbl_bin, tmp_path)
     code, summary, err, peer, wire, out = secured_flight(
-        cbl_bin, fastdds_peer, netns, tmp_path, jpg, ks / "enclaves/camera", capture=True)
+        cbl_bin, fastdds_peer, netns, tmp_path, jpg, ks / "enclaves/camera", capture=True,
+        reliable=reliable)
     assert peer.returncode == 0, peer.stdout + peer.stderr
     assert code == 0, err
     report = json.loads(peer.stdout)
-    # Reliable and authenticated: every frame taken, in order, and every command back.
-    assert summary["frames"] == 60 and summary["link"]["frames_lost"] == 0, summary
+    # Authenticated: every frame taken, in order, and every command back. Best effort, the
+    # camera's first frames can arrive before the subscription is matched (on two busy cores,
+    # up to 3 were measured, the same as unsecured); none is lost after the first.
+    link = summary["link"]
+    assert link["frames_lost"] == 0 and link["gaps"] == 0, (summary, err)
+    assert summary["frames"] == 60 if reliable else 55 <= summary["frames"] <= 60, (summary, err)
     assert len(report["twists"]) == summary["processed"] + 2, (summary, len(report["twists"]))
     assert report["lands"] in (1, 2), report
     info = json.loads(run_cbl(cbl_bin, "info", out, "--json").stdout)[0]["metadata"]["cbl.flight"]
@@ -129,3 +150,36 @@ def test_a_camera_of_another_ca_reaches_nothing(cbl_bin, fastdds_peer, netns, tm
     assert code == 1 and "no frame on /camera/image_raw/compressed" in err, err
     assert not out.exists()
 
+
+
+
+def test_a_secured_simulator_is_flown_by_a_secured_navigator(cbl_bin, netns, tmp_path):
+    """RustDDS at both ends (`cbl sim serve` and `cbl fly`, enclaves of one keystore), best
+    effort: every frame after the first is taken (RustDDS 0.15.1 took 126 of 537 here), every
+    command reaches the vehicle and the land ends the flight."""
+    ks, _ = keystores(cbl_bin, tmp_path, ("/cbl/fly", "/cbl/sim"), "/cbl/sim")
+    env = {k: v for k, v in os.environ.items()
+           if k not in ("ROS_DOMAIN_ID", "RMW_IMPLEMENTATION") and not k.startswith("ROS_SECURITY")}
+    out = tmp_path / "served.mcap"
+    serve = subprocess.Popen(
+        ["ip", "netns", "exec", netns, str(cbl_bin), "sim", "serve", "--keystore", str(ks),
+         "--enclave", "/cbl/sim", "--duration", "20", "--json"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+    fly = subprocess.run(
+        ["ip", "netns", "exec", netns, str(cbl_bin), "fly", "--source",
+         "ros2:/camera/image_raw/compressed", "--keystore", str(ks), "--enclave", "/cbl/fly",
+         "--wait", "15", "--duration", "8", "-o", str(out), "--json"],
+        capture_output=True, text=True, timeout=60, env=env)
+    served_out, served_err = serve.communicate(timeout=60)
+    assert fly.returncode == 0, fly.stderr
+    assert serve.returncode == 0, served_err
+    summary, served = json.loads(fly.stdout), json.loads(served_out)
+    link = summary["link"]
+    assert link["frames_lost"] == 0 and link["gaps"] == 0, summary
+    assert summary["processed"] >= 100, summary  # 8 s at the camera's 30 frames/s
+    assert served["ending"] == "landed", served
+    # A Twist per decision and the land's zero Twist (a hover first, if the link was lost).
+    assert summary["processed"] + 1 <= served["commands"] <= summary["processed"] + 2, \
+        (summary, served)
+    info = json.loads(run_cbl(cbl_bin, "info", out, "--json").stdout)[0]["metadata"]["cbl.flight"]
+    assert info["ros2_security"].startswith("enclave /cbl/fly (CN=/cbl/fly"), info

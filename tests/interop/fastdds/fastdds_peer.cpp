@@ -10,6 +10,14 @@
 //
 //   fastdds_peer --vehicle generic|ardrone|tello|mavros --image FILE [--raw W H] [--frames N] [--fps F]
 //                [--listen S] [--best-effort] [--busy N] [--refuse N] [--match-timeout S]
+//                [--pad-frames] [--wait-commands]
+//
+// --pad-frames: frame i carries i % 4 zero bytes after the image (a JPEG decoder stops at its
+// end marker), so the camera's payloads end at every offset modulo 4 — the DATA submessage's
+// alignment padding differs from frame to frame. JPEG frames only.
+// --wait-commands: publish the first frame only once the command reader is matched too (under
+// DDS Security each pair of endpoints is keyed on its own: Twists written before this
+// vehicle's reader has the navigator's keys are not delivered to it).
 //
 // prints one JSON object: the stamps published, the Twists and lands received, every service
 // request with its answer.
@@ -118,6 +126,8 @@ int main(int argc, char** argv) {
   int frames = 60, busy = 0, refuse = 0, raw_w = 0, raw_h = 0;
   double fps = 30, listen = 5, match_timeout = 20;
   bool best_effort = false;
+  bool pad_frames = false;
+  bool wait_commands = false;
   std::string security;  // an enclave directory: join under DDS Security
   for (int i = 1; i < argc; ++i) {
     std::string a = argv[i];
@@ -128,6 +138,8 @@ int main(int argc, char** argv) {
     else if (a == "--fps") fps = std::stod(next());
     else if (a == "--listen") listen = std::stod(next());
     else if (a == "--best-effort") best_effort = true;
+    else if (a == "--pad-frames") pad_frames = true;
+    else if (a == "--wait-commands") wait_commands = true;
     else if (a == "--match-timeout") match_timeout = std::stod(next());
     else if (a == "--security") security = next();
     else if (a == "--busy") busy = std::stoi(next());
@@ -147,6 +159,10 @@ int main(int argc, char** argv) {
     return 2;
   }
   bool raw = raw_w > 0;
+  if (raw && pad_frames) {
+    std::fprintf(stderr, "--pad-frames is for JPEG frames, not --raw\n");
+    return 2;
+  }
   if (raw && image.size() != static_cast<size_t>(raw_w) * raw_h * 3) {
     std::fprintf(stderr, "%s is not %dx%d bgr8\n", image_path.c_str(), raw_w, raw_h);
     return 2;
@@ -282,9 +298,12 @@ int main(int argc, char** argv) {
   for (;;) {
     PublicationMatchedStatus st;
     camera->get_publication_matched_status(st);
-    if (st.current_count > 0) break;
+    SubscriptionMatchedStatus commands;
+    twists->get_subscription_matched_status(commands);
+    if (st.current_count > 0 && (!wait_commands || commands.current_count > 0)) break;
     if (monotonic() > deadline) {
-      std::printf("{\"error\":\"cbl never matched the camera topic\"}\n");
+      std::printf(wait_commands ? "{\"error\":\"cbl never matched the camera and command topics\"}\n"
+                                : "{\"error\":\"cbl never matched the camera topic\"}\n");
       return 1;
     }
     drain();
@@ -312,7 +331,13 @@ int main(int argc, char** argv) {
     } else {
       w.str("jpeg");
     }
-    w.bytes(image);
+    if (pad_frames) {
+      std::vector<uint8_t> padded(image);
+      padded.resize(image.size() + i % 4, 0);
+      w.bytes(padded);
+    } else {
+      w.bytes(image);
+    }
     Bytes out{w.b};
     camera->write(&out);
     published.push_back(stamp);
