@@ -34,6 +34,13 @@ if ! command -v nft > /dev/null && [[ $(id -u) -eq 0 ]]; then
   apt-get install -y --no-install-recommends nftables > /dev/null \
     || { apt-get update > /dev/null && apt-get install -y --no-install-recommends nftables > /dev/null; }
 fi
+# libfaketime for the expired-certificate test (tests/interop/test_sros2.py): a keystore made,
+# and a Fast DDS camera run, on a clock set in the past.
+if ! command -v faketime > /dev/null && [[ $(id -u) -eq 0 ]]; then
+  echo "test: installing faketime (Debian) for the expired-certificate test" >&2
+  apt-get install -y --no-install-recommends faketime > /dev/null \
+    || { apt-get update > /dev/null && apt-get install -y --no-install-recommends faketime > /dev/null; }
+fi
 # Fast DDS (ROS 2's default middleware) for tests/interop/test_fastdds.py: the peer is built
 # there from tests/interop/fastdds/fastdds_peer.cpp with g++ against Debian's libfastrtps-dev.
 if [[ ! -f /usr/include/fastdds/dds/topic/TopicDataType.hpp ]] && [[ $(id -u) -eq 0 ]]; then

@@ -48,3 +48,12 @@ def pytest_collection_modifyitems(items):
         name = Path(str(item.fspath)).name
         return SLOW_FIRST.index(name) if name in SLOW_FIRST else len(SLOW_FIRST)
     items.sort(key=rank)
+
+
+def assert_lands(report: dict, err: str) -> None:
+    """The driver got the land once or twice per attempt `cbl` made (a writer's first message
+    is written twice; an attempt not acknowledged in time is sent again), as its stderr says."""
+    import re
+    found = re.search(r"acknowledged by the driver \(attempt (\d+)\)", err)
+    assert found, err
+    assert 1 <= report["lands"] <= int(found.group(1)) + 1, (report["lands"], err)

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pytest
 
-from conftest import cbl_messages, run_cbl
+from conftest import assert_lands, cbl_messages, run_cbl
 from test_ros2_peer import netns  # noqa: F401  (the fixture)
 
 HERE = Path(__file__).resolve().parent
@@ -98,7 +98,7 @@ def test_a_fast_dds_camera_compressed_and_raw_is_flown_and_its_vehicle_gets_ever
         assert len(report["twists"]) == len(commands) + 2 == summary["processed"] + 2, topic
         for got, want in zip(report["twists"], commands):
             assert abs(got[0] - want["pitch"]) < 1e-6 and abs(got[5] - want["yaw"]) < 1e-6
-        assert report["lands"] in (1, 2), report
+        assert_lands(report, err)
     # The raw frame's pixels, recorded as PNG, are the camera's (bgr8 read the right way round).
     import io
 
@@ -164,7 +164,8 @@ def test_an_ardrone_on_its_own_topics_takes_off_flies_and_lands(
          "--listen", "5"])
     assert peer.returncode == 0 and code == 0, peer.stderr + err
     summary, report = json.loads(stdout), json.loads(peer.stdout)
-    assert len(report["takeoffs_at_frame"]) in (1, 2) and report["lands"] in (1, 2), report
+    assert len(report["takeoffs_at_frame"]) in (1, 2), report
+    assert_lands(report, err)
     # The climb's frames (a second of them) are not the flight's.
     assert summary["frames"] <= 120 - report["takeoffs_at_frame"][0] - 25, summary
     assert len(report["twists"]) == summary["processed"] + 2, (summary, len(report["twists"]))

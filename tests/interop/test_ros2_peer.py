@@ -16,7 +16,7 @@ from pathlib import Path
 
 import pytest
 
-from conftest import cbl_messages, run_cbl
+from conftest import assert_lands, cbl_messages, run_cbl
 
 HERE = Path(__file__).resolve().parent
 
@@ -92,7 +92,7 @@ def test_a_cyclone_dds_camera_is_flown_and_its_vehicle_gets_every_command(cbl_bi
                           (sent[5], command["yaw"])):
             assert abs(got - want) < 1e-6, (sent, command)
     assert twists[-2:] == [[0.0] * 6, [0.0] * 6]
-    assert report["lands"] in (1, 2)  # a writer's first message is sent twice
+    assert_lands(report, fly_err)
     kinds = [m["message"]["kind"] for m in messages if m["topic"] == "/cbl/event"]
     assert 10 in kinds, kinds  # LINK_LOST, logged in the file
     info = json.loads(run_cbl(cbl_bin, "info", out, "--json").stdout)
@@ -347,7 +347,7 @@ def test_a_camera_restarted_mid_flight_new_guid_and_sequence_numbers_is_taken_on
     assert link["frames_lost"] == len(missing) and link["frames_received"] == len(recorded)
     assert (code == 3) == bool(missing), (code, missing)
     assert all("started mid-flight" in d for d in summary["source_damage"]), summary
-    assert report["lands"] in (1, 2)  # a writer's first message is sent twice
+    assert_lands(report, err)
 
 
 def test_a_partition_shorter_than_the_land_delay_hovers_resumes_and_counts_the_gap(
@@ -382,7 +382,7 @@ def test_a_partition_shorter_than_the_land_delay_hovers_resumes_and_counts_the_g
     # About 2 s of 30 frames/s lost in one gap (a frame or two either side of the cut).
     assert 40 <= link["frames_lost"] <= 80 and link["gaps"] >= 1, link
     assert link["frames_received"] + link["frames_lost"] <= 300
-    assert report["lands"] in (1, 2) and "acknowledged by the driver" in err, err
+    assert_lands(report, err)
 
 
 def test_a_take_off_on_a_topic_is_acknowledged_and_the_climb_is_not_the_flight(
@@ -410,4 +410,4 @@ def test_a_take_off_on_a_topic_is_acknowledged_and_the_climb_is_not_the_flight(
     assert summary["link"]["frames_lost"] == 0, summary
     info = json.loads(run_cbl(cbl_bin, "info", out, "--json").stdout)[0]["metadata"]["cbl.flight"]
     assert info["ros2_takeoff"] == "take-off acknowledged; flying after 1.0 s", info
-    assert report["lands"] in (1, 2)  # a writer's first message is sent twice
+    assert_lands(report, err)

@@ -8,13 +8,14 @@ Everything runs inside a network namespace this test makes (root and `ip` needed
 
 import json
 import os
+import shutil
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
 
-from conftest import run_cbl
+from conftest import assert_lands, run_cbl
 from test_fastdds import build, camera_images, keystores
 from test_ros2_peer import netns  # noqa: F401  (the fixture)
 
@@ -34,7 +35,8 @@ def keystore(cbl_bin, tmp_path):
 
 
 def secured_flight(cbl_bin, peer_bin, netns, tmp_path, jpg, peer_security, fly_wait=20,
-                   frames=60, capture=False, secured=True, reliable=True, raw=None):
+                   frames=60, capture=False, secured=True, reliable=True, raw=None,
+                   peer_clock=()):
     """cbl fly (enclave /cbl/fly, or unsecured) against a Fast DDS camera with
     `peer_security` (an enclave directory, or None: unsecured), 30 frames/s, reliable (fly
     --qos reliable) or best effort (fly's default); JPEG frames whose payloads end at every
@@ -71,7 +73,10 @@ def secured_flight(cbl_bin, peer_bin, netns, tmp_path, jpg, peer_security, fly_w
         # Frames once the vehicle's command reader is keyed too: a Twist written before that
         # does not reach it (each pair of endpoints is keyed on its own).
         peer_args += ["--security", str(peer_security), "--wait-commands"]
-    peer = subprocess.run(["ip", "netns", "exec", netns, str(peer_bin), *peer_args],
+    if peer_clock:
+        # Its frames stamped on the real clock (the flight's time is theirs).
+        peer_args += ["--stamp-offset", str(PAST_DAYS * 86_400 * 10**9)]
+    peer = subprocess.run(["ip", "netns", "exec", netns, *peer_clock, str(peer_bin), *peer_args],
                           capture_output=True, text=True, timeout=120, env=env)
     stdout, stderr = pilot.communicate(timeout=90)
     wire = None
@@ -114,7 +119,7 @@ def test_a_permitted_secured_camera_is_flown_frame_for_frame_and_nothing_is_plai
     assert link["frames_lost"] == 0 and link["gaps"] == 0, (summary, err)
     assert summary["frames"] == 60 if reliable else 55 <= summary["frames"] <= 60, (summary, err)
     assert len(report["twists"]) == summary["processed"] + 2, (summary, len(report["twists"]))
-    assert report["lands"] in (1, 2), report
+    assert_lands(report, err)
     info = json.loads(run_cbl(cbl_bin, "info", out, "--json").stdout)[0]["metadata"]["cbl.flight"]
     assert info["ros2_security"].startswith("enclave /cbl/fly (CN=/cbl/fly, valid until "), info
     assert info["ros2_security"].endswith("; Enforce)"), info
@@ -183,3 +188,52 @@ def test_a_secured_simulator_is_flown_by_a_secured_navigator(cbl_bin, netns, tmp
         (summary, served)
     info = json.loads(run_cbl(cbl_bin, "info", out, "--json").stdout)[0]["metadata"]["cbl.flight"]
     assert info["ros2_security"].startswith("enclave /cbl/fly (CN=/cbl/fly"), info
+
+
+PAST_DAYS = 2000
+
+
+def in_the_past(*command):
+    """`command` on a clock PAST_DAYS behind (libfaketime, threads too; the monotonic clock
+    left alone)."""
+    return ["env", "FAKETIME_DONT_FAKE_MONOTONIC=1", "faketime", "-m", "-f", f"-{PAST_DAYS}d",
+            *map(str, command)]
+
+
+def test_a_camera_whose_certificate_has_expired_reaches_nothing(cbl_bin, fastdds_peer, netns,
+                                                                tmp_path):
+    """The keystore made on a clock 2000 days behind (its CA and enclaves valid ten years); the
+    camera's identity then re-issued there for 30 days, and the camera run on that clock (so
+    that Fast DDS takes its own certificate). Control first: the same camera with its ten-year
+    identity is flown. RustDDS 0.15.1 checked a remote identity's issuer, not its
+    validity: the expired camera was flown (third_party/rustdds/PATCHES.md)."""
+    if shutil.which("faketime") is None:
+        pytest.skip("the expired-certificate test needs libfaketime (Debian's faketime)")
+    ks = tmp_path / "keystore"
+    for args in (["create-keystore", ks], ["create-enclave", ks, "/cbl/fly"],
+                 ["create-enclave", ks, "/camera"]):
+        subprocess.run(in_the_past(cbl_bin, "security", *args), check=True, capture_output=True)
+    jpg, _, _ = camera_images(cbl_bin, tmp_path)
+    camera = ks / "enclaves/camera"
+    code, summary, err, peer, _, out = secured_flight(
+        cbl_bin, fastdds_peer, netns, tmp_path, jpg, camera, frames=30,
+        peer_clock=in_the_past())
+    assert code == 0 and summary["frames"] == 30, (err, peer.stdout, peer.stderr)
+    out.unlink()
+    csr = tmp_path / "camera.csr"
+    subprocess.run(in_the_past("openssl", "req", "-new", "-key", camera / "key.pem", "-subj",
+                               "/CN=\\/camera", "-out", csr), check=True, capture_output=True)
+    subprocess.run(in_the_past("openssl", "x509", "-req", "-in", csr, "-CA",
+                               ks / "public/ca.cert.pem", "-CAkey", ks / "private/ca.key.pem",
+                               "-days", "30", "-out", camera / "cert.pem"),
+                   check=True, capture_output=True)
+    # Expired now (`-checkend 0` fails), valid on the camera's clock.
+    assert subprocess.run(["openssl", "x509", "-in", camera / "cert.pem", "-noout", "-checkend",
+                           "0"], capture_output=True).returncode == 1
+    assert subprocess.run(in_the_past("openssl", "x509", "-in", camera / "cert.pem", "-noout",
+                                      "-checkend", "0"), capture_output=True).returncode == 0
+    code, summary, err, peer, _, out = secured_flight(
+        cbl_bin, fastdds_peer, netns, tmp_path, jpg, camera, fly_wait=8, frames=30,
+        peer_clock=in_the_past())
+    assert code == 1 and "no frame on /camera/image_raw/compressed" in err, err
+    assert not out.exists()

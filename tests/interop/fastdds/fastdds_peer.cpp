@@ -10,11 +10,13 @@
 //
 //   fastdds_peer --vehicle generic|ardrone|tello|mavros --image FILE [--raw W H] [--frames N] [--fps F]
 //                [--listen S] [--best-effort] [--busy N] [--refuse N] [--match-timeout S]
-//                [--pad-frames] [--wait-commands]
+//                [--pad-frames] [--wait-commands] [--stamp-offset NS]
 //
 // --pad-frames: frame i carries i % 4 zero bytes after the image (a JPEG decoder stops at its
 // end marker), so the camera's payloads end at every offset modulo 4 — the DATA submessage's
 // alignment padding differs from frame to frame. JPEG frames only.
+// --stamp-offset NS: added to every frame's stamp (a peer run on a shifted clock stamps its
+// frames on the real one).
 // --wait-commands: publish the first frame only once the command reader is matched too (under
 // DDS Security each pair of endpoints is keyed on its own: Twists written before this
 // vehicle's reader has the navigator's keys are not delivered to it).
@@ -128,6 +130,7 @@ int main(int argc, char** argv) {
   bool best_effort = false;
   bool pad_frames = false;
   bool wait_commands = false;
+  long long stamp_offset = 0;
   std::string security;  // an enclave directory: join under DDS Security
   for (int i = 1; i < argc; ++i) {
     std::string a = argv[i];
@@ -140,6 +143,7 @@ int main(int argc, char** argv) {
     else if (a == "--best-effort") best_effort = true;
     else if (a == "--pad-frames") pad_frames = true;
     else if (a == "--wait-commands") wait_commands = true;
+    else if (a == "--stamp-offset") stamp_offset = std::stoll(next());
     else if (a == "--match-timeout") match_timeout = std::stod(next());
     else if (a == "--security") security = next();
     else if (a == "--busy") busy = std::stoi(next());
@@ -317,7 +321,8 @@ int main(int argc, char** argv) {
     }
     uint64_t stamp = std::chrono::duration_cast<std::chrono::nanoseconds>(
                          std::chrono::system_clock::now().time_since_epoch())
-                         .count();
+                         .count() +
+                     stamp_offset;
     Writer w;
     w.put<int32_t>(static_cast<int32_t>(stamp / 1000000000));
     w.put<uint32_t>(static_cast<uint32_t>(stamp % 1000000000));
