@@ -152,6 +152,21 @@ fn stamp_ns(t: &Time) -> u64 {
     u64::try_from(t.sec).unwrap_or(0) * 1_000_000_000 + u64::from(t.nanosec)
 }
 
+/// A first frame older than this at its arrival was stamped on another clock (a companion
+/// computer that never set its time, a laptop hours off), not late: the flight's time (its
+/// start, `--duration`, the decisions' times) is this machine's, so that camera's frames are
+/// taken as captured on arrival — else the flight would end at once, its time limit long past.
+const CLOCKS_APART_NS: u64 = 10_000_000_000;
+
+/// The camera's clock against this machine's, as its first frame showed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum CameraClock {
+    /// The same clock, give or take latency.
+    Same,
+    /// Behind by this many ns.
+    Behind(u64),
+}
+
 const CAMERA: Token = Token(0);
 
 /// How long the driver's services are given to be discovered once its camera is.
@@ -177,6 +192,9 @@ pub struct Ros2Source {
     seq: u64,
     first: Option<SourceFrame>,
     last_stamp_ns: Option<u64>,
+    /// How far behind this machine's clock the camera's was at its first frame, when that is
+    /// another clock ([`CLOCKS_APART_NS`]), not latency; `None` until a frame is taken.
+    camera_clock: Option<CameraClock>,
     /// The last DDS sequence number taken from each camera publisher: a gap is frames lost
     /// before `cbl` took them (on the wire, or pushed out of the reader's keep-last history).
     last_sample: BTreeMap<ros2_client::Gid, i64>,
@@ -296,6 +314,7 @@ impl Ros2Source {
             seq: 0,
             first: None,
             last_stamp_ns: None,
+            camera_clock: None,
             last_sample: BTreeMap::new(),
             landing: None,
             takeoff: None,
@@ -592,7 +611,24 @@ impl Ros2Source {
                 ));
                 continue;
             }
-            if capture_ns > arrival_ns {
+            if self.camera_clock.is_none() {
+                let clock = match arrival_ns.checked_sub(capture_ns) {
+                    Some(behind) if behind > CLOCKS_APART_NS => CameraClock::Behind(behind),
+                    _ => CameraClock::Same,
+                };
+                if let CameraClock::Behind(behind) = clock {
+                    self.damage.push(format!(
+                        "{}: the first frame stamped {:.1} s behind this machine's clock (clocks \
+                         apart?): every frame taken as captured on arrival",
+                        self.options.camera_topic,
+                        behind as f64 * 1e-9
+                    ));
+                }
+                self.camera_clock = Some(clock);
+            }
+            if let Some(CameraClock::Behind(_)) = self.camera_clock {
+                capture_ns = arrival_ns;
+            } else if capture_ns > arrival_ns {
                 self.damage.push(format!(
                     "{}: frame stamped {:.3} s in the future (clocks apart?); taken as captured \
                      on arrival",

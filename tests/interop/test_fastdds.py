@@ -201,3 +201,32 @@ def test_a_keystore_made_by_cbl_secures_fast_dds_and_keeps_out_another_ca(
 
     assert exchange(ks / "enclaves/cbl/camera") == 50
     assert exchange(other / "enclaves/cbl/camera") == 0
+
+
+def test_a_camera_whose_clock_is_an_hour_behind_is_flown_on_arrival_times(
+        cbl_bin, fastdds_peer, netns, tmp_path):
+    """A companion computer whose clock was never set stamps its frames in the past. The flight
+    is timed on this machine's clock: every frame is flown, taken as captured on arrival, and
+    one line says why (the flight used to end at once, its time limit long past, no frame
+    flown)."""
+    jpg, _, _ = camera_images(cbl_bin, tmp_path)
+    code, stdout, err, peer, out = fly(
+        cbl_bin, fastdds_peer, netns, tmp_path,
+        ["--source", "ros2:/camera/image_raw/compressed", "--qos", "reliable", "--wait", "20"],
+        ["--image", jpg, "--frames", "45", "--fps", "30", "--listen", "5",
+         "--stamp-offset", str(-3600 * 10**9)])
+    assert peer.returncode == 0, peer.stdout + peer.stderr
+    assert code == 3, err  # the source's times are not the camera's: said, exit 3
+    summary, report = json.loads(stdout), json.loads(peer.stdout)
+    assert summary["frames"] == 45 and summary["ending"] == "source ended", summary
+    assert len(report["twists"]) == summary["processed"] + 2, summary
+    behind = [d for d in summary["source_damage"] if "behind this machine's clock" in d]
+    assert len(behind) == 1 and "3600." in behind[0], summary["source_damage"]
+    messages = cbl_messages(cbl_bin, out)
+    images = [m for m in messages if m["topic"] == "/camera/image/compressed"]
+    # Recorded as captured on arrival: an hour (and the wire's latency) after their stamps.
+    stamps = [i["message"]["header"]["stamp"]["sec"] * 10**9
+              + i["message"]["header"]["stamp"]["nanosec"] for i in images]
+    assert len(stamps) == 45 and stamps == sorted(stamps)
+    assert all(0 <= got - sent - 3600 * 10**9 < 10**9
+               for got, sent in zip(stamps, report["published"])), (stamps[:3], report["published"][:3])

@@ -37,6 +37,10 @@
 
 #include "cdr_bytes.hpp"
 
+#include <execinfo.h>
+#include <signal.h>
+#include <unistd.h>
+
 #include <chrono>
 #include <cmath>
 #include <cstdint>
@@ -52,6 +56,17 @@
 #include <vector>
 
 using namespace eprosima::fastdds::dds;
+
+// A crash's backtrace on stderr (the test prints it), then the signal's own exit.
+static void crashed(int sig) {
+  void* frames[64];
+  int n = backtrace(frames, 64);
+  const char msg[] = "fastdds_peer: crashed, backtrace:\n";
+  (void)!write(2, msg, sizeof msg - 1);
+  backtrace_symbols_fd(frames, n, 2);
+  signal(sig, SIG_DFL);
+  raise(sig);
+}
 
 static double monotonic() {
   using namespace std::chrono;
@@ -124,6 +139,8 @@ struct Service {
 };
 
 int main(int argc, char** argv) {
+  signal(SIGSEGV, crashed);
+  signal(SIGABRT, crashed);
   std::string vehicle = "generic", image_path;
   int frames = 60, busy = 0, refuse = 0, raw_w = 0, raw_h = 0;
   double fps = 30, listen = 5, match_timeout = 20;
@@ -364,7 +381,9 @@ int main(int argc, char** argv) {
   for (size_t i = 0; i < request_json.size(); ++i) o << (i ? "," : "") << request_json[i];
   o << "]}";
   std::printf("%s\n", o.str().c_str());
-  p.dp->delete_contained_entities();
-  DomainParticipantFactory::get_instance()->delete_participant(p.dp);
-  return 0;
+  std::fflush(stdout);
+  // No teardown: the report is out and the process's exit frees the rest. A secured Fast DDS
+  // 2.9 participant crashed (SIGSEGV) now and then at some point of a run under load, once in
+  // about two dozen secured runs; if it is ever in the run itself, crashed() says where.
+  std::_Exit(0);
 }
