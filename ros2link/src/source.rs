@@ -163,8 +163,8 @@ const CLOCKS_APART_NS: u64 = 10_000_000_000;
 enum CameraClock {
     /// The same clock, give or take latency.
     Same,
-    /// Behind by this many ns.
-    Behind(u64),
+    /// Behind by more than [`CLOCKS_APART_NS`]: every frame taken as captured on arrival.
+    Behind,
 }
 
 const CAMERA: Token = Token(0);
@@ -192,8 +192,8 @@ pub struct Ros2Source {
     seq: u64,
     first: Option<SourceFrame>,
     last_stamp_ns: Option<u64>,
-    /// How far behind this machine's clock the camera's was at its first frame, when that is
-    /// another clock ([`CLOCKS_APART_NS`]), not latency; `None` until a frame is taken.
+    /// Whether the camera is on this machine's clock, as its first frame showed; `None` until
+    /// a frame is taken.
     camera_clock: Option<CameraClock>,
     /// The last DDS sequence number taken from each camera publisher: a gap is frames lost
     /// before `cbl` took them (on the wire, or pushed out of the reader's keep-last history).
@@ -612,11 +612,13 @@ impl Ros2Source {
                 continue;
             }
             if self.camera_clock.is_none() {
-                let clock = match arrival_ns.checked_sub(capture_ns) {
-                    Some(behind) if behind > CLOCKS_APART_NS => CameraClock::Behind(behind),
-                    _ => CameraClock::Same,
+                let behind = arrival_ns.saturating_sub(capture_ns);
+                let clock = if behind > CLOCKS_APART_NS {
+                    CameraClock::Behind
+                } else {
+                    CameraClock::Same
                 };
-                if let CameraClock::Behind(behind) = clock {
+                if clock == CameraClock::Behind {
                     self.damage.push(format!(
                         "{}: the first frame stamped {:.1} s behind this machine's clock (clocks \
                          apart?): every frame taken as captured on arrival",
@@ -626,7 +628,7 @@ impl Ros2Source {
                 }
                 self.camera_clock = Some(clock);
             }
-            if let Some(CameraClock::Behind(_)) = self.camera_clock {
+            if self.camera_clock == Some(CameraClock::Behind) {
                 capture_ns = arrival_ns;
             } else if capture_ns > arrival_ns {
                 self.damage.push(format!(
