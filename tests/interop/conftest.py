@@ -13,7 +13,8 @@ ROOT = Path(__file__).resolve().parents[2]
 @pytest.fixture(scope="session")
 def cbl_bin() -> Path:
     target = Path(os.environ.get("CARGO_TARGET_DIR", ROOT / "target"))
-    path = Path(os.environ.get("CBL_BIN", target / "release" / "cbl"))
+    # Absolute: some tests run it from another directory (a Slurm job's --chdir).
+    path = Path(os.environ.get("CBL_BIN", target / "release" / "cbl")).absolute()
     if not path.exists():
         pytest.fail(f"{path} not found: build with `cargo build --release` or set CBL_BIN")
     return path

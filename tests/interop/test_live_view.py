@@ -11,6 +11,7 @@ import socket
 import subprocess
 import time
 from collections import defaultdict
+from contextlib import contextmanager
 from pathlib import Path
 
 import pytest
@@ -42,6 +43,42 @@ def wait_for_port(port: int, timeout: float = 20.0):
                 return
         time.sleep(0.1)
     raise AssertionError(f"nothing listens on 127.0.0.1:{port}")
+
+
+@contextmanager
+def receiving_server(port: int, save: Path):
+    """A headless Rerun server on 127.0.0.1:`port` saving what it receives to `save`; stopped
+    with SIGINT, Ctrl-C (it writes as it receives; it installs no handler of its own, so SIGINT's
+    default action ends it). The server gets SIGINT's default disposition: a test suite started
+    in the background by a shell inherits SIGINT ignored, and a server started from it would
+    never stop. One that does not exit within 20 s is killed, and the failure carries its log
+    and the state of its threads."""
+    log = save.with_suffix(".log")
+    with open(log, "wb") as err:
+        viewer = subprocess.Popen(
+            [RERUN, "--serve-grpc", "--bind", "127.0.0.1", "--port", str(port), "--save", save],
+            stdout=subprocess.DEVNULL, stderr=err, env=ENV,
+            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+        )
+    try:
+        wait_for_port(port)
+        yield viewer
+    finally:
+        viewer.send_signal(signal.SIGINT)
+        try:
+            viewer.wait(timeout=20)
+        except subprocess.TimeoutExpired:
+            tasks = Path(f"/proc/{viewer.pid}/task")
+            states = sorted(
+                (t / "stat").read_text().split(") ")[1][0] + " " + (t / "comm").read_text().strip()
+                for t in tasks.iterdir()
+            ) if tasks.exists() else []
+            viewer.kill()
+            viewer.wait()
+            raise AssertionError(
+                f"the Rerun server did not exit within 20 s of SIGINT; threads: {states}; "
+                f"log: {log.read_text(errors='replace')[-3000:]}"
+            )
 
 
 def received(rrd: Path) -> dict:
@@ -99,12 +136,7 @@ def check_against_the_flight(entities: dict, flight: Path, summary: dict):
 def test_a_flight_streams_to_a_running_viewer_as_it_flies(cbl_bin, tmp_path):
     port = free_port()
     got = tmp_path / "received.rrd"
-    viewer = subprocess.Popen(
-        [RERUN, "--serve-grpc", "--bind", "127.0.0.1", "--port", str(port), "--save", got],
-        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=ENV,
-    )
-    try:
-        wait_for_port(port)
+    with receiving_server(port, got):
         flight = tmp_path / "live.mcap"
         # The tiny models fly into a wall within seconds: a crash to mark as it happens.
         proc = run_cbl(
@@ -116,9 +148,6 @@ def test_a_flight_streams_to_a_running_viewer_as_it_flies(cbl_bin, tmp_path):
         assert summary["live_view"]["viewer"] == "delivered", summary
         assert summary["live_view"]["failures"] >= 1
         time.sleep(1.0)
-    finally:
-        viewer.send_signal(signal.SIGINT)
-        viewer.wait(timeout=20)
     # The receiving server saves the stream without a footer of its own; the stream verifies.
     verify = rerun("rrd", "verify", "--check-footers=false", got)
     assert verify.returncode == 0, verify.stderr + verify.stdout
@@ -222,21 +251,13 @@ def test_replay_and_refly_stream_their_output_as_they_run(cbl_bin, tmp_path):
         port = free_port()
         got = tmp_path / f"{name}.rrd"
         out = tmp_path / f"{name}.mcap"
-        viewer = subprocess.Popen(
-            [RERUN, "--serve-grpc", "--bind", "127.0.0.1", "--port", str(port), "--save", got],
-            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=ENV,
-        )
-        try:
-            wait_for_port(port)
+        with receiving_server(port, got):
             proc = run_cbl(cbl_bin, *command, "-o", out,
                            "--rerun-connect", f"rerun+http://127.0.0.1:{port}/proxy")
             # A replay waits for a viewer that keeps up: nothing is dropped.
             assert "0 dropped for the viewer" in proc.stderr, proc.stderr
             assert "; delivered" in proc.stderr, proc.stderr
             time.sleep(1.0)
-        finally:
-            viewer.send_signal(signal.SIGINT)
-            viewer.wait(timeout=20)
         assert rerun("rrd", "verify", "--check-footers=false", got).returncode == 0
         # The recording is named by the output; its estimates are the run's own (v2).
         entities = received(got)
