@@ -61,7 +61,7 @@ struct ServeArgs {
     #[arg(long, default_value_t = 90, value_parser = clap::value_parser!(u8).range(1..=100))]
     jpeg_quality: u8,
     /// The camera topic [default: the --vehicle's own camera (ardrone, tello), else
-    /// /camera/image_raw/compressed].
+    /// /camera/image_raw/compressed, or /camera/image_raw with --raw].
     #[arg(long, value_name = "TOPIC")]
     topic: Option<String>,
     /// Publish raw sensor_msgs/msg/Image (rgb8) instead of JPEG CompressedImage (a driver's
@@ -403,6 +403,7 @@ fn serve(args: ServeArgs) -> Result<Outcome> {
     (options.camera_topic, options.camera_type) = match (&args.topic, own_camera) {
         (Some(topic), _) => (topic.clone(), ros2link::CameraType::Compressed),
         (None, Some((topic, kind))) => (topic, kind),
+        (None, None) if args.raw => ("/camera/image_raw".into(), ros2link::CameraType::Raw),
         (None, None) => (
             "/camera/image_raw/compressed".into(),
             ros2link::CameraType::Compressed,

@@ -75,6 +75,43 @@ fn finish(child: Child) -> Output {
 }
 
 #[test]
+fn a_raw_served_camera_is_on_image_raw_and_flown_there() {
+    // `--raw` alone: sensor_msgs/msg/Image on /camera/image_raw (it was published under the
+    // compressed topic's name).
+    let Some(ns) = Netns::new() else { return };
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("raw.mcap");
+    let server = serve(&ns, &["--raw", "--duration", "10"]);
+    let fly = ns
+        .cbl(&[
+            "fly",
+            "--source",
+            "ros2:/camera/image_raw",
+            "--duration",
+            "3",
+            "-o",
+            out.to_str().unwrap(),
+            "--json",
+        ])
+        .output()
+        .unwrap();
+    let served = finish(server);
+    assert!(
+        fly.status.code().is_some_and(|c| c == 0 || c == 3),
+        "fly: {}",
+        stderr(&fly)
+    );
+    assert!(served.status.success(), "serve: {}", stderr(&served));
+    assert!(
+        stderr(&served).contains("on /camera/image_raw (domain"),
+        "{}",
+        stderr(&served)
+    );
+    let summary: serde_json::Value = serde_json::from_slice(&fly.stdout).unwrap();
+    assert!(summary["processed"].as_u64().unwrap() > 10, "{summary}");
+}
+
+#[test]
 fn a_live_flight_over_ros2_against_the_served_simulator_is_recorded_and_analysed() {
     let Some(ns) = Netns::new() else { return };
     let dir = tempfile::tempdir().unwrap();
