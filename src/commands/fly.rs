@@ -244,15 +244,6 @@ impl Ros2Args {
             QosArg::BestEffort => ros2link::CameraQos::BestEffort,
             QosArg::Reliable => ros2link::CameraQos::Reliable,
         };
-        if link.wire.security.is_some() && link.camera_type == ros2link::CameraType::Raw {
-            // Measured: no frame of a secured raw camera, from Fast DDS or from `cbl sim serve`
-            // (third_party/rustdds/PATCHES.md).
-            errln!(
-                "cbl: warning: a raw camera (sensor_msgs/msg/Image) is fragmented on the wire, and \
-                 RustDDS takes no fragmented sample under DDS Security yet: fly the camera's \
-                 compressed topic"
-            );
-        }
         link.wait = seconds("--wait", self.wait)?;
         link.link_timeout = seconds("--link-timeout", self.link_timeout)?;
         Ok(link)

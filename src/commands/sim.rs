@@ -412,16 +412,6 @@ fn serve(args: ServeArgs) -> Result<Outcome> {
     if args.raw {
         options.camera_type = ros2link::CameraType::Raw;
     }
-    if let Some(security) = &options.wire.security
-        && options.camera_type == ros2link::CameraType::Raw
-    {
-        bail!(
-            "sim serve: a raw camera on a secured graph ({}) is not served yet: its frames are \
-             fragmented on the wire and RustDDS takes no fragmented sample under DDS Security \
-             (third_party/rustdds/PATCHES.md); serve JPEG frames (without --raw)",
-            security.enclave
-        );
-    }
     options.max_duration = std::time::Duration::from_secs_f64(args.duration);
     let stop = flightloop::stop_on_signals()?;
     errln!(

@@ -213,15 +213,6 @@ fn under_enforce_a_missing_or_bad_enclave_is_one_line_and_nothing_joins() {
             "key.pem is not a PEM private key",
         ),
         (
-            [
-                &serve[..],
-                &["--raw", "--keystore", ks_arg, "--enclave", "/cbl/sim"],
-            ]
-            .concat(),
-            vec![],
-            "a raw camera on a secured graph (/cbl/sim) is not served yet",
-        ),
-        (
             [&fly[..], &["--enclave", "/../../etc"]].concat(),
             vec![("ROS_SECURITY_KEYSTORE", ks_arg)],
             "enclave \"/../../etc\" is not a ROS namespace",

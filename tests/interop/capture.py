@@ -22,6 +22,9 @@ def main():
     parser.add_argument("--interface", default="lo")
     args = parser.parse_args()
     sock = socket.socket(socket.AF_PACKET, socket.SOCK_RAW, socket.htons(ETH_P_ALL))
+    # Room for bursts (a raw camera's frame is a few 64 kB datagrams at once); root may
+    # exceed rmem_max.
+    sock.setsockopt(socket.SOL_SOCKET, getattr(socket, "SO_RCVBUFFORCE", 33), 32 << 20)
     sock.bind((args.interface, 0))
     sock.settimeout(0.2)
     end = time.monotonic() + args.seconds

@@ -36,12 +36,13 @@ def keystore(cbl_bin, tmp_path):
 
 def secured_flight(cbl_bin, peer_bin, netns, tmp_path, jpg, peer_security, fly_wait=20,
                    frames=60, capture=False, secured=True, reliable=True, raw=None,
-                   peer_clock=()):
+                   peer_clock=(), peer_env=()):
     """cbl fly (enclave /cbl/fly, or unsecured) against a Fast DDS camera with
     `peer_security` (an enclave directory, or None: unsecured), 30 frames/s, reliable (fly
     --qos reliable) or best effort (fly's default); JPEG frames whose payloads end at every
-    offset modulo 4 (--pad-frames), or raw bgr8 frames `raw` = (width, height, path). (code,
-    summary or None, stderr, peer report, captured payloads or None, file)."""
+    offset modulo 4 (--pad-frames), or raw bgr8 frames `raw` = (width, height, path); the
+    peer run with `peer_env` (NAME=VALUE strings) set. (code, summary or None, stderr, peer
+    report, captured payloads or None, file)."""
     ks = tmp_path / "keystore"
     out = tmp_path / "secured.mcap"
     env = {k: v for k, v in os.environ.items()
@@ -76,7 +77,8 @@ def secured_flight(cbl_bin, peer_bin, netns, tmp_path, jpg, peer_security, fly_w
     if peer_clock:
         # Its frames stamped on the real clock (the flight's time is theirs).
         peer_args += ["--stamp-offset", str(PAST_DAYS * 86_400 * 10**9)]
-    peer = subprocess.run(["ip", "netns", "exec", netns, *peer_clock, str(peer_bin), *peer_args],
+    peer = subprocess.run(["ip", "netns", "exec", netns, "env", *peer_env, *peer_clock,
+                           str(peer_bin), *peer_args],
                           capture_output=True, text=True, timeout=120, env=env)
     stdout, stderr = pilot.communicate(timeout=90)
     wire = None
@@ -128,6 +130,48 @@ def test_a_permitted_secured_camera_is_flown_frame_for_frame_and_nothing_is_plai
     assert plain(wire, jpg) == 0
 
 
+@pytest.mark.parametrize("reliable", [True, False], ids=["reliable", "best-effort"])
+def test_a_permitted_secured_raw_camera_is_flown_frame_for_frame_from_its_fragments(
+        cbl_bin, fastdds_peer, netns, tmp_path, keystore, reliable):
+    """A raw bgr8 camera (320×180: 172 kB a frame, sent in DATA_FRAGs, each fragment encrypted
+    on its own and so 44 bytes longer than the fragment size: RustDDS 0.15.1 refused them all
+    before decoding; third_party/rustdds/PATCHES.md, patch 4). Every frame taken, its pixels
+    the camera's, none of them plain on the wire."""
+    ks, _ = keystore
+    jpg, raw, image = camera_images(cbl_bin, tmp_path)
+    code, summary, err, peer, wire, out = secured_flight(
+        cbl_bin, fastdds_peer, netns, tmp_path, jpg, ks / "enclaves/camera", capture=True,
+        reliable=reliable, raw=raw, frames=45)
+    assert peer.returncode == 0, peer.stdout + peer.stderr
+    assert code == 0, err
+    assert "warning" not in err, err
+    link = summary["link"]
+    assert link["frames_lost"] == 0 and link["gaps"] == 0, (summary, err)
+    assert summary["frames"] == 45 if reliable else 40 <= summary["frames"] <= 45, (summary, err)
+    report = json.loads(peer.stdout)
+    assert len(report["twists"]) == summary["processed"] + 2, (summary, len(report["twists"]))
+    assert_lands(report, err)
+    bgr = raw[2].read_bytes()
+    # 45 frames crossed the wire (the capture may miss datagrams in a burst: most of them
+    # seen), none of their pixels readable; the recorded pixels are the camera's (decrypted
+    # and reassembled right).
+    assert len(wire) > 30 * len(bgr), len(wire)
+    assert sum(wire.count(bgr[i:i + 24]) for i in range(len(bgr) // 3, len(bgr) - 64, 4999)) == 0
+    frames = recorded_images(out)
+    assert len(frames) == summary["frames"]
+    assert all(f == image.tobytes() for f in frames)
+
+
+def recorded_images(flight):
+    """The RGB pixels of every camera frame in a flight file (recorded as PNG)."""
+    from io import BytesIO
+
+    from PIL import Image
+    from test_ros2_peer import flight_messages
+    return [Image.open(BytesIO(bytes(m.data))).convert("RGB").tobytes()
+            for _, m in flight_messages(flight)["/camera/image/compressed"]]
+
+
 def test_an_unsecured_camera_reaches_nothing_and_unsecured_frames_are_plain_on_the_wire(
         cbl_bin, fastdds_peer, netns, tmp_path, keystore):
     """The capture's control first: unsecured on both ends, the frames are found on the wire as
@@ -158,21 +202,24 @@ def test_a_camera_of_another_ca_reaches_nothing(cbl_bin, fastdds_peer, netns, tm
 
 
 
-def test_a_secured_simulator_is_flown_by_a_secured_navigator(cbl_bin, netns, tmp_path):
+@pytest.mark.parametrize("raw", [False, True], ids=["jpeg", "raw"])
+def test_a_secured_simulator_is_flown_by_a_secured_navigator(cbl_bin, netns, tmp_path, raw):
     """RustDDS at both ends (`cbl sim serve` and `cbl fly`, enclaves of one keystore), best
-    effort: every frame after the first is taken (RustDDS 0.15.1 took 126 of 537 here), every
-    command reaches the vehicle and the land ends the flight."""
+    effort: every frame after the first is taken (RustDDS 0.15.1 took 126 of 537 JPEG frames
+    here, and no raw one: its fragments were refused, and its datagrams of them were too long
+    once encrypted), every command reaches the vehicle and the land ends the flight."""
     ks, _ = keystores(cbl_bin, tmp_path, ("/cbl/fly", "/cbl/sim"), "/cbl/sim")
     env = {k: v for k, v in os.environ.items()
            if k not in ("ROS_DOMAIN_ID", "RMW_IMPLEMENTATION") and not k.startswith("ROS_SECURITY")}
     out = tmp_path / "served.mcap"
+    topic = "/camera/image_raw" if raw else "/camera/image_raw/compressed"
     serve = subprocess.Popen(
         ["ip", "netns", "exec", netns, str(cbl_bin), "sim", "serve", "--keystore", str(ks),
-         "--enclave", "/cbl/sim", "--duration", "20", "--json"],
+         "--enclave", "/cbl/sim", "--duration", "20", "--json", *(["--raw"] if raw else [])],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
     fly = subprocess.run(
         ["ip", "netns", "exec", netns, str(cbl_bin), "fly", "--source",
-         "ros2:/camera/image_raw/compressed", "--keystore", str(ks), "--enclave", "/cbl/fly",
+         f"ros2:{topic}", "--keystore", str(ks), "--enclave", "/cbl/fly",
          "--wait", "15", "--duration", "8", "-o", str(out), "--json"],
         capture_output=True, text=True, timeout=60, env=env)
     served_out, served_err = serve.communicate(timeout=60)
@@ -188,6 +235,72 @@ def test_a_secured_simulator_is_flown_by_a_secured_navigator(cbl_bin, netns, tmp
         (summary, served)
     info = json.loads(run_cbl(cbl_bin, "info", out, "--json").stdout)[0]["metadata"]["cbl.flight"]
     assert info["ros2_security"].startswith("enclave /cbl/fly (CN=/cbl/fly"), info
+
+
+def not_permitted_to_publish(enclave: Path, keystore: Path):
+    """The enclave's permissions re-written so that it may publish no ROS topic (`rt/`; it
+    still subscribes to all of them), and signed again by the keystore's permissions CA, as
+    `ros2 security` signs them."""
+    xml = enclave / "permissions.xml"
+    text = xml.read_text()
+    publish = text.index("<publish>")
+    rt = text.index("<topic>rt/*</topic>", publish)
+    assert rt < text.index("</publish>", publish)
+    text = text[:rt] + "<topic>rt/nothing_of_the_camera</topic>" + text[rt + 19:]
+    xml.write_text(text)
+    subprocess.run(["openssl", "smime", "-sign", "-text", "-in", xml,
+                    "-out", enclave / "permissions.p7s",
+                    "-signer", keystore / "public/permissions_ca.cert.pem",
+                    "-inkey", keystore / "private/permissions_ca.key.pem"],
+                   check=True, capture_output=True)
+    return text
+
+
+@pytest.fixture(scope="module")
+def skip_local_write_check(tmp_path_factory):
+    """fastdds/skip_local_write_check.cpp as a shared object to preload into the peer."""
+    if shutil.which("g++") is None:
+        pytest.skip("the peer that skips its own permission check needs g++")
+    so = tmp_path_factory.mktemp("preload") / "skip_local_write_check.so"
+    subprocess.run(["g++", "-std=c++17", "-O1", "-shared", "-fPIC",
+                    str(HERE / "fastdds" / "skip_local_write_check.cpp"), "-o", str(so)],
+                   check=True)
+    return so
+
+
+def test_a_camera_not_permitted_to_publish_reaches_nothing(cbl_bin, fastdds_peer, netns,
+                                                           tmp_path, keystore,
+                                                           skip_local_write_check):
+    """A camera of the same keystore (authenticated, its permissions signed by the same CA)
+    whose permissions do not let it publish the camera topic. Fast DDS refuses to create that
+    writer itself (shown first); preloaded with skip_local_write_check.so it writes anyway, and
+    the navigator takes none of its frames: RustDDS checks the remote writer's permissions
+    (check_remote_datawriter). Control: the same preloaded peer with its permitted identity is
+    flown, so the preload alone stops nothing."""
+    ks, _ = keystore
+    jpg, _, _ = camera_images(cbl_bin, tmp_path)
+    camera = ks / "enclaves/camera"
+    preload = [f"LD_PRELOAD={skip_local_write_check}"]
+    code, summary, err, peer, _, out = secured_flight(
+        cbl_bin, fastdds_peer, netns, tmp_path, jpg, camera, frames=30, peer_env=preload)
+    assert code == 0 and summary["frames"] == 30, err
+    assert "allowed without a check" in peer.stderr, peer.stderr
+    out.unlink()
+
+    not_permitted_to_publish(camera, ks)
+    code, summary, err, peer, _, out = secured_flight(
+        cbl_bin, fastdds_peer, netns, tmp_path, jpg, camera, fly_wait=6, frames=30)
+    assert "the camera writer was refused" in peer.stdout, peer.stdout + peer.stderr
+    assert code == 1 and "no frame on /camera/image_raw/compressed" in err, err
+
+    code, summary, err, peer, _, out = secured_flight(
+        cbl_bin, fastdds_peer, netns, tmp_path, jpg, camera, fly_wait=6, frames=30,
+        peer_env=preload)
+    assert "allowed without a check" in peer.stderr, peer.stderr
+    # Its writer was never matched by the navigator's reader: not a frame was sent.
+    assert "cbl never matched the camera" in peer.stdout, peer.stdout + peer.stderr
+    assert code == 1 and "no frame on /camera/image_raw/compressed" in err, err
+    assert not out.exists()
 
 
 PAST_DAYS = 2000

@@ -34,6 +34,7 @@
 #include <fastdds/dds/subscriber/qos/DataReaderQos.hpp>
 #include <fastdds/dds/topic/TopicDataType.hpp>
 #include <fastdds/rtps/common/WriteParams.h>
+#include <fastdds/rtps/transport/UDPv4TransportDescriptor.h>
 
 #include "cdr_bytes.hpp"
 
@@ -66,6 +67,17 @@ static void crashed(int sig) {
   backtrace_symbols_fd(frames, n, 2);
   signal(sig, SIG_DFL);
   raise(sig);
+}
+
+// The peer's exit, on every path once a participant exists: its report flushed, and no
+// teardown. Fast DDS 2.9 crashes (SIGSEGV) now and then deleting a secured participant at exit
+// (DomainParticipantFactory's destructor → EDPSimple::removeLocalWriter →
+// WriterHistory::add_change; seen in about one secured run in twenty, and in every run whose
+// camera writer was refused), which would lose the report; the process's exit frees the rest.
+[[noreturn]] static void finish(int code) {
+  std::fflush(stdout);
+  std::fflush(stderr);
+  std::_Exit(code);
 }
 
 static double monotonic() {
@@ -191,11 +203,17 @@ int main(int argc, char** argv) {
 
   Peer p;
   DomainParticipantQos pq = PARTICIPANT_QOS_DEFAULT;
+  // UDP only: the shared-memory transport (a builtin) reaches only other Fast DDS processes,
+  // never cbl, and a peer that exits without teardown (finish) would leave its segments in
+  // /dev/shm.
+  pq.transport().use_builtin_transports = false;
+  pq.transport().user_transports.push_back(
+      std::make_shared<eprosima::fastdds::rtps::UDPv4TransportDescriptor>());
   if (!security.empty()) secure_properties(pq, security);
   p.dp = DomainParticipantFactory::get_instance()->create_participant(0, pq);
   if (!p.dp) {
     std::printf("{\"error\":\"the participant was refused\"}\n");
-    return 1;
+    finish(1);
   }
   p.pub = p.dp->create_publisher(PUBLISHER_QOS_DEFAULT);
   p.sub = p.dp->create_subscriber(SUBSCRIBER_QOS_DEFAULT);
@@ -209,7 +227,7 @@ int main(int argc, char** argv) {
   DataWriter* camera = p.writer(camera_topic, camera_type, !best_effort, 5);
   if (!camera) {  // DDS Security's own check: not permitted to publish it
     std::printf("{\"error\":\"the camera writer was refused\"}\n");
-    return 1;
+    finish(1);
   }
   std::string cmd_topic =
       vehicle == "mavros" ? "rt/mavros/setpoint_velocity/cmd_vel_unstamped" : "rt/cmd_vel";
@@ -325,7 +343,7 @@ int main(int argc, char** argv) {
     if (monotonic() > deadline) {
       std::printf(wait_commands ? "{\"error\":\"cbl never matched the camera and command topics\"}\n"
                                 : "{\"error\":\"cbl never matched the camera topic\"}\n");
-      return 1;
+      finish(1);
     }
     drain();
     std::this_thread::sleep_for(std::chrono::milliseconds(20));
@@ -381,9 +399,5 @@ int main(int argc, char** argv) {
   for (size_t i = 0; i < request_json.size(); ++i) o << (i ? "," : "") << request_json[i];
   o << "]}";
   std::printf("%s\n", o.str().c_str());
-  std::fflush(stdout);
-  // No teardown: the report is out and the process's exit frees the rest. A secured Fast DDS
-  // 2.9 participant crashed (SIGSEGV) now and then at some point of a run under load, once in
-  // about two dozen secured runs; if it is ever in the run itself, crashed() says where.
-  std::_Exit(0);
+  finish(0);
 }
