@@ -4,9 +4,9 @@ DDS (tests/interop/ros2_peer.py and driver_peer.py, PyPI cyclonedds) and eProsim
 (tests/interop/fastdds/fastdds_peer.cpp, Debian's 2.9, built here with g++), each publishing
 N frames at 30 Hz best effort to `cbl fly --source ros2:…` flying them with its models, at three
 sizes: a 320×180 JPEG CompressedImage, raw bgr8 Images of 640×360 (691 kB) and 960×720 (2 MB);
-and the Fast DDS JPEG camera again on a secured graph (SROS2: an enclave of a `cbl security`
-keystore on each side, sros2's default governance, every payload encrypted), so that secured and
-unsecured are measured side by side.
+and the Fast DDS JPEG and 640×360 cameras again on a secured graph (SROS2: an enclave of a
+`cbl security` keystore on each side, sros2's default governance, every payload encrypted), so
+that secured and unsecured are measured side by side.
 
 For every frame `cbl` recorded: the camera's stamp (taken just before it was written) to the
 moment DDS handed it to cbl (its log time in the flight), and how many of those published were
@@ -126,6 +126,13 @@ def main() -> int:
                 cases.append(("Fast DDS", f"{w}×{h} bgr8", "ros2", "tello",
                               [str(fastdds), "--vehicle", "tello", "--image", str(bgr), "--raw",
                                str(w), str(h), *common, "--best-effort"]))
+                if w == 640:
+                    # Fragmented and encrypted (each fragment on its own).
+                    cases.append(("Fast DDS", f"{w}×{h} bgr8, SROS2", "ros2", "tello",
+                                  [str(fastdds), "--vehicle", "tello", "--image", str(bgr),
+                                   "--raw", str(w), str(h), *common, "--best-effort",
+                                   "--security", str(ks / "enclaves/camera")],
+                                  ["--keystore", str(ks), "--enclave", "/cbl/fly"]))
         print(f"{frames} frames at 30 Hz to cbl fly (RustDDS, best effort); stamp → taken, ms")
         print(f"{'camera':12} {'frame':20} {'taken':>10} {'processed':>9} "
               f"{'p50':>7} {'p95':>7} {'max':>7}")
