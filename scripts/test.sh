@@ -80,4 +80,5 @@ cargo test --release --workspace
 tested="$(mktemp -d)"
 trap 'rm -rf "$tested"' EXIT
 cp "$target/release/cbl" "$tested/cbl"
-CBL_BIN="$tested/cbl" "$root/.venv/bin/python" -m pytest tests/interop -q -n 2 --dist worksteal
+CBL_BIN="$tested/cbl" "$root/.venv/bin/python" -m pytest tests/interop -q -n 2 --dist worksteal \
+  --durations=20
