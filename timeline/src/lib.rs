@@ -1,4 +1,4 @@
-//! The Rerun timeline of one or more runs of a flight, from Rust (the `rerun` SDK 0.36):
+//! The Rerun timeline of one or more runs of a flight, from Rust (the Rerun SDK 0.36, `re_sdk`):
 //! the camera frames as recorded (JPEG, never re-encoded) with the CBL drawn over them, the
 //! estimates, the truth and the thresholds as plots, the commands and the flight's events as
 //! a text log, and the failure windows from analysis as ERROR / WARN entries at their start.
@@ -22,6 +22,17 @@ use analysis::{Flight, FlightMetrics, Severity};
 use flightlog::FlightLog;
 use flightlog::messages::*;
 mod live;
+
+/// The Rerun SDK under the name its documentation uses: `re_sdk` with the archetypes,
+/// components and time columns that the `rerun` façade crate re-exports (the façade is not a
+/// dependency: it builds its command line's catalog client, OAuth and TLS, which the SDK does
+/// not use).
+mod rerun {
+    pub use re_chunk::TimeColumn;
+    pub use re_sdk::*;
+    pub use re_sdk_types::archetypes::*;
+    pub use re_sdk_types::components::{Color, MediaType, TextLogLevel};
+}
 
 pub use live::{LiveOptions, LiveSummary, LiveTap, LiveTarget, LiveView};
 

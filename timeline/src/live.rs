@@ -23,7 +23,7 @@ use recorder::FlightTap;
 
 use crate::{
     BAND, Error, Result, TRUTH, blueprint, cbl_segment, colour, entity, event_level, event_text,
-    failure_log, rr, set_time, style,
+    failure_log, rerun, rr, set_time, style,
 };
 
 /// Where the live stream goes.
