@@ -46,7 +46,8 @@ stamp="$venv/.requirements.sha256"
 want="$(sha256sum "$requirements" | cut -d' ' -f1)"
 if [[ ! -x "$venv/bin/python" ]]; then
   echo "setup: creating $venv" >&2
-  python3 -m venv "$venv"
+  # At its real path (.venv may be a link, as in .ci/run): the scripts' #! lines name it.
+  python3 -m venv "$(realpath -m "$venv")"
 fi
 if [[ "$(cat "$stamp" 2>/dev/null)" != "$want" ]]; then
   echo "setup: installing Python interop tools (tests/interop/requirements.txt)" >&2

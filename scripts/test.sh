@@ -5,8 +5,7 @@
 #   3. pytest tests/interop      our files read by mcap, mcap-ros2-support and rerun; the HTML
 #                                report rendered by headless Chromium (Debian's chromium); the
 #                                determinism contract under emulated CPUs (Debian's qemu-user);
-#                                four workers (pytest-xdist; most tests wait on processes,
-#                                the network or the clock), the slowest tests first
+#                                two workers (pytest-xdist), the slowest tests first
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$root"
@@ -81,5 +80,5 @@ cargo test --release --workspace
 tested="$(mktemp -d)"
 trap 'rm -rf "$tested"' EXIT
 cp "$target/release/cbl" "$tested/cbl"
-CBL_BIN="$tested/cbl" "$root/.venv/bin/python" -m pytest tests/interop -q -n 4 --dist worksteal \
+CBL_BIN="$tested/cbl" "$root/.venv/bin/python" -m pytest tests/interop -q -n 2 --dist worksteal \
   --durations=20
