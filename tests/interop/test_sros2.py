@@ -74,6 +74,10 @@ def secured_flight(cbl_bin, peer_bin, netns, tmp_path, jpg, peer_security, fly_w
         # Frames once the vehicle's command reader is keyed too: a Twist written before that
         # does not reach it (each pair of endpoints is keyed on its own).
         peer_args += ["--security", str(peer_security), "--wait-commands"]
+        if reliable:
+            # The first frame acknowledged before the rest: the key exchange done end to end
+            # (a frame that beats the writer's key is repaired only from a 5-frame history).
+            peer_args.append("--first-acknowledged")
     if peer_clock:
         # Its frames stamped on the real clock (the flight's time is theirs).
         peer_args += ["--stamp-offset", str(PAST_DAYS * 86_400 * 10**9)]

@@ -10,7 +10,7 @@
 //
 //   fastdds_peer --vehicle generic|ardrone|tello|mavros --image FILE [--raw W H] [--frames N] [--fps F]
 //                [--listen S] [--best-effort] [--busy N] [--refuse N] [--match-timeout S]
-//                [--pad-frames] [--wait-commands] [--stamp-offset NS]
+//                [--pad-frames] [--wait-commands] [--first-acknowledged] [--stamp-offset NS]
 //
 // --pad-frames: frame i carries i % 4 zero bytes after the image (a JPEG decoder stops at its
 // end marker), so the camera's payloads end at every offset modulo 4 — the DATA submessage's
@@ -20,6 +20,12 @@
 // --wait-commands: publish the first frame only once the command reader is matched too (under
 // DDS Security each pair of endpoints is keyed on its own: Twists written before this
 // vehicle's reader has the navigator's keys are not delivered to it).
+// --first-acknowledged: after the first frame, wait until every matched reader acknowledged it
+// (reliable), then publish the rest on schedule. Under DDS Security a reader can decode this
+// writer's samples only once it holds the writer's key, which the writer sends when it matches
+// the reader: a frame that arrives first is repaired from the writer's history (5 frames deep)
+// when the key is in, or lost if the key took longer than that (seen once, the first frame,
+// with the test suite on four workers on two cores).
 //
 // prints one JSON object: the stamps published, the Twists and lands received, every service
 // request with its answer.
@@ -159,6 +165,7 @@ int main(int argc, char** argv) {
   bool best_effort = false;
   bool pad_frames = false;
   bool wait_commands = false;
+  bool first_acknowledged = false;
   long long stamp_offset = 0;
   std::string security;  // an enclave directory: join under DDS Security
   for (int i = 1; i < argc; ++i) {
@@ -172,6 +179,7 @@ int main(int argc, char** argv) {
     else if (a == "--best-effort") best_effort = true;
     else if (a == "--pad-frames") pad_frames = true;
     else if (a == "--wait-commands") wait_commands = true;
+    else if (a == "--first-acknowledged") first_acknowledged = true;
     else if (a == "--stamp-offset") stamp_offset = std::stoll(next());
     else if (a == "--match-timeout") match_timeout = std::stod(next());
     else if (a == "--security") security = next();
@@ -348,7 +356,7 @@ int main(int argc, char** argv) {
     drain();
     std::this_thread::sleep_for(std::chrono::milliseconds(20));
   }
-  const double start = monotonic();
+  double start = monotonic();
   for (int i = 0; i < frames; ++i) {
     while (monotonic() < start + i / fps) {
       drain();
@@ -381,6 +389,18 @@ int main(int argc, char** argv) {
     Bytes out{w.b};
     camera->write(&out);
     published.push_back(stamp);
+    if (i == 0 && first_acknowledged) {
+      const double ack_deadline = monotonic() + match_timeout;
+      while (camera->wait_for_acknowledgments(eprosima::fastrtps::Duration_t(0, 20000000)) !=
+             ReturnCode_t::RETCODE_OK) {
+        if (monotonic() > ack_deadline) {
+          std::printf("{\"error\":\"cbl never acknowledged the first frame\"}\n");
+          finish(1);
+        }
+        drain();
+      }
+      start = monotonic() - 1.0 / fps;  // the rest on schedule from now
+    }
   }
   const double end = monotonic() + listen;
   while (monotonic() < end) {
