@@ -21,7 +21,7 @@
 // DDS Security each pair of endpoints is keyed on its own: Twists written before this
 // vehicle's reader has the navigator's keys are not delivered to it).
 // --first-acknowledged: after the first frame, wait until every matched reader acknowledged it
-// (reliable), then publish the rest on schedule. Under DDS Security a reader can decode this
+// (reliable; the camera's heartbeats every 50 ms), then publish the rest on schedule. Under DDS Security a reader can decode this
 // writer's samples only once it holds the writer's key, which the writer sends when it matches
 // the reader: a frame that arrives first is repaired from the writer's history (5 frames deep)
 // when the key is in, or lost if the key took longer than that (seen once, the first frame,
@@ -129,8 +129,13 @@ struct Peer {
     }
     return dp->create_topic(name, type, TOPIC_QOS_DEFAULT);
   }
-  DataWriter* writer(const std::string& name, const std::string& type, bool reliable, int depth) {
+  DataWriter* writer(const std::string& name, const std::string& type, bool reliable, int depth,
+                     double heartbeat_s = 0) {
     DataWriterQos q = DATAWRITER_QOS_DEFAULT;
+    if (heartbeat_s > 0) {  // else Fast DDS's 3 s
+      q.reliable_writer_qos().times.heartbeatPeriod =
+          eprosima::fastrtps::Duration_t(heartbeat_s);
+    }
     q.reliability().kind = reliable ? RELIABLE_RELIABILITY_QOS : BEST_EFFORT_RELIABILITY_QOS;
     q.durability().kind = VOLATILE_DURABILITY_QOS;
     q.history().kind = KEEP_LAST_HISTORY_QOS;
@@ -232,7 +237,9 @@ int main(int argc, char** argv) {
                                                     : "rt/camera/image_raw/compressed";
   std::string camera_type =
       raw ? "sensor_msgs::msg::dds_::Image_" : "sensor_msgs::msg::dds_::CompressedImage_";
-  DataWriter* camera = p.writer(camera_topic, camera_type, !best_effort, 5);
+  // Acknowledgments come in answer to heartbeats: every 50 ms where the first frame is waited for.
+  DataWriter* camera =
+      p.writer(camera_topic, camera_type, !best_effort, 5, first_acknowledged ? 0.05 : 0);
   if (!camera) {  // DDS Security's own check: not permitted to publish it
     std::printf("{\"error\":\"the camera writer was refused\"}\n");
     finish(1);
