@@ -74,6 +74,20 @@ fn finish(child: Child) -> Output {
     child.wait_with_output().unwrap()
 }
 
+/// `cbl fly FLY_ARGS` in the namespace against the running `server`; both must end well (fly
+/// 0 or 3, serve 0). (fly's output, serve's output).
+fn fly_served(ns: &Netns, server: Child, fly_args: &[&str]) -> (Output, Output) {
+    let fly = ns.cbl(&[&["fly"], fly_args].concat()).output().unwrap();
+    let served = finish(server);
+    assert!(
+        fly.status.code().is_some_and(|c| c == 0 || c == 3),
+        "fly: {}",
+        stderr(&fly)
+    );
+    assert!(served.status.success(), "serve: {}", stderr(&served));
+    (fly, served)
+}
+
 #[test]
 fn a_raw_served_camera_is_on_image_raw_and_flown_there() {
     // `--raw` alone: sensor_msgs/msg/Image on /camera/image_raw (it was published under the
@@ -82,9 +96,10 @@ fn a_raw_served_camera_is_on_image_raw_and_flown_there() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("raw.mcap");
     let server = serve(&ns, &["--raw", "--duration", "10"]);
-    let fly = ns
-        .cbl(&[
-            "fly",
+    let (fly, served) = fly_served(
+        &ns,
+        server,
+        &[
             "--source",
             "ros2:/camera/image_raw",
             "--duration",
@@ -92,16 +107,8 @@ fn a_raw_served_camera_is_on_image_raw_and_flown_there() {
             "-o",
             out.to_str().unwrap(),
             "--json",
-        ])
-        .output()
-        .unwrap();
-    let served = finish(server);
-    assert!(
-        fly.status.code().is_some_and(|c| c == 0 || c == 3),
-        "fly: {}",
-        stderr(&fly)
+        ],
     );
-    assert!(served.status.success(), "serve: {}", stderr(&served));
     assert!(
         stderr(&served).contains("on /camera/image_raw (domain"),
         "{}",
@@ -119,9 +126,10 @@ fn a_live_flight_over_ros2_against_the_served_simulator_is_recorded_and_analysed
     let tuned = root.join("samples/configs/tuned.toml");
     let out = dir.path().join("live.mcap");
     let server = serve(&ns, &["--corridor", "3", "--duration", "60"]);
-    let fly = ns
-        .cbl(&[
-            "fly",
+    let (fly, served) = fly_served(
+        &ns,
+        server,
+        &[
             "--source",
             "ros2:/camera/image_raw/compressed",
             "--config",
@@ -131,16 +139,8 @@ fn a_live_flight_over_ros2_against_the_served_simulator_is_recorded_and_analysed
             "-o",
             out.to_str().unwrap(),
             "--json",
-        ])
-        .output()
-        .unwrap();
-    let served = finish(server);
-    assert!(
-        fly.status.code().is_some_and(|c| c == 0 || c == 3),
-        "fly: {}",
-        stderr(&fly)
+        ],
     );
-    assert!(served.status.success(), "serve: {}", stderr(&served));
     let summary: serde_json::Value = serde_json::from_slice(&fly.stdout).unwrap();
     assert_eq!(
         summary["ending"],
