@@ -437,14 +437,19 @@ fn serve(args: ServeArgs) -> Result<Outcome> {
         print_json(&json!({
             "frames": report.frames,
             "commands": report.commands,
+            "commands_lost": report.commands_lost,
             "requests": report.requests,
             "ending": report.ending,
             "distance_flown_m": report.distance_flown_m,
             "seconds": report.seconds,
         }))?;
     } else {
+        let lost = match report.commands_lost {
+            0 => String::new(),
+            n => format!(" ({n} sent but never taken: lost on the link)"),
+        };
         outln!(
-            "served {:.1} s: {} frames, {} commands taken, {:.1} m flown; {}",
+            "served {:.1} s: {} frames, {} commands taken{lost}, {:.1} m flown; {}",
             report.seconds,
             report.frames,
             report.commands,

@@ -211,7 +211,8 @@ def test_a_secured_simulator_is_flown_by_a_secured_navigator(cbl_bin, netns, tmp
     """RustDDS at both ends (`cbl sim serve` and `cbl fly`, enclaves of one keystore), best
     effort: every frame after the first is taken (RustDDS 0.15.1 took 126 of 537 JPEG frames
     here, and no raw one: its fragments were refused, and its datagrams of them were too long
-    once encrypted), every command reaches the vehicle and the land ends the flight."""
+    once encrypted), every command reaches the vehicle or is counted lost by it (a few, on a
+    loaded machine) and the land ends the flight."""
     ks, _ = keystores(cbl_bin, tmp_path, ("/cbl/fly", "/cbl/sim"), "/cbl/sim")
     env = {k: v for k, v in os.environ.items()
            if k not in ("ROS_DOMAIN_ID", "RMW_IMPLEMENTATION") and not k.startswith("ROS_SECURITY")}
@@ -234,9 +235,15 @@ def test_a_secured_simulator_is_flown_by_a_secured_navigator(cbl_bin, netns, tmp
     assert link["frames_lost"] == 0 and link["gaps"] == 0, summary
     assert summary["processed"] >= 100, summary  # 8 s at the camera's 30 frames/s
     assert served["ending"] == "landed", served
-    # A Twist per decision and the land's zero Twist (a hover first, if the link was lost).
-    assert summary["processed"] + 1 <= served["commands"] <= summary["processed"] + 2, \
+    # A Twist per decision and the land's zero Twist (a hover first, if the link was lost),
+    # each taken or counted lost: on a loaded machine the served vehicle's RustDDS, busy
+    # encrypting the camera, can stall for longer than the command writer's keep-last-10
+    # history lasts (2 of 230 lost in one CI run). More than 5 % lost is a broken link (the
+    # release's late key exchange lost up to 25 of a flight's first Twists).
+    lost = served["commands_lost"]
+    assert summary["processed"] + 1 <= served["commands"] + lost <= summary["processed"] + 2, \
         (summary, served)
+    assert lost <= summary["processed"] // 20, (summary, served)
     info = json.loads(run_cbl(cbl_bin, "info", out, "--json").stdout)[0]["metadata"]["cbl.flight"]
     assert info["ros2_security"].startswith("enclave /cbl/fly (CN=/cbl/fly"), info
 
