@@ -88,22 +88,6 @@ const COMMANDS: Token = Token(0);
 const LAND: Token = Token(1);
 const SERVICES: Token = Token(2);
 
-/// The last sequence number taken from each writer, for the samples it sent that never
-/// arrived. The served vehicle is up before any command is sent: a writer's first sample taken
-/// with a sequence number past 1 means those before it were lost too.
-#[derive(Default)]
-struct SequenceGaps {
-    last: std::collections::HashMap<ros2_client::Gid, i64>,
-}
-
-impl SequenceGaps {
-    /// How many of `writer`'s samples before `sample` (its sequence number) never arrived.
-    fn lost_before(&mut self, writer: ros2_client::Gid, sample: i64) -> u64 {
-        let last = self.last.insert(writer, sample).unwrap_or(0);
-        u64::try_from(sample - last - 1).unwrap_or(0)
-    }
-}
-
 /// Where the served vehicle's commands come from.
 enum CommandsIn {
     Twist(Subscription<Twist>, Scale),
@@ -353,7 +337,9 @@ pub fn serve(
     let mut in_link: std::collections::VecDeque<SourceFrame> = Default::default();
     let mut next_capture_ns = sim0;
     let mut landed_at: Option<Instant> = None;
-    let mut command_gaps = SequenceGaps::default();
+    // The served vehicle is up before any command is sent: a writer's first command taken past
+    // number 1 means those before it were lost too.
+    let mut command_gaps = wire::SequenceGaps::default();
     // A crash or the end of the corridor: published once the frames in the link are out.
     let mut ending: Option<FlightEvent> = None;
     let mut events_buf = Events::with_capacity(8);
@@ -393,15 +379,17 @@ pub fn serve(
             match &commands {
                 CommandsIn::Twist(s, scale) => {
                     while let Ok(Some((t, info))) = s.take() {
-                        report.commands_lost +=
-                            command_gaps.lost_before(info.publisher_gid(), info.sequence_number());
+                        report.commands_lost += command_gaps
+                            .take(info.publisher_gid(), info.sequence_number(), true)
+                            .map_or(0, |g| g.lost);
                         taken.push(setpoints(*scale, t.linear.x, t.linear.y, t.angular.z));
                     }
                 }
                 CommandsIn::Hover(s, scale) => {
                     while let Ok(Some((h, info))) = s.take() {
-                        report.commands_lost +=
-                            command_gaps.lost_before(info.publisher_gid(), info.sequence_number());
+                        report.commands_lost += command_gaps
+                            .take(info.publisher_gid(), info.sequence_number(), true)
+                            .map_or(0, |g| g.lost);
                         taken.push(setpoints(
                             *scale,
                             f64::from(h.vx),
@@ -576,27 +564,4 @@ fn answer_driver(driver: &DriverIn, requests: &mut Vec<String>) -> bool {
         }
     }
     land
-}
-
-#[cfg(test)]
-mod tests {
-    use super::SequenceGaps;
-
-    #[test]
-    fn every_sample_a_writer_skipped_is_counted_once_and_writers_apart() {
-        let (a, b) = (
-            ros2_client::Gid::from([1; 16]),
-            ros2_client::Gid::from([2; 16]),
-        );
-        let mut gaps = SequenceGaps::default();
-        // A writer's first samples lost before the first one taken, then in order, then a gap.
-        let lost: Vec<u64> = [(a, 3), (a, 4), (b, 1), (a, 9), (b, 2), (a, 10)]
-            .into_iter()
-            .map(|(w, n)| gaps.lost_before(w, n))
-            .collect();
-        assert_eq!(lost, [2, 0, 0, 4, 0, 0]);
-        // A sample again or out of order (neither happens on a reliable reader) loses nothing.
-        assert_eq!(gaps.lost_before(a, 10), 0);
-        assert_eq!(gaps.lost_before(a, 7), 0);
-    }
 }

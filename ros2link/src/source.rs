@@ -17,7 +17,7 @@ use ros2_client::dds::{Context, Node, Subscription};
 
 use crate::driver::{Driver, Outcome};
 use crate::vehicle::{CommandOutput, VehicleProfile};
-use crate::wire::{self, CameraQos, Empty, Twist, WireOptions, types};
+use crate::wire::{self, CameraQos, Empty, Gap, Twist, WireOptions, types};
 use crate::{Error, Result};
 
 /// The words every lost-frames WARNING has (`cbl fly` prints their total once, not each).
@@ -197,7 +197,7 @@ pub struct Ros2Source {
     camera_clock: Option<CameraClock>,
     /// The last DDS sequence number taken from each camera publisher: a gap is frames lost
     /// before `cbl` took them (on the wire, or pushed out of the reader's keep-last history).
-    last_sample: BTreeMap<ros2_client::Gid, i64>,
+    sample_gaps: wire::SequenceGaps,
     /// How the land went, once it was sent: the vehicle is not told twice.
     landing: Option<Outcome>,
     /// What the take-off came to (`--takeoff`).
@@ -315,7 +315,7 @@ impl Ros2Source {
             first: None,
             last_stamp_ns: None,
             camera_clock: None,
-            last_sample: BTreeMap::new(),
+            sample_gaps: Default::default(),
             landing: None,
             takeoff: None,
             loss: Default::default(),
@@ -424,8 +424,10 @@ impl Ros2Source {
             };
             match taken {
                 Ok(Some((header, info))) => {
-                    self.last_sample
-                        .insert(info.publisher_gid(), info.sequence_number());
+                    // Numbers taken, not frames lost.
+                    let _ =
+                        self.sample_gaps
+                            .take(info.publisher_gid(), info.sequence_number(), false);
                     let stamp = stamp_ns(&header.stamp);
                     self.last_stamp_ns = Some(self.last_stamp_ns.map_or(stamp, |l| l.max(stamp)));
                 }
@@ -551,21 +553,19 @@ impl Ros2Source {
                     continue;
                 }
             };
-            let sample = info.sequence_number();
-            let before = match self.last_sample.insert(info.publisher_gid(), sample) {
-                Some(last) => Some(last),
-                // A camera that (re)starts once the flight is under way numbers its frames
-                // from 1: those sent before this reader matched it never arrived.
-                None if self.seq > 0 => Some(0),
-                // The camera was publishing before the flight: what came earlier is not lost.
-                None => None,
-            };
-            if let Some(last) = before
-                && sample > last + 1
+            // A camera that (re)starts once the flight is under way numbers its frames from 1:
+            // those sent before this reader matched it never arrived. One publishing before the
+            // flight: what came earlier is not lost.
+            let gap =
+                self.sample_gaps
+                    .take(info.publisher_gid(), info.sequence_number(), self.seq > 0);
+            if let Some(Gap {
+                lost: n,
+                new_writer,
+            }) = gap
             {
-                let n = sample - last - 1;
-                self.loss.lost(u64::try_from(n).unwrap_or(0));
-                let why = if last == 0 {
+                self.loss.lost(n);
+                let why = if new_writer {
                     "a publisher that started mid-flight, before this reader matched it"
                 } else {
                     "a burst faster than the pilot, past the reader's keep-last-5 history, or \

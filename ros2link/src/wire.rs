@@ -293,9 +293,72 @@ pub struct Empty {
     structure_needs_at_least_one_member: u8,
 }
 
+/// The last sequence number taken from each DDS writer, for the gaps a reader finds in a
+/// writer's numbering: samples lost on the wire, or left behind by a keep-last history.
+#[derive(Debug, Default)]
+pub struct SequenceGaps {
+    last: std::collections::BTreeMap<ros2_client::Gid, i64>,
+}
+
+/// Samples of one writer that never arrived before the one taken.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Gap {
+    /// How many.
+    pub lost: u64,
+    /// Whether the writer was new to this reader (it numbered its samples from 1).
+    pub new_writer: bool,
+}
+
+impl SequenceGaps {
+    /// Takes `writer`'s sample numbered `sample`: the gap before it, if any. A writer not seen
+    /// before counts its first samples as lost when `new_from_one` (the reader was there before
+    /// the writer wrote); otherwise nothing it sent before is.
+    pub fn take(
+        &mut self,
+        writer: ros2_client::Gid,
+        sample: i64,
+        new_from_one: bool,
+    ) -> Option<Gap> {
+        let (last, new_writer) = match self.last.insert(writer, sample) {
+            Some(last) => (last, false),
+            None if new_from_one => (0, true),
+            None => return None,
+        };
+        let lost = u64::try_from(sample - last - 1).ok().filter(|&n| n > 0)?;
+        Some(Gap { lost, new_writer })
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn every_sample_a_writer_skipped_is_counted_once_and_writers_apart() {
+        let (a, b) = (
+            ros2_client::Gid::from([1; 16]),
+            ros2_client::Gid::from([2; 16]),
+        );
+        let mut gaps = SequenceGaps::default();
+        // A writer's first samples lost before the first one taken, then in order, then a gap.
+        let lost: Vec<u64> = [(a, 3), (a, 4), (b, 1), (a, 9), (b, 2), (a, 10)]
+            .into_iter()
+            .map(|(w, n)| gaps.take(w, n, true).map_or(0, |g| g.lost))
+            .collect();
+        assert_eq!(lost, [2, 0, 0, 4, 0, 0]);
+        // A sample again or out of order (neither happens on a reliable reader) loses nothing.
+        assert_eq!(gaps.take(a, 10, true), None);
+        assert_eq!(gaps.take(a, 7, true), None);
+        // A new writer says so; one that was publishing before the reader counts nothing.
+        let c = ros2_client::Gid::from([3; 16]);
+        assert_eq!(gaps.take(c, 5, false), None);
+        let d = ros2_client::Gid::from([4; 16]);
+        let gap = Some(Gap {
+            lost: 4,
+            new_writer: true,
+        });
+        assert_eq!(gaps.take(d, 5, true), gap);
+    }
 
     #[test]
     fn twist_carries_the_setpoints_as_ardrone_autonomy_reads_them() {

@@ -21,11 +21,11 @@
 // DDS Security each pair of endpoints is keyed on its own: Twists written before this
 // vehicle's reader has the navigator's keys are not delivered to it).
 // --first-acknowledged: after the first frame, wait until every matched reader acknowledged it
-// (reliable; the camera's heartbeats every 50 ms), then publish the rest on schedule. Under DDS Security a reader can decode this
-// writer's samples only once it holds the writer's key, which the writer sends when it matches
-// the reader: a frame that arrives first is repaired from the writer's history (5 frames deep)
-// when the key is in, or lost if the key took longer than that (seen once, the first frame,
-// with the test suite on four workers on two cores).
+// (reliable; the camera's heartbeats every 50 ms), then publish the rest on schedule. Under DDS
+// Security a reader can decode this writer's samples only once it holds the writer's key, which
+// the writer sends when it matches the reader: a frame that arrives first is repaired from the
+// writer's history (5 frames deep) when the key is in, or lost if the key took longer than that
+// (seen once, the first frame, with the test suite on four workers on two cores).
 //
 // prints one JSON object: the stamps published, the Twists and lands received, every service
 // request with its answer.
