@@ -741,6 +741,11 @@ impl<'m> Compiler<'m> {
 
     fn compile(mut self, input_shape: &[usize]) -> Result<Network> {
         let inputs = self.model.inputs();
+        if inputs.is_empty() && input_shape.is_empty() {
+            // A graph of constants alone: nothing to feed.
+            self.buffer_sizes.push(0);
+            return self.finish(0);
+        }
         let [input] = inputs else {
             return Err(Error::Unsupported(format!(
                 "the graph has {} inputs; the exact engine runs graphs of one input",
@@ -777,6 +782,11 @@ impl<'m> Compiler<'m> {
                 data: Data::Float(Slot::Buffer(0)),
             },
         );
+        self.finish(input_len)
+    }
+
+    /// Compiles every node, then gathers the outputs.
+    fn finish(mut self, input_len: usize) -> Result<Network> {
         let graph = &self.model.graph;
         for node in &graph.node {
             if !(node.domain.is_empty() || node.domain == "ai.onnx") {

@@ -78,3 +78,105 @@ pub fn tiny_model() -> Vec<u8> {
     }
     .encode_to_vec()
 }
+
+/// A tensor read from a serialized `TensorProto` (an ONNX test data file).
+#[derive(Debug, Clone)]
+pub struct TestTensor {
+    /// Its name (may be empty).
+    pub name: String,
+    /// Its dimensions.
+    pub dims: Vec<usize>,
+    /// Its element type's name (`float32`, `int64`, `float64`…).
+    pub element_type: &'static str,
+    /// Its values, when float32.
+    pub floats: Option<Vec<f32>>,
+}
+
+/// Reads a serialized `TensorProto`.
+pub fn decode_tensor(bytes: &[u8]) -> crate::Result<TestTensor> {
+    let t = TensorProto::decode(bytes).map_err(|e| crate::Error::Decode(e.to_string()))?;
+    let dims = t
+        .dims
+        .iter()
+        .map(|d| usize::try_from(*d))
+        .collect::<Result<Vec<_>, _>>()
+        .map_err(|_| crate::Error::Invalid(format!("dimensions {:?}", t.dims)))?;
+    let floats = if t.data_type == data_type::FLOAT {
+        let n: usize = dims.iter().product();
+        let values: Vec<f32> = if t.raw_data.is_empty() {
+            t.float_data.clone()
+        } else {
+            t.raw_data
+                .chunks_exact(4)
+                .filter_map(|b| <[u8; 4]>::try_from(b).ok())
+                .map(f32::from_le_bytes)
+                .collect()
+        };
+        if values.len() != n {
+            return Err(crate::Error::Invalid(format!(
+                "tensor {:?} of shape {dims:?} holds {} values",
+                t.name,
+                values.len()
+            )));
+        }
+        Some(values)
+    } else {
+        None
+    };
+    Ok(TestTensor {
+        name: t.name,
+        element_type: data_type::name(t.data_type),
+        dims,
+        floats,
+    })
+}
+
+/// `model` with some of its graph inputs made initializers: `frozen` pairs an input's index
+/// (among the inputs that are not initializers) with a serialized `TensorProto` of its value.
+/// The engine folds integer inputs (shapes, axes, indices) at compile time and takes a
+/// convolution's weights as constants, so ONNX's node tests, which feed them as inputs, are run
+/// with them frozen.
+pub fn freeze_inputs(model: &[u8], frozen: &[(usize, &[u8])]) -> crate::Result<Vec<u8>> {
+    let mut model = ModelProto::decode(model).map_err(|e| crate::Error::Decode(e.to_string()))?;
+    let Some(graph) = model.graph.as_mut() else {
+        return Err(crate::Error::Decode("no graph".into()));
+    };
+    let initialized: std::collections::HashSet<String> =
+        graph.initializer.iter().map(|t| t.name.clone()).collect();
+    let inputs: Vec<String> = graph
+        .input
+        .iter()
+        .filter(|i| !initialized.contains(&i.name))
+        .map(|i| i.name.clone())
+        .collect();
+    for (index, bytes) in frozen {
+        let name = inputs
+            .get(*index)
+            .ok_or_else(|| crate::Error::Invalid(format!("the graph has no input {index}")))?;
+        let mut t = TensorProto::decode(*bytes).map_err(|e| crate::Error::Decode(e.to_string()))?;
+        t.name = name.clone();
+        graph.initializer.push(t);
+    }
+    Ok(model.encode_to_vec())
+}
+
+/// The operator types of a serialized model's graph, sorted, each once (`domain.Op` outside
+/// the default domain).
+pub fn operator_types(model: &[u8]) -> crate::Result<Vec<String>> {
+    let model = ModelProto::decode(model).map_err(|e| crate::Error::Decode(e.to_string()))?;
+    let mut ops: Vec<String> = model
+        .graph
+        .iter()
+        .flat_map(|g| &g.node)
+        .map(|n| {
+            if n.domain.is_empty() || n.domain == "ai.onnx" {
+                n.op_type.clone()
+            } else {
+                format!("{}.{}", n.domain, n.op_type)
+            }
+        })
+        .collect();
+    ops.sort();
+    ops.dedup();
+    Ok(ops)
+}
