@@ -1,4 +1,4 @@
-//! `onnx_backend CASES_DIR [--path NAME] [--only node|light] [--json OUT] [--markdown OUT]`
+//! `onnx_backend CASES_DIR [--path NAME] [--only node|light] [--case NAME]… [--json OUT] [--markdown OUT]`
 //!
 //! Runs ONNX's own backend test cases (written by `tests/onnx-backend/generate.py`) through the
 //! exact engine and reports each case and each operator: passed (every output within the case's
@@ -11,6 +11,7 @@
 //! model as an initializer (`exact_onnx::testing::freeze_inputs`), as an exported network holds
 //! its weights and its shapes.
 use std::collections::BTreeMap;
+use std::ops::Not;
 use std::path::{Path, PathBuf};
 
 use exact_onnx::testing::{TestTensor, decode_tensor, freeze_inputs};
@@ -55,6 +56,8 @@ struct CaseReport {
     /// Largest |got − want| / (atol + rtol·|want|) over the outputs (≤ 1 passes).
     #[serde(skip_serializing_if = "Option::is_none")]
     worst: Option<f64>,
+    /// Seconds it took (compile and run).
+    seconds: f64,
 }
 
 #[derive(Debug, Deserialize)]
@@ -146,7 +149,9 @@ fn run_case(dir: &Path, path: KernelPath) -> CaseReport {
         reason: String::new(),
         digest: String::new(),
         worst: None,
+        seconds: 0.0,
     };
+    let started = std::time::Instant::now();
     let outcome = (|| -> Result<(), (Status, String)> {
         let meta: CaseMeta = read(&dir.join("case.json"))
             .and_then(|b| serde_json::from_slice(&b).map_err(|e| e.to_string()))
@@ -191,7 +196,7 @@ fn run_case(dir: &Path, path: KernelPath) -> CaseReport {
                     .map(|(_, t)| t.element_type)
                     .find(|e| *e != "float32")
             }) {
-                return Err((Status::OtherType, format!("a {e} tensor")));
+                return Err((Status::OtherType, format!("a tensor of {e}")));
             }
             let runtime = inputs.iter().position(|(_, t)| t.floats.is_some());
             let frozen: Vec<(usize, &[u8])> = inputs
@@ -214,8 +219,15 @@ fn run_case(dir: &Path, path: KernelPath) -> CaseReport {
                 }
                 None => (Vec::new(), Vec::new()),
             };
-            let mut network = model.compile(&shape, path).map_err(refused)?;
-            let got = network.run(&values).map_err(refused)?;
+            let (network, got) = if runtime.is_some() {
+                let mut network = model.compile(&shape, path).map_err(refused)?;
+                let got = network.run(&values).map_err(refused)?;
+                (network, got)
+            } else {
+                let mut network = model.compile_inputs(&[], path).map_err(refused)?;
+                let got = network.run_inputs(&[]).map_err(refused)?;
+                (network, got)
+            };
             if got.len() != outputs.len() {
                 return Err((
                     Status::Failed,
@@ -263,14 +275,30 @@ fn run_case(dir: &Path, path: KernelPath) -> CaseReport {
         }
         Ok(())
     })();
+    report.seconds = started.elapsed().as_secs_f64();
     match outcome {
         Ok(()) => report.status = Status::Passed,
         Err((status, reason)) => {
             report.status = status;
-            report.reason = reason;
+            report.reason = match unreachable(&report.name) {
+                Some(known) if status == Status::Failed => format!("{known} ({reason})"),
+                _ => reason,
+            };
         }
     }
     report
+}
+
+/// Cases whose reference no float32 evaluation of the graph reaches: they fail here, named, and
+/// do not fail the run.
+fn unreachable(name: &str) -> Option<&'static str> {
+    (name.starts_with("test_logsoftmax_small_log_probability_float32_")
+        && (name.ends_with("_expanded") || name.ends_with("_expanded_ver18")))
+    .then_some(
+        "known: the expanded graph rounds the sum of exponentials to float32 before Log \
+         (1 + 3.0e-8 becomes 1), so no float32 evaluation of it reaches the reference, which \
+         the fused LogSoftmax made; the fused operator's cases pass",
+    )
 }
 
 fn hex(bytes: &[u8]) -> String {
@@ -334,7 +362,7 @@ fn markdown(cases: &[CaseReport], onnx_version: &str, path: KernelPath) -> Strin
             "| {} | {} | {} |\n",
             c.name.trim_start_matches("test_"),
             result.replace('|', "\\|"),
-            c.worst.map_or("–".into(), |w| format!("{w:.3}"))
+            c.worst.map_or("–".into(), |w| format!("{w:.2e}"))
         ));
     }
     out.push_str(
@@ -375,6 +403,7 @@ fn main() {
     let mut dir = None;
     let mut path = KernelPath::detect();
     let mut only: Option<String> = None;
+    let mut names: Vec<String> = Vec::new();
     let mut json_out = None;
     let mut md_out = None;
     let mut it = args.iter();
@@ -390,6 +419,7 @@ fn main() {
                     });
             }
             "--only" => only = it.next().cloned(),
+            "--case" => names.extend(it.next().cloned()),
             "--json" => json_out = it.next().cloned(),
             "--markdown" => md_out = it.next().cloned(),
             "-h" | "--help" => {
@@ -419,9 +449,39 @@ fn main() {
         };
         let mut found: Vec<PathBuf> = entries.filter_map(|e| e.ok()).map(|e| e.path()).collect();
         found.sort();
-        case_dirs.extend(found);
+        case_dirs.extend(found.into_iter().filter(|d| {
+            names.is_empty()
+                || d.file_name()
+                    .and_then(|n| n.to_str())
+                    .is_some_and(|n| names.iter().any(|m| m == n))
+        }));
     }
-    let cases: Vec<CaseReport> = case_dirs.iter().map(|d| run_case(d, path)).collect();
+    std::panic::set_hook(Box::new(|_| {}));
+    let cases: Vec<CaseReport> = case_dirs
+        .iter()
+        .map(|d| {
+            std::panic::catch_unwind(|| run_case(d, path)).unwrap_or_else(|panic| {
+                let what = panic
+                    .downcast_ref::<&str>()
+                    .map(|s| s.to_string())
+                    .or_else(|| panic.downcast_ref::<String>().cloned())
+                    .unwrap_or_default();
+                CaseReport {
+                    name: d
+                        .file_name()
+                        .map(|n| n.to_string_lossy().into_owned())
+                        .unwrap_or_default(),
+                    kind: String::new(),
+                    operators: Vec::new(),
+                    status: Status::Failed,
+                    reason: format!("the engine panicked: {what}"),
+                    digest: String::new(),
+                    worst: None,
+                    seconds: 0.0,
+                }
+            })
+        })
+        .collect();
     let onnx_version = std::fs::read_to_string(dir.join("onnx-version"))
         .unwrap_or_default()
         .trim()
@@ -435,7 +495,7 @@ fn main() {
     }
     let failed: Vec<&CaseReport> = cases
         .iter()
-        .filter(|c| c.status == Status::Failed)
+        .filter(|c| c.status == Status::Failed && c.reason.starts_with("known: ").not())
         .collect();
     for c in &failed {
         eprintln!("FAILED {}: {}", c.name, c.reason);

@@ -191,6 +191,7 @@ pub mod data_type {
     pub const FLOAT: i32 = 1;
     pub const INT32: i32 = 6;
     pub const INT64: i32 = 7;
+    pub const BOOL: i32 = 9;
 
     /// The type's name in messages.
     pub fn name(t: i32) -> &'static str {

@@ -112,14 +112,14 @@ fn an_operator_it_does_not_run_is_named_at_compile_time() {
     // length, so the protobuf stays valid).
     let mut bytes = exact_onnx::testing::tiny_model();
     let at = bytes.windows(4).position(|w| w == b"Gemm").unwrap();
-    bytes[at..at + 4].copy_from_slice(b"Gelu");
+    bytes[at..at + 4].copy_from_slice(b"Loop");
     let model = Model::decode(&bytes).unwrap();
     let e = model
         .compile(&[1, 3, 4, 4], KernelPath::Portable)
         .map(|_| ())
         .unwrap_err()
         .to_string();
-    assert!(e.contains("Gelu") && e.contains("onnxruntime"), "{e}");
+    assert!(e.contains("Loop") && e.contains("onnxruntime"), "{e}");
 }
 
 /// Mutated models (bytes flipped, inserted, cut; deterministic) are refused or run, never a

@@ -1,0 +1,317 @@
+//! Conv: 2-D convolution (grouped, strided, dilated, padded explicitly or SAME), as the matrix
+//! product of its packed weights and its unfolded input (`kernels::gemm`), image by image.
+
+// Indices are bounded by shapes checked when the network was compiled.
+#![allow(clippy::indexing_slicing)]
+
+use super::{Ctx, Kernel, Scratch};
+use crate::compile::{Compiler, Node, Value};
+use crate::kernels::{self, KernelPath, PackedA};
+use crate::{MAX_TENSOR_VALUES, Result};
+
+/// Geometry of a 2-D convolution or pooling window over NCHW data (one image).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) struct Window {
+    pub channels: usize,
+    pub height: usize,
+    pub width: usize,
+    pub kernel: [usize; 2],
+    pub stride: [usize; 2],
+    pub dilation: [usize; 2],
+    /// Padding before (top, left) and after (bottom, right).
+    pub pad_begin: [usize; 2],
+    pub pad_end: [usize; 2],
+    pub out_height: usize,
+    pub out_width: usize,
+}
+
+impl Window {
+    /// The input row and column of output (oy, ox) and window tap (ky, kx), if inside.
+    #[inline(always)]
+    pub fn source(&self, oy: usize, ox: usize, ky: usize, kx: usize) -> Option<(usize, usize)> {
+        let iy = (oy * self.stride[0] + ky * self.dilation[0]).checked_sub(self.pad_begin[0])?;
+        let ix = (ox * self.stride[1] + kx * self.dilation[1]).checked_sub(self.pad_begin[1])?;
+        (iy < self.height && ix < self.width).then_some((iy, ix))
+    }
+
+    /// The output columns `lo..hi` whose kernel column `kx` falls inside the input.
+    fn columns_inside(&self, kx: usize) -> (usize, usize) {
+        let offset = kx * self.dilation[1];
+        let s = self.stride[1];
+        // ix = ox·s + offset − pad ≥ 0  ⇔  ox ≥ ceil((pad − offset) / s)
+        let lo = self.pad_begin[1].saturating_sub(offset).div_ceil(s);
+        // ix < width  ⇔  ox·s < width + pad − offset
+        let hi = (self.width + self.pad_begin[1])
+            .checked_sub(offset)
+            .map_or(0, |limit| limit.div_ceil(s));
+        (
+            lo.min(self.out_width),
+            hi.min(self.out_width).max(lo.min(self.out_width)),
+        )
+    }
+
+    /// Whether tap (ky, kx) of output (oy, ox) falls inside the padded input.
+    #[inline(always)]
+    pub fn inside_padding(&self, oy: usize, ox: usize, ky: usize, kx: usize) -> bool {
+        let py = oy * self.stride[0] + ky * self.dilation[0];
+        let px = ox * self.stride[1] + kx * self.dilation[1];
+        py < self.height + self.pad_begin[0] + self.pad_end[0]
+            && px < self.width + self.pad_begin[1] + self.pad_end[1]
+    }
+
+    pub fn out_pixels(&self) -> usize {
+        self.out_height * self.out_width
+    }
+}
+
+/// A convolution: per group, weights packed as `out_per_group × (in_per_group·kh·kw)`.
+#[derive(Debug, Clone)]
+pub(crate) struct Conv {
+    pub window: Window,
+    pub groups: usize,
+    pub out_channels: usize,
+    pub weights: Vec<PackedA>,
+    pub bias: Option<Vec<f32>>,
+}
+
+impl Conv {
+    /// `y` (out_channels × out pixels) from `x` (channels × height × width), using `scratch`
+    /// for the unfolded input.
+    pub fn run_image(&self, path: KernelPath, x: &[f32], y: &mut [f32], scratch: &mut Scratch) {
+        let w = &self.window;
+        let in_per_group = w.channels / self.groups;
+        let out_per_group = self.out_channels / self.groups;
+        let pixels = w.out_pixels();
+        let taps = w.kernel[0] * w.kernel[1];
+        let depth = in_per_group * taps;
+        scratch.row.clear();
+        scratch.row.resize(pixels, 0.0);
+        for (g, packed) in self.weights.iter().enumerate() {
+            scratch.b.reset(depth, pixels);
+            // Unfold: row (ci, ky, kx), column = output pixel; zeros outside the input.
+            for ci in 0..in_per_group {
+                let channel =
+                    &x[(g * in_per_group + ci) * w.height * w.width..][..w.height * w.width];
+                for ky in 0..w.kernel[0] {
+                    for kx in 0..w.kernel[1] {
+                        let row = ci * taps + ky * w.kernel[1] + kx;
+                        let dst = &mut scratch.row;
+                        let (lo, hi) = w.columns_inside(kx);
+                        for oy in 0..w.out_height {
+                            let seg = &mut dst[oy * w.out_width..(oy + 1) * w.out_width];
+                            let iy = (oy * w.stride[0] + ky * w.dilation[0])
+                                .checked_sub(w.pad_begin[0])
+                                .filter(|iy| *iy < w.height);
+                            let Some(iy) = iy.filter(|_| lo < hi) else {
+                                seg.fill(0.0);
+                                continue;
+                            };
+                            seg[..lo].fill(0.0);
+                            seg[hi..].fill(0.0);
+                            let src = &channel[iy * w.width..(iy + 1) * w.width];
+                            // Input column of output column `lo`.
+                            let first = lo * w.stride[1] + kx * w.dilation[1] - w.pad_begin[1];
+                            if w.stride[1] == 1 {
+                                seg[lo..hi].copy_from_slice(&src[first..first + (hi - lo)]);
+                            } else {
+                                for (i, v) in seg[lo..hi].iter_mut().enumerate() {
+                                    *v = src[first + i * w.stride[1]];
+                                }
+                            }
+                        }
+                        scratch.b.set_row(row, &scratch.row);
+                    }
+                }
+            }
+            let out = &mut y[g * out_per_group * pixels..(g + 1) * out_per_group * pixels];
+            let bias = self
+                .bias
+                .as_ref()
+                .map(|b| &b[g * out_per_group..(g + 1) * out_per_group]);
+            kernels::gemm(path, packed, &scratch.b, bias, out, pixels);
+        }
+    }
+}
+
+/// Spatial window of a Conv or pool node over input `x` (rank 4), kernel `kernel`.
+pub(crate) fn window(
+    node: Node<'_>,
+    x: &[usize],
+    kernel: [usize; 2],
+    ceil_mode: bool,
+) -> Result<Window> {
+    let [_, channels, height, width] = x else {
+        return Err(node.unsupported(format!(
+            "input of rank {}; only 2-D windows (rank-4 NCHW input) are run",
+            x.len()
+        )));
+    };
+    let pair = |name: &str| -> Result<[usize; 2]> {
+        match node.ints(name).as_deref() {
+            None => Ok([1, 1]),
+            Some([a, b]) => Ok([node.positive(*a, name)?, node.positive(*b, name)?]),
+            Some(other) => Err(node.invalid(format!("{name} {other:?}, two values expected"))),
+        }
+    };
+    let stride = pair("strides")?;
+    let dilation = pair("dilations")?;
+    let extent = [
+        (kernel[0] - 1) * dilation[0] + 1,
+        (kernel[1] - 1) * dilation[1] + 1,
+    ];
+    let size = [*height, *width];
+    let [sy, sx] = size;
+    let [ky, kx] = extent;
+    let [stride_y, stride_x] = stride;
+    let auto_pad = node.string("auto_pad").unwrap_or_default();
+    let (begin, end) = match auto_pad.as_str() {
+        "" | "NOTSET" => match node.ints("pads").as_deref() {
+            None => ([0, 0], [0, 0]),
+            Some([t, l, b, r]) => (
+                [node.non_negative(*t, "pad")?, node.non_negative(*l, "pad")?],
+                [node.non_negative(*b, "pad")?, node.non_negative(*r, "pad")?],
+            ),
+            Some(other) => {
+                return Err(node.invalid(format!("pads {other:?}, four values expected")));
+            }
+        },
+        "VALID" => ([0, 0], [0, 0]),
+        "SAME_UPPER" | "SAME_LOWER" => {
+            let upper = auto_pad == "SAME_UPPER";
+            let [(b0, e0), (b1, e1)] = [(sy, stride_y, ky), (sx, stride_x, kx)].map(|dim| {
+                let (size, stride, extent) = dim;
+                let out = size.div_ceil(stride);
+                let total = (out.saturating_sub(1) * stride + extent).saturating_sub(size);
+                let small = total / 2;
+                if upper {
+                    (small, total - small)
+                } else {
+                    (total - small, small)
+                }
+            });
+            ([b0, b1], [e0, e1])
+        }
+        other => {
+            return Err(node.invalid(format!("auto_pad {other:?}")));
+        }
+    };
+    let out_size = |size: usize, begin: usize, end: usize, extent: usize, stride: usize| {
+        let padded = size + begin + end;
+        if padded < extent {
+            return Err(node.invalid(format!(
+                "a window of {extent} does not fit an input of {padded} (padded)"
+            )));
+        }
+        let span = padded - extent;
+        Ok(if ceil_mode {
+            let mut o = span.div_ceil(stride) + 1;
+            // The last window must start inside the input or its leading padding.
+            if (o - 1) * stride >= size + begin {
+                o -= 1;
+            }
+            o
+        } else {
+            span / stride + 1
+        })
+    };
+    let out = [
+        out_size(sy, begin[0], end[0], ky, stride_y)?,
+        out_size(sx, begin[1], end[1], kx, stride_x)?,
+    ];
+    Ok(Window {
+        channels: *channels,
+        height: *height,
+        width: *width,
+        kernel,
+        stride,
+        dilation,
+        pad_begin: begin,
+        pad_end: end,
+        out_height: out[0],
+        out_width: out[1],
+    })
+}
+
+impl Kernel for Conv {
+    fn run(&self, ctx: &mut Ctx, inputs: &[&[f32]], out: &mut [f32]) {
+        let w = &self.window;
+        let image = w.channels * w.height * w.width;
+        let result = self.out_channels * w.out_pixels();
+        if image == 0 || result == 0 {
+            return;
+        }
+        // Each image alone: its bits do not depend on the batch.
+        for (x, y) in inputs[0]
+            .chunks_exact(image)
+            .zip(out.chunks_exact_mut(result))
+        {
+            self.run_image(ctx.path, x, y, &mut ctx.scratch);
+        }
+    }
+}
+
+/// Compiles Conv: weights (and bias) must be constants.
+pub(crate) fn compile(c: &mut Compiler<'_>, node: Node<'_>) -> Result<Vec<Value>> {
+    let (shape, x) = c.float_input(node, 0)?;
+    let (w_shape, w) = c
+        .const_floats(node, 1)?
+        .ok_or_else(|| node.invalid("no weights"))?;
+    let [out_channels, in_per_group, kh, kw] = w_shape.as_slice() else {
+        return Err(node.unsupported(format!(
+            "weights of shape {w_shape:?}; 2-D convolutions only"
+        )));
+    };
+    if let Some(declared) = node.ints("kernel_shape")
+        && declared != [*kh as i64, *kw as i64]
+    {
+        return Err(node.invalid(format!("kernel_shape {declared:?} but weights {w_shape:?}")));
+    }
+    let groups = node.positive(node.int("group", 1), "group")?;
+    let channels = shape.get(1).copied().unwrap_or(0);
+    if *kh == 0 || *kw == 0 || channels != in_per_group * groups || out_channels % groups != 0 {
+        return Err(node.invalid(format!(
+            "input {shape:?}, weights {w_shape:?} and {groups} groups do not agree"
+        )));
+    }
+    let window = window(node, &shape, [*kh, *kw], false)?;
+    let bias = match c.const_floats(node, 2)? {
+        None => None,
+        Some((_, b)) if b.len() == *out_channels => Some(b),
+        Some((s, _)) => {
+            return Err(node.invalid(format!(
+                "bias of shape {s:?} for {out_channels} output channels"
+            )));
+        }
+    };
+    let depth = in_per_group * kh * kw;
+    let unfolded = depth.checked_mul(kernels::aligned(window.out_pixels()));
+    if unfolded.is_none_or(|n| n > MAX_TENSOR_VALUES) {
+        return Err(node.invalid(format!(
+            "its unfolded input ({depth} × {} values) is too large",
+            window.out_pixels()
+        )));
+    }
+    let out_per_group = out_channels / groups;
+    let weights = (0..groups)
+        .map(|g| {
+            let rows = w
+                .get(g * out_per_group * depth..(g + 1) * out_per_group * depth)
+                .unwrap_or(&[]);
+            PackedA::pack(rows, out_per_group, depth, depth)
+        })
+        .collect();
+    let out_shape = vec![
+        shape.first().copied().unwrap_or(1),
+        *out_channels,
+        window.out_height,
+        window.out_width,
+    ];
+    let conv = Conv {
+        window,
+        groups,
+        out_channels: *out_channels,
+        weights,
+        bias,
+    };
+    Ok(vec![c.step(node, vec![x], out_shape, conv)?])
+}
