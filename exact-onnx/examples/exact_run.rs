@@ -28,6 +28,25 @@ fn main() {
             .collect::<Vec<u8>>(),
     )
     .ok();
+    if std::env::var_os("EXACT_PROFILE").is_some() {
+        let mut net = model
+            .compile(&shape, exact_onnx::KernelPath::detect())
+            .expect("compile");
+        let steps = net.profile(&[&input], rounds).expect("profile");
+        let total: f64 = steps.iter().map(|s| s.2).sum();
+        for (kind, len, t) in &steps {
+            println!(
+                "{kind:14} {len:8} {:.3} ms {:4.1} %",
+                t * 1e3,
+                t / total * 100.0
+            );
+        }
+        println!(
+            "total {:.3} ms on {}",
+            total * 1e3,
+            net.kernel_path().name()
+        );
+    }
     for path in exact_onnx::KernelPath::all_available() {
         let mut net = model.compile(&shape, path).expect("compile");
         let out = net.run(&input).expect("run");

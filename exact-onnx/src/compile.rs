@@ -484,11 +484,12 @@ impl<'m> Compiler<'m> {
             };
             outputs.push((declared.name.clone(), slot, value.shape.clone()));
         }
+        let steps = fuse_activations(self.steps, &outputs);
         Ok(Network {
             ctx: Ctx::new(self.path),
             consts: self.consts,
             buffers: self.buffer_sizes.iter().map(|n| vec![0.0; *n]).collect(),
-            steps: self.steps,
+            steps,
             input_lens,
             outputs,
         })
@@ -554,4 +555,42 @@ impl<'m> Compiler<'m> {
             }
         }
     }
+}
+
+/// An element-wise function of one value that reads the output of the step just before it, and
+/// that output nothing else: merged into that step when its kernel can apply it as it stores
+/// (Conv + Relu, Conv + Clip…; the same values, one pass over memory fewer).
+fn fuse_activations(steps: Vec<Step>, outputs: &[(String, Slot, Vec<usize>)]) -> Vec<Step> {
+    let mut reads: HashMap<usize, usize> = HashMap::new();
+    for step in &steps {
+        for s in &step.inputs {
+            if let Slot::Buffer(b) = s {
+                *reads.entry(*b).or_default() += 1;
+            }
+        }
+    }
+    for (_, s, _) in outputs {
+        if let Slot::Buffer(b) = s {
+            *reads.entry(*b).or_default() += 1;
+        }
+    }
+    let mut fused: Vec<Step> = Vec::with_capacity(steps.len());
+    for step in steps {
+        let merged = match (fused.last(), step.kernel.as_unary(), step.inputs.as_slice()) {
+            (Some(last), Some(f), [Slot::Buffer(b)])
+                if last.output == *b && reads.get(b) == Some(&1) =>
+            {
+                last.kernel.fuse(f)
+            }
+            _ => None,
+        };
+        match (merged, fused.last_mut()) {
+            (Some(kernel), Some(last)) => {
+                last.kernel = kernel;
+                last.output = step.output;
+            }
+            _ => fused.push(step),
+        }
+    }
+    fused
 }

@@ -21,6 +21,8 @@ pub const COLUMN_ALIGN: usize = 16;
 /// The instructions the kernels run on: a choice of speed only, every path gives the same bits.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum KernelPath {
+    /// x86-64 with AVX-512F (16-lane multiplies and adds, two 16-column panels at a time).
+    Avx512,
     /// x86-64 with AVX2 (8-lane multiplies and adds; FMA is not used even where present).
     Avx2,
     /// x86-64 baseline (SSE2, 4 lanes): every x86-64 CPU.
@@ -36,6 +38,9 @@ impl KernelPath {
     pub fn detect() -> KernelPath {
         #[cfg(target_arch = "x86_64")]
         {
+            if std::arch::is_x86_feature_detected!("avx512f") {
+                return KernelPath::Avx512;
+            }
             if std::arch::is_x86_feature_detected!("avx2") {
                 return KernelPath::Avx2;
             }
@@ -51,9 +56,10 @@ impl KernelPath {
         }
     }
 
-    /// Its name in provenance records (`avx2`, `sse2`, `neon`, `portable`).
+    /// Its name in provenance records (`avx512`, `avx2`, `sse2`, `neon`, `portable`).
     pub fn name(self) -> &'static str {
         match self {
+            KernelPath::Avx512 => "avx512",
             KernelPath::Avx2 => "avx2",
             KernelPath::Sse2 => "sse2",
             KernelPath::Neon => "neon",
@@ -63,19 +69,23 @@ impl KernelPath {
 
     /// Parses [`KernelPath::name`].
     pub fn from_name(name: &str) -> Option<KernelPath> {
-        [
-            KernelPath::Avx2,
-            KernelPath::Sse2,
-            KernelPath::Neon,
-            KernelPath::Portable,
-        ]
-        .into_iter()
-        .find(|p| p.name() == name)
+        KernelPath::ALL.into_iter().find(|p| p.name() == name)
     }
+
+    /// Every path, fastest first.
+    pub const ALL: [KernelPath; 5] = [
+        KernelPath::Avx512,
+        KernelPath::Avx2,
+        KernelPath::Sse2,
+        KernelPath::Neon,
+        KernelPath::Portable,
+    ];
 
     /// Whether this CPU can run the path.
     pub fn available(self) -> bool {
         match self {
+            #[cfg(target_arch = "x86_64")]
+            KernelPath::Avx512 => std::arch::is_x86_feature_detected!("avx512f"),
             #[cfg(target_arch = "x86_64")]
             KernelPath::Avx2 => std::arch::is_x86_feature_detected!("avx2"),
             #[cfg(target_arch = "x86_64")]
@@ -90,15 +100,10 @@ impl KernelPath {
 
     /// Every path this CPU runs (the tests run each and compare bits).
     pub fn all_available() -> Vec<KernelPath> {
-        [
-            KernelPath::Avx2,
-            KernelPath::Sse2,
-            KernelPath::Neon,
-            KernelPath::Portable,
-        ]
-        .into_iter()
-        .filter(|p| p.available())
-        .collect()
+        KernelPath::ALL
+            .into_iter()
+            .filter(|p| p.available())
+            .collect()
     }
 }
 
@@ -141,8 +146,8 @@ impl std::ops::DerefMut for Aligned {
 }
 
 /// A left-hand matrix (weights) of `m` rows and `k` columns, packed for [`gemm`]: panels of
-/// [`MR`] rows, column-major inside a panel; rows past `m` are zeros.
-#[derive(Debug, Clone)]
+/// [`MR`] rows, column-major inside a panel; rows past `m` are zeros when packed by [`PackedA::pack`] (their products are never stored).
+#[derive(Debug, Clone, Default)]
 pub struct PackedA {
     m: usize,
     k: usize,
@@ -164,6 +169,27 @@ impl PackedA {
         PackedA { m, k, data }
     }
 
+    /// Makes it an `m × k` matrix to be filled column by column ([`PackedA::set_column`]),
+    /// reusing its memory.
+    pub fn reset(&mut self, m: usize, k: usize) {
+        self.m = m;
+        self.k = k;
+        let len = m.div_ceil(MR) * MR * k;
+        if self.data.len != len {
+            self.data.reset(len);
+        }
+    }
+
+    /// Writes column `kk` (one value per row) from `column`, at least `m` values; the rows of
+    /// the last panel past `m` are left as they are (their products are never stored).
+    pub fn set_column(&mut self, kk: usize, column: &[f32]) {
+        let k = self.k;
+        for (panel, chunk) in column[..self.m].chunks(MR).enumerate() {
+            let at = panel * MR * k + kk * MR;
+            self.data[at..at + chunk.len()].copy_from_slice(chunk);
+        }
+    }
+
     /// Rows.
     pub fn rows(&self) -> usize {
         self.m
@@ -177,7 +203,7 @@ impl PackedA {
 
 /// A right-hand matrix of `k` rows and `n` columns packed for [`gemm`]: panels of
 /// [`COLUMN_ALIGN`] columns, row-major inside a panel (`k × 16` values each, contiguous);
-/// columns past `n` are zeros.
+/// columns past `n` are zeros when first allocated (their products are never stored).
 #[derive(Debug, Clone, Default)]
 pub struct PackedB {
     k: usize,
@@ -198,9 +224,9 @@ impl PackedB {
         self.k = k;
         self.n = n;
         let len = aligned(n) * k;
-        if self.data.len == len {
-            self.data.fill(0.0);
-        } else {
+        // Columns past `n` keep what they held: their products are computed in lanes of their
+        // own and never stored, so they need no zeros.
+        if self.data.len != len {
             self.data.reset(len);
         }
     }
@@ -234,45 +260,132 @@ pub fn gemm(
     c: &mut [f32],
     ldc: usize,
 ) {
+    gemm_then(path, a, b, bias, c, ldc, |v| v)
+}
+
+/// [`gemm`], each output then mapped by `then` (an activation fused into the product's
+/// write-back: the same values as applying it afterwards).
+pub fn gemm_then<F: Fn(f32) -> f32 + Copy>(
+    path: KernelPath,
+    a: &PackedA,
+    b: &PackedB,
+    bias: Option<&[f32]>,
+    c: &mut [f32],
+    ldc: usize,
+    then: F,
+) {
     let n = b.n;
     assert!(a.k == b.k && b.data.len() >= aligned(n) * b.k);
     assert!(a.m == 0 || n == 0 || c.len() >= (a.m - 1) * ldc + n);
     assert!(bias.is_none_or(|bias| bias.len() >= a.m));
     match path {
         #[cfg(target_arch = "x86_64")]
-        KernelPath::Avx2 if KernelPath::Avx2.available() => {
-            // SAFETY: the CPU has AVX2 (checked just above).
-            unsafe { gemm_avx2(a, b, bias, c, ldc) }
+        KernelPath::Avx512 if KernelPath::Avx512.available() => {
+            // SAFETY: the CPU has AVX-512F (checked just above).
+            unsafe { gemm_avx512(a, b, bias, c, ldc, then) }
         }
         #[cfg(target_arch = "x86_64")]
-        KernelPath::Sse2 | KernelPath::Avx2 => {
-            gemm_blocked::<8>(a, b, bias, c, ldc, |ap, b, k| {
+        KernelPath::Avx2 | KernelPath::Avx512 if KernelPath::Avx2.available() => {
+            // SAFETY: the CPU has AVX2 (checked just above).
+            unsafe { gemm_avx2(a, b, bias, c, ldc, then) }
+        }
+        #[cfg(target_arch = "x86_64")]
+        KernelPath::Sse2 | KernelPath::Avx2 | KernelPath::Avx512 => {
+            gemm_blocked::<8, F>(a, b, bias, c, ldc, then, |ap, b, k| {
                 // SAFETY: SSE2 is part of x86-64; `gemm_blocked` checked the lengths.
                 unsafe { x86::block_sse2(ap, b, k) }
             })
         }
-        _ => gemm_blocked::<8>(a, b, bias, c, ldc, block_portable::<8>),
+        _ => gemm_blocked::<8, F>(a, b, bias, c, ldc, then, block_portable::<8>),
     }
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-fn gemm_avx2(a: &PackedA, b: &PackedB, bias: Option<&[f32]>, c: &mut [f32], ldc: usize) {
-    gemm_blocked::<16>(a, b, bias, c, ldc, |ap, b, k| {
-        // SAFETY: this function runs only where AVX2 is (`gemm`); lengths checked by the caller.
-        unsafe { x86::block_avx2(ap, b, k) }
-    })
-}
-
-/// The product in blocks of [`MR`] rows × `NR` columns held in registers; `block(ap, bp, k)`
-/// computes one: `acc[i][j] = Σ_kk ap[kk·MR + i] · bp[kk·16 + j]` in order, `j < NR`.
-#[inline(always)]
-fn gemm_blocked<const NR: usize>(
+fn gemm_avx2<F: Fn(f32) -> f32 + Copy>(
     a: &PackedA,
     b: &PackedB,
     bias: Option<&[f32]>,
     c: &mut [f32],
     ldc: usize,
+    then: F,
+) {
+    gemm_blocked::<16, F>(a, b, bias, c, ldc, then, |ap, b, k| {
+        // SAFETY: this function runs only where AVX2 is (`gemm`); lengths checked by the caller.
+        unsafe { x86::block_avx2(ap, b, k) }
+    })
+}
+
+/// The product on AVX-512F: blocks of [`MR`] rows × 32 columns (two 16-column panels of B side
+/// by side), the last block 16 columns wide when fewer remain.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+fn gemm_avx512<F: Fn(f32) -> f32 + Copy>(
+    a: &PackedA,
+    b: &PackedB,
+    bias: Option<&[f32]>,
+    c: &mut [f32],
+    ldc: usize,
+    then: F,
+) {
+    let (k, n) = (a.k, b.n);
+    let panels = a.m.div_ceil(MR);
+    let panel_len = COLUMN_ALIGN * k;
+    let mut col = 0;
+    while col < n {
+        let two = n - col > COLUMN_ALIGN;
+        let width = if two {
+            (2 * COLUMN_ALIGN).min(n - col)
+        } else {
+            n - col
+        };
+        let first = col / COLUMN_ALIGN * panel_len;
+        let bp0 = &b.data[first..first + panel_len];
+        let bp1 = if two {
+            &b.data[first + panel_len..first + 2 * panel_len]
+        } else {
+            bp0
+        };
+        for panel in 0..panels {
+            let ap = &a.data[panel * MR * k..(panel + 1) * MR * k];
+            // SAFETY: this function runs only where AVX-512F is; `ap` holds k·MR values and
+            // each B panel k·16.
+            let acc = unsafe { x86::block_avx512(ap, bp0, bp1, k) };
+            for (lane, sums) in acc.iter().enumerate() {
+                let row = panel * MR + lane;
+                if row >= a.m {
+                    break;
+                }
+                let out = &mut c[row * ldc + col..row * ldc + col + width];
+                match bias {
+                    Some(bias) => {
+                        let add = bias[row];
+                        for (o, s) in out.iter_mut().zip(sums) {
+                            *o = then(*s + add);
+                        }
+                    }
+                    None => {
+                        for (o, s) in out.iter_mut().zip(sums) {
+                            *o = then(*s);
+                        }
+                    }
+                }
+            }
+        }
+        col += 2 * COLUMN_ALIGN;
+    }
+}
+
+/// The product in blocks of [`MR`] rows × `NR` columns held in registers; `block(ap, bp, k)`
+/// computes one: `acc[i][j] = Σ_kk ap[kk·MR + i] · bp[kk·16 + j]` in order, `j < NR`.
+#[inline(always)]
+fn gemm_blocked<const NR: usize, F: Fn(f32) -> f32 + Copy>(
+    a: &PackedA,
+    b: &PackedB,
+    bias: Option<&[f32]>,
+    c: &mut [f32],
+    ldc: usize,
+    then: F,
     block: impl Fn(&[f32], &[f32], usize) -> [[f32; NR]; MR],
 ) {
     let (k, n) = (a.k, b.n);
@@ -296,10 +409,14 @@ fn gemm_blocked<const NR: usize>(
                     Some(bias) => {
                         let add = bias[row];
                         for (o, s) in out.iter_mut().zip(sums) {
-                            *o = *s + add;
+                            *o = then(*s + add);
                         }
                     }
-                    None => out.copy_from_slice(&sums[..width]),
+                    None => {
+                        for (o, s) in out.iter_mut().zip(sums) {
+                            *o = then(*s);
+                        }
+                    }
                 }
             }
         }
@@ -353,6 +470,36 @@ mod x86 {
             unsafe {
                 _mm256_storeu_ps(o.as_mut_ptr(), sums[0]);
                 _mm256_storeu_ps(o.as_mut_ptr().add(8), sums[1]);
+            }
+        }
+        out
+    }
+
+    /// SAFETY: the CPU has AVX-512F; `ap` holds `k·MR` values, `b0` and `b1` `k·16` each.
+    #[target_feature(enable = "avx512f")]
+    pub unsafe fn block_avx512(ap: &[f32], b0: &[f32], b1: &[f32], k: usize) -> [[f32; 32]; MR] {
+        let mut acc = [[_mm512_setzero_ps(); 2]; MR];
+        let (a, p0, p1) = (ap.as_ptr(), b0.as_ptr(), b1.as_ptr());
+        for kk in 0..k {
+            // SAFETY: within the lengths the caller guarantees.
+            unsafe {
+                let x0 = _mm512_loadu_ps(p0.add(kk * LDB));
+                let x1 = _mm512_loadu_ps(p1.add(kk * LDB));
+                let row = a.add(kk * MR);
+                for (i, sums) in acc.iter_mut().enumerate() {
+                    let x = _mm512_set1_ps(*row.add(i));
+                    // The product rounded, then the sum: never fused.
+                    sums[0] = _mm512_add_ps(sums[0], _mm512_mul_ps(x, x0));
+                    sums[1] = _mm512_add_ps(sums[1], _mm512_mul_ps(x, x1));
+                }
+            }
+        }
+        let mut out = [[0.0f32; 32]; MR];
+        for (o, sums) in out.iter_mut().zip(&acc) {
+            // SAFETY: `o` holds 32 values.
+            unsafe {
+                _mm512_storeu_ps(o.as_mut_ptr(), sums[0]);
+                _mm512_storeu_ps(o.as_mut_ptr().add(16), sums[1]);
             }
         }
         out

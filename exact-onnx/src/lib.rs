@@ -265,6 +265,56 @@ impl Network {
         self.run_inputs(&[input])
     }
 
+    /// Runs the network `rounds` times on `inputs` and returns, per step in order, the kind of
+    /// its kernel (`Conv`, `IndexMap`…), its output's length and its median time in seconds:
+    /// where the time goes (`examples/exact_run.rs`).
+    #[doc(hidden)]
+    pub fn profile(
+        &mut self,
+        inputs: &[&[f32]],
+        rounds: usize,
+    ) -> Result<Vec<(String, usize, f64)>> {
+        self.run_inputs(inputs)?;
+        let mut times = vec![Vec::with_capacity(rounds); self.steps.len()];
+        for _ in 0..rounds {
+            for (step, t) in self.steps.iter().zip(times.iter_mut()) {
+                let Some(out) = self.buffers.get_mut(step.output) else {
+                    continue;
+                };
+                let mut out = std::mem::take(out);
+                let start = std::time::Instant::now();
+                {
+                    let ins: Vec<&[f32]> = step
+                        .inputs
+                        .iter()
+                        .map(|s| data(&self.consts, &self.buffers, *s))
+                        .collect();
+                    step.kernel.run(&mut self.ctx, &ins, &mut out);
+                }
+                t.push(start.elapsed().as_secs_f64());
+                if let Some(slot) = self.buffers.get_mut(step.output) {
+                    *slot = out;
+                }
+            }
+        }
+        Ok(self
+            .steps
+            .iter()
+            .zip(times)
+            .map(|(step, mut t)| {
+                t.sort_by(f64::total_cmp);
+                let kind = format!("{:?}", step.kernel);
+                let kind = kind
+                    .split(|c: char| !c.is_alphanumeric())
+                    .next()
+                    .unwrap_or_default()
+                    .to_string();
+                let len = self.buffers.get(step.output).map_or(0, Vec::len);
+                (kind, len, t.get(t.len() / 2).copied().unwrap_or(0.0))
+            })
+            .collect())
+    }
+
     /// Runs the network on its inputs, in the graph's order.
     pub fn run_inputs(&mut self, inputs: &[&[f32]]) -> Result<Vec<Vec<f32>>> {
         fpenv::check()?;

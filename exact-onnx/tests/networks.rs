@@ -164,3 +164,33 @@ fn mutated_models_never_panic() {
     }
     assert!(ran > 0, "some mutants still run");
 }
+
+/// A batch of three frames gives each frame the bits it gets alone (every sample network, both
+/// convolution forms, every kernel path).
+#[test]
+fn a_batch_gives_each_frame_the_bits_it_gets_alone() {
+    let frame = 3 * 180 * 320;
+    for name in ["angle_v2.onnx", "distance_v2.onnx"] {
+        let bytes = std::fs::read(samples().join(name)).unwrap();
+        let model = Model::decode(&bytes).unwrap();
+        let frames: Vec<Vec<f32>> = (0..3).map(|s| input(frame, 10 + s)).collect();
+        let batch: Vec<f32> = frames.concat();
+        for path in KernelPath::all_available() {
+            let mut one = model.compile(&[1, 3, 180, 320], path).unwrap();
+            let alone: Vec<u32> = frames
+                .iter()
+                .map(|f| one.run(f).unwrap()[0][0].to_bits())
+                .collect();
+            let mut three = model.compile(&[3, 3, 180, 320], path).unwrap();
+            let together: Vec<u32> = three.run(&batch).unwrap()[0]
+                .iter()
+                .map(|v| v.to_bits())
+                .collect();
+            assert_eq!(together, alone, "{name} on {}", path.name());
+            assert!(
+                alone[0] != alone[1],
+                "different frames, different estimates"
+            );
+        }
+    }
+}

@@ -102,7 +102,7 @@ def test_emulated_cpus_give_the_same_bits(cases, native, cpu, tmp_path):
     networks, _ = run(cases, tmp_path / "light.json", "--only", "light",
                       *[a for n in EMULATED_NETWORKS for a in ("--case", n)], cpu=cpu)
     emulated.update(networks)
-    expected_path = "sse2" if cpu == "Nehalem" else "avx2"
+    expected_path = "sse2" if cpu == "Nehalem" else "avx2"  # qemu emulates no AVX-512
     assert f"on {expected_path}:" in proc.stderr, proc.stderr[-500:]
     compared = 0
     for name, case in emulated.items():

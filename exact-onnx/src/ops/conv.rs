@@ -4,9 +4,12 @@
 // Indices are bounded by shapes checked when the network was compiled.
 #![allow(clippy::indexing_slicing)]
 
+use std::sync::Arc;
+
+use super::elementwise::Unary;
 use super::{Ctx, Kernel, Scratch};
 use crate::compile::{Compiler, Node, Value};
-use crate::kernels::{self, KernelPath, PackedA};
+use crate::kernels::{self, KernelPath, PackedA, PackedB};
 use crate::{MAX_TENSOR_VALUES, Result};
 
 /// Geometry of a 2-D convolution or pooling window over NCHW data (one image).
@@ -64,17 +67,96 @@ impl Window {
     }
 }
 
-/// A convolution: per group, weights packed as `out_per_group × (in_per_group·kh·kw)`.
+/// A convolution's weights, per group, in the form its products run in (the same sums either
+/// way: each output value is `Σ w·x` over (input channel, kernel row, kernel column) in order,
+/// then `+ bias`, then the fused activation).
+#[derive(Debug, Clone)]
+pub(crate) enum Weights {
+    /// `out_per_group × depth` on the left, the unfolded input (depth × pixels) on the right:
+    /// for outputs of many pixels.
+    Rows(Vec<PackedA>),
+    /// `depth × out_per_group` on the right, the unfolded input transposed (pixels × depth) on
+    /// the left: for outputs of few pixels and many channels (the product's blocks fill up).
+    Columns(Vec<PackedB>),
+}
+
+/// A convolution, with the activation that follows it fused when nothing else reads its
+/// output.
 #[derive(Debug, Clone)]
 pub(crate) struct Conv {
     pub window: Window,
     pub groups: usize,
     pub out_channels: usize,
-    pub weights: Vec<PackedA>,
+    pub weights: Weights,
     pub bias: Option<Vec<f32>>,
+    pub activation: Option<Unary>,
+}
+
+/// Padded work of an `m × n` product in blocks of [`kernels::MR`] × 32.
+fn padded_work(m: usize, n: usize) -> usize {
+    m.div_ceil(kernels::MR) * kernels::MR * n.div_ceil(32) * 32
 }
 
 impl Conv {
+    /// Packs per-group weights (`out_channels × depth` rows) in the form that wastes less of
+    /// the product's blocks.
+    pub fn pack(w: &[f32], window: &Window, groups: usize, out_channels: usize) -> Weights {
+        let out_per_group = out_channels / groups;
+        let depth = window.channels / groups * window.kernel[0] * window.kernel[1];
+        let pixels = window.out_pixels();
+        let rows = w.chunks(out_per_group * depth).take(groups);
+        if padded_work(pixels, out_per_group) < padded_work(out_per_group, pixels) {
+            Weights::Columns(
+                rows.map(|g| {
+                    let mut b = PackedB::zeroed(depth, out_per_group);
+                    let mut column = vec![0.0f32; out_per_group];
+                    for kk in 0..depth {
+                        for (o, v) in column.iter_mut().enumerate() {
+                            *v = g[o * depth + kk];
+                        }
+                        b.set_row(kk, &column);
+                    }
+                    b
+                })
+                .collect(),
+            )
+        } else {
+            Weights::Rows(
+                rows.map(|g| PackedA::pack(g, out_per_group, depth, depth))
+                    .collect(),
+            )
+        }
+    }
+
+    /// Row `(ci, ky, kx)` of the unfolded input: for each output pixel, the input value its tap
+    /// reads (0 outside the input).
+    fn unfold_row(&self, channel: &[f32], ky: usize, kx: usize, dst: &mut [f32]) {
+        let w = &self.window;
+        let (lo, hi) = w.columns_inside(kx);
+        for oy in 0..w.out_height {
+            let seg = &mut dst[oy * w.out_width..(oy + 1) * w.out_width];
+            let iy = (oy * w.stride[0] + ky * w.dilation[0])
+                .checked_sub(w.pad_begin[0])
+                .filter(|iy| *iy < w.height);
+            let Some(iy) = iy.filter(|_| lo < hi) else {
+                seg.fill(0.0);
+                continue;
+            };
+            seg[..lo].fill(0.0);
+            seg[hi..].fill(0.0);
+            let src = &channel[iy * w.width..(iy + 1) * w.width];
+            // Input column of output column `lo`.
+            let first = lo * w.stride[1] + kx * w.dilation[1] - w.pad_begin[1];
+            if w.stride[1] == 1 {
+                seg[lo..hi].copy_from_slice(&src[first..first + (hi - lo)]);
+            } else {
+                for (i, v) in seg[lo..hi].iter_mut().enumerate() {
+                    *v = src[first + i * w.stride[1]];
+                }
+            }
+        }
+    }
+
     /// `y` (out_channels × out pixels) from `x` (channels × height × width), using `scratch`
     /// for the unfolded input.
     pub fn run_image(&self, path: KernelPath, x: &[f32], y: &mut [f32], scratch: &mut Scratch) {
@@ -84,42 +166,34 @@ impl Conv {
         let pixels = w.out_pixels();
         let taps = w.kernel[0] * w.kernel[1];
         let depth = in_per_group * taps;
+        let act = self.activation;
+        let then = move |v: f32| match act {
+            None => v,
+            Some(f) => f.apply(v),
+        };
         scratch.row.clear();
         scratch.row.resize(pixels, 0.0);
-        for (g, packed) in self.weights.iter().enumerate() {
-            scratch.b.reset(depth, pixels);
-            // Unfold: row (ci, ky, kx), column = output pixel; zeros outside the input.
+        for g in 0..self.groups {
+            let columns = matches!(self.weights, Weights::Columns(_));
+            if columns {
+                scratch.a.reset(pixels, depth);
+            } else {
+                scratch.b.reset(depth, pixels);
+            }
             for ci in 0..in_per_group {
                 let channel =
                     &x[(g * in_per_group + ci) * w.height * w.width..][..w.height * w.width];
                 for ky in 0..w.kernel[0] {
                     for kx in 0..w.kernel[1] {
                         let row = ci * taps + ky * w.kernel[1] + kx;
-                        let dst = &mut scratch.row;
-                        let (lo, hi) = w.columns_inside(kx);
-                        for oy in 0..w.out_height {
-                            let seg = &mut dst[oy * w.out_width..(oy + 1) * w.out_width];
-                            let iy = (oy * w.stride[0] + ky * w.dilation[0])
-                                .checked_sub(w.pad_begin[0])
-                                .filter(|iy| *iy < w.height);
-                            let Some(iy) = iy.filter(|_| lo < hi) else {
-                                seg.fill(0.0);
-                                continue;
-                            };
-                            seg[..lo].fill(0.0);
-                            seg[hi..].fill(0.0);
-                            let src = &channel[iy * w.width..(iy + 1) * w.width];
-                            // Input column of output column `lo`.
-                            let first = lo * w.stride[1] + kx * w.dilation[1] - w.pad_begin[1];
-                            if w.stride[1] == 1 {
-                                seg[lo..hi].copy_from_slice(&src[first..first + (hi - lo)]);
-                            } else {
-                                for (i, v) in seg[lo..hi].iter_mut().enumerate() {
-                                    *v = src[first + i * w.stride[1]];
-                                }
-                            }
+                        let mut dst = std::mem::take(&mut scratch.row);
+                        self.unfold_row(channel, ky, kx, &mut dst);
+                        if columns {
+                            scratch.a.set_column(row, &dst);
+                        } else {
+                            scratch.b.set_row(row, &dst);
                         }
-                        scratch.b.set_row(row, &scratch.row);
+                        scratch.row = dst;
                     }
                 }
             }
@@ -128,8 +202,62 @@ impl Conv {
                 .bias
                 .as_ref()
                 .map(|b| &b[g * out_per_group..(g + 1) * out_per_group]);
-            kernels::gemm(path, packed, &scratch.b, bias, out, pixels);
+            match &self.weights {
+                Weights::Rows(packed) => {
+                    kernels::gemm_then(path, &packed[g], &scratch.b, bias, out, pixels, then)
+                }
+                Weights::Columns(packed) => {
+                    // pixels × out_per_group, then transposed into place with the bias and the
+                    // activation (the same single rounding of `sum + bias`).
+                    scratch.out.clear();
+                    scratch.out.resize(pixels * out_per_group, 0.0);
+                    kernels::gemm(
+                        path,
+                        &scratch.a,
+                        &packed[g],
+                        None,
+                        &mut scratch.out,
+                        out_per_group,
+                    );
+                    for (p, sums) in scratch.out.chunks_exact(out_per_group).enumerate() {
+                        for (o, s) in sums.iter().enumerate() {
+                            let v = match bias {
+                                Some(b) => *s + b[o],
+                                None => *s,
+                            };
+                            out[o * pixels + p] = then(v);
+                        }
+                    }
+                }
+            }
         }
+    }
+}
+
+impl Kernel for Conv {
+    fn run(&self, ctx: &mut Ctx, inputs: &[&[f32]], out: &mut [f32]) {
+        let w = &self.window;
+        let image = w.channels * w.height * w.width;
+        let result = self.out_channels * w.out_pixels();
+        if image == 0 || result == 0 {
+            return;
+        }
+        // Each image alone: its bits do not depend on the batch.
+        for (x, y) in inputs[0]
+            .chunks_exact(image)
+            .zip(out.chunks_exact_mut(result))
+        {
+            self.run_image(ctx.path, x, y, &mut ctx.scratch);
+        }
+    }
+
+    fn fuse(&self, activation: Unary) -> Option<Arc<dyn Kernel>> {
+        self.activation.is_none().then(|| {
+            Arc::new(Conv {
+                activation: Some(activation),
+                ..self.clone()
+            }) as Arc<dyn Kernel>
+        })
     }
 }
 
@@ -232,24 +360,6 @@ pub(crate) fn window(
     })
 }
 
-impl Kernel for Conv {
-    fn run(&self, ctx: &mut Ctx, inputs: &[&[f32]], out: &mut [f32]) {
-        let w = &self.window;
-        let image = w.channels * w.height * w.width;
-        let result = self.out_channels * w.out_pixels();
-        if image == 0 || result == 0 {
-            return;
-        }
-        // Each image alone: its bits do not depend on the batch.
-        for (x, y) in inputs[0]
-            .chunks_exact(image)
-            .zip(out.chunks_exact_mut(result))
-        {
-            self.run_image(ctx.path, x, y, &mut ctx.scratch);
-        }
-    }
-}
-
 /// Compiles Conv: weights (and bias) must be constants.
 pub(crate) fn compile(c: &mut Compiler<'_>, node: Node<'_>) -> Result<Vec<Value>> {
     let (shape, x) = c.float_input(node, 0)?;
@@ -291,15 +401,10 @@ pub(crate) fn compile(c: &mut Compiler<'_>, node: Node<'_>) -> Result<Vec<Value>
             window.out_pixels()
         )));
     }
-    let out_per_group = out_channels / groups;
-    let weights = (0..groups)
-        .map(|g| {
-            let rows = w
-                .get(g * out_per_group * depth..(g + 1) * out_per_group * depth)
-                .unwrap_or(&[]);
-            PackedA::pack(rows, out_per_group, depth, depth)
-        })
-        .collect();
+    if w.len() != out_channels * depth {
+        return Err(node.invalid(format!("weights of shape {w_shape:?}")));
+    }
+    let weights = Conv::pack(&w, &window, groups, *out_channels);
     let out_shape = vec![
         shape.first().copied().unwrap_or(1),
         *out_channels,
@@ -312,6 +417,127 @@ pub(crate) fn compile(c: &mut Compiler<'_>, node: Node<'_>) -> Result<Vec<Value>
         out_channels: *out_channels,
         weights,
         bias,
+        activation: None,
     };
     Ok(vec![c.step(node, vec![x], out_shape, conv)?])
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The plain loop: each output `Σ_{ci, ky, kx in order} w·x`, then `+ bias`, then the
+    /// activation, every operation rounded to float32 on its own.
+    fn reference(
+        w: &Window,
+        groups: usize,
+        out_channels: usize,
+        weights: &[f32],
+        bias: Option<&[f32]>,
+        act: Option<Unary>,
+        x: &[f32],
+    ) -> Vec<f32> {
+        let in_per_group = w.channels / groups;
+        let out_per_group = out_channels / groups;
+        let mut y = vec![0.0f32; out_channels * w.out_pixels()];
+        for o in 0..out_channels {
+            let g = o / out_per_group;
+            for oy in 0..w.out_height {
+                for ox in 0..w.out_width {
+                    let mut acc = 0.0f32;
+                    for ci in 0..in_per_group {
+                        for ky in 0..w.kernel[0] {
+                            for kx in 0..w.kernel[1] {
+                                let v = w.source(oy, ox, ky, kx).map_or(0.0, |(iy, ix)| {
+                                    x[((g * in_per_group + ci) * w.height + iy) * w.width + ix]
+                                });
+                                let wi =
+                                    ((o * in_per_group + ci) * w.kernel[0] + ky) * w.kernel[1] + kx;
+                                acc += weights[wi] * v;
+                            }
+                        }
+                    }
+                    let mut v = acc;
+                    if let Some(b) = bias {
+                        v += b[o];
+                    }
+                    if let Some(f) = act {
+                        v = f.apply(v);
+                    }
+                    y[(o * w.out_height + oy) * w.out_width + ox] = v;
+                }
+            }
+        }
+        y
+    }
+
+    fn values(n: usize, seed: u64) -> Vec<f32> {
+        let mut s = seed;
+        (0..n)
+            .map(|_| {
+                s = s
+                    .wrapping_mul(6364136223846793005)
+                    .wrapping_add(1442695040888963407);
+                ((s >> 40) as f32 / (1u64 << 24) as f32) * 4.0 - 2.0
+            })
+            .collect()
+    }
+
+    #[test]
+    fn both_forms_on_every_path_give_the_bits_of_the_plain_loop() {
+        // (channels, h, w, out, groups, kernel, stride, dilation, pads): wide outputs (rows
+        // form), few pixels and many channels (columns form), grouped, dilated, padded.
+        let cases = [
+            (3, 23, 37, 16, 1, [5, 5], [4, 4], [1, 1], [2, 2, 2, 2]),
+            (8, 9, 11, 12, 2, [3, 3], [1, 2], [2, 1], [1, 0, 2, 1]),
+            (64, 6, 10, 40, 1, [5, 5], [1, 1], [1, 1], [0, 0, 0, 0]),
+            (32, 4, 5, 64, 1, [1, 1], [1, 1], [1, 1], [0, 0, 0, 0]),
+            (6, 7, 7, 6, 6, [3, 3], [1, 1], [1, 1], [1, 1, 1, 1]),
+        ];
+        let mut forms = [0, 0];
+        for (i, (ch, h, wd, out, groups, kernel, stride, dilation, pads)) in
+            cases.into_iter().enumerate()
+        {
+            let extent = |d: usize| (kernel[d] - 1) * dilation[d] + 1;
+            let oh = (h + pads[0] + pads[2] - extent(0)) / stride[0] + 1;
+            let ow = (wd + pads[1] + pads[3] - extent(1)) / stride[1] + 1;
+            let window = Window {
+                channels: ch,
+                height: h,
+                width: wd,
+                kernel,
+                stride,
+                dilation,
+                pad_begin: [pads[0], pads[1]],
+                pad_end: [pads[2], pads[3]],
+                out_height: oh,
+                out_width: ow,
+            };
+            let depth = ch / groups * kernel[0] * kernel[1];
+            let w = values(out * depth, 1 + i as u64);
+            let bias = values(out, 50 + i as u64);
+            let x = values(ch * h * wd, 100 + i as u64);
+            for act in [None, Some(Unary::Relu), Some(Unary::HardSwish)] {
+                let want = reference(&window, groups, out, &w, Some(&bias), act, &x);
+                let weights = Conv::pack(&w, &window, groups, out);
+                forms[usize::from(matches!(weights, Weights::Columns(_)))] += 1;
+                let conv = Conv {
+                    window,
+                    groups,
+                    out_channels: out,
+                    weights,
+                    bias: Some(bias.clone()),
+                    activation: act,
+                };
+                for path in KernelPath::all_available() {
+                    let mut y = vec![f32::NAN; want.len()];
+                    let mut ctx = Ctx::new(path);
+                    conv.run(&mut ctx, &[&x], &mut y);
+                    let same = y.iter().zip(&want).all(|(a, b)| a.to_bits() == b.to_bits());
+                    assert!(same, "case {i} {act:?} on {}", path.name());
+                }
+            }
+        }
+        assert!(forms[0] > 0 && forms[1] > 0, "both forms tested: {forms:?}");
+    }
 }

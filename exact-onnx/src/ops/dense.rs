@@ -341,3 +341,64 @@ fn dense(c: &mut Compiler<'_>, node: Node<'_>) -> Result<Vec<Value>> {
     }
     Ok(vec![c.step(node, inputs, vec![m, n], dense)?])
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn values(n: usize, seed: u64) -> Vec<f32> {
+        let mut s = seed;
+        (0..n)
+            .map(|_| {
+                s = s
+                    .wrapping_mul(6364136223846793005)
+                    .wrapping_add(1442695040888963407);
+                ((s >> 40) as f32 / (1u64 << 24) as f32) * 4.0 - 2.0
+            })
+            .collect()
+    }
+
+    #[test]
+    fn batched_matmul_on_every_path_gives_the_bits_of_the_plain_loop() {
+        // [2, 3, m, k] × [3, k, n] (B broadcast over the first dimension), B at run time and
+        // constant.
+        let (m, k, n) = (5, 37, 19);
+        let a = values(6 * m * k, 1);
+        let b = values(3 * k * n, 2);
+        let mut want = vec![0.0f32; 6 * m * n];
+        for batch in 0..6 {
+            let bb = batch % 3;
+            for i in 0..m {
+                for p in 0..n {
+                    let mut acc = 0.0f32;
+                    for kk in 0..k {
+                        acc += a[(batch * m + i) * k + kk] * b[(bb * k + kk) * n + p];
+                    }
+                    want[(batch * m + i) * n + p] = acc;
+                }
+            }
+        }
+        let packed: Vec<PackedB> = (0..3)
+            .map(|j| PackedB::pack(&b[j * k * n..(j + 1) * k * n], k, n, n))
+            .collect();
+        for constant in [false, true] {
+            let kernel = BatchedMatMul {
+                m,
+                k,
+                n,
+                batch: vec![2, 3],
+                a_strides: vec![3, 1],
+                b_strides: vec![0, 1],
+                packed: constant.then(|| packed.clone()),
+            };
+            for path in KernelPath::all_available() {
+                let mut y = vec![f32::NAN; want.len()];
+                let mut ctx = Ctx::new(path);
+                let inputs: Vec<&[f32]> = if constant { vec![&a] } else { vec![&a, &b] };
+                kernel.run(&mut ctx, &inputs, &mut y);
+                let same = y.iter().zip(&want).all(|(x, w)| x.to_bits() == w.to_bits());
+                assert!(same, "constant {constant} on {}", path.name());
+            }
+        }
+    }
+}

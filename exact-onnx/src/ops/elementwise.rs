@@ -95,6 +95,10 @@ impl Kernel for Unary {
             *o = f.apply(*v);
         }
     }
+
+    fn as_unary(&self) -> Option<Unary> {
+        Some(*self)
+    }
 }
 
 /// Compiles a one-input element-wise operator.

@@ -10,12 +10,13 @@ use std::sync::Arc;
 
 use crate::Result;
 use crate::compile::{Compiler, Node, Slot, Value};
-use crate::kernels::{KernelPath, PackedB};
+use crate::kernels::{KernelPath, PackedA, PackedB};
 
 pub(crate) mod conv;
 pub(crate) mod dense;
 pub(crate) mod elementwise;
 pub(crate) mod layout;
+pub(crate) mod logic;
 pub(crate) mod norm;
 pub(crate) mod pool;
 pub(crate) mod reduce;
@@ -26,7 +27,9 @@ pub(crate) mod softmax;
 #[derive(Debug, Clone, Default)]
 pub(crate) struct Scratch {
     pub row: Vec<f32>,
+    pub a: PackedA,
     pub b: PackedB,
+    pub out: Vec<f32>,
 }
 
 /// What a kernel runs with: the kernel path (speed only) and scratch memory.
@@ -49,6 +52,17 @@ impl Ctx {
 /// full tensor, row-major, of the shape compiled for).
 pub(crate) trait Kernel: Debug + Send + Sync {
     fn run(&self, ctx: &mut Ctx, inputs: &[&[f32]], out: &mut [f32]);
+
+    /// This kernel with `activation` applied to each output as it is stored, when it can
+    /// (the same values as the activation run afterwards).
+    fn fuse(&self, _activation: elementwise::Unary) -> Option<Arc<dyn Kernel>> {
+        None
+    }
+
+    /// The function, when this is an element-wise function of one value.
+    fn as_unary(&self) -> Option<elementwise::Unary> {
+        None
+    }
 }
 
 /// One step of a network: `output` buffer ← `kernel(inputs)`.
@@ -80,6 +94,7 @@ macro_rules! registry {
 registry! {
     "Abs" => elementwise::unary,
     "Add" => elementwise::binary,
+    "And" => logic::compare,
     "AveragePool" => pool::window_pool,
     "BatchNormalization" => norm::batch_normalization,
     "Cast" => shape::cast,
@@ -92,6 +107,7 @@ registry! {
     "Div" => elementwise::binary,
     "Dropout" => layout::identity,
     "Elu" => elementwise::unary,
+    "Equal" => logic::compare,
     "Erf" => elementwise::unary,
     "Exp" => elementwise::unary,
     "Expand" => layout::expand,
@@ -101,20 +117,28 @@ registry! {
     "Gemm" => dense::gemm,
     "GlobalAveragePool" => pool::global_pool,
     "GlobalMaxPool" => pool::global_pool,
+    "Greater" => logic::compare,
+    "GreaterOrEqual" => logic::compare,
     "HardSigmoid" => elementwise::unary,
     "HardSwish" => elementwise::unary,
     "Identity" => layout::identity,
-    "LRN" => norm::lrn,
     "LayerNormalization" => norm::layer_normalization,
     "LeakyRelu" => elementwise::unary,
+    "Less" => logic::compare,
+    "LessOrEqual" => logic::compare,
     "Log" => elementwise::unary,
+    "LogSoftmax" => softmax::compile,
+    "LRN" => norm::lrn,
     "MatMul" => dense::matmul,
     "Max" => elementwise::variadic,
     "MaxPool" => pool::window_pool,
     "Mean" => elementwise::variadic,
     "Min" => elementwise::variadic,
+    "Mod" => logic::modulo,
     "Mul" => elementwise::binary,
     "Neg" => elementwise::unary,
+    "Not" => logic::not,
+    "Or" => logic::compare,
     "Pad" => layout::pad,
     "Pow" => elementwise::binary,
     "Range" => shape::range,
@@ -128,9 +152,9 @@ registry! {
     "Reshape" => shape::reshape,
     "Shape" => shape::shape,
     "Sigmoid" => elementwise::unary,
+    "Size" => logic::size_of,
     "Slice" => layout::slice,
     "Softmax" => softmax::compile,
-    "LogSoftmax" => softmax::compile,
     "Softplus" => elementwise::unary,
     "Sqrt" => elementwise::unary,
     "Squeeze" => shape::squeeze,
@@ -139,4 +163,6 @@ registry! {
     "Tanh" => elementwise::unary,
     "Transpose" => layout::transpose,
     "Unsqueeze" => shape::unsqueeze,
+    "Where" => logic::select,
+    "Xor" => logic::compare,
 }
