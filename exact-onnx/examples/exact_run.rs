@@ -1,9 +1,13 @@
 //! `exact_run MODEL.onnx [ROUNDS]`: runs the model on a fixed pseudo-random 1×3×180×320 input on
-//! every kernel path this CPU has, prints each output's bits and the time per run.
+//! every kernel path this CPU has (`EXACT_PATH=avx2` one), prints each output's bits and the
+//! time per run; `EXACT_PROFILE=1` the time of each step, `EXACT_FORMS=1` each convolution of
+//! the sample network in every form, `EXACT_GEMM=1` matrix products alone.
 use std::time::Instant;
 
 fn main() {
-    gemm_bench();
+    if std::env::var_os("EXACT_GEMM").is_some() {
+        gemm_bench();
+    }
     let args: Vec<String> = std::env::args().collect();
     let path = args.get(1).expect("MODEL.onnx");
     let rounds: usize = args.get(2).and_then(|r| r.parse().ok()).unwrap_or(20);
@@ -28,6 +32,34 @@ fn main() {
             .collect::<Vec<u8>>(),
     )
     .ok();
+    if std::env::var_os("EXACT_FORMS").is_some() {
+        // The sample network's convolutions, each in every form.
+        for (input, out, k, s, p) in [
+            ((3, 180, 320), 16, 5, 4, 2),
+            ((16, 45, 80), 32, 3, 2, 1),
+            ((32, 23, 40), 32, 3, 1, 1),
+            ((32, 23, 40), 64, 3, 2, 1),
+            ((64, 12, 20), 64, 3, 1, 1),
+            ((64, 12, 20), 128, 3, 2, 1),
+            ((128, 6, 10), 128, 3, 1, 1),
+            ((256, 6, 10), 64, 5, 1, 0),
+        ] {
+            let times = exact_onnx::testing::time_conv_forms(
+                exact_onnx::KernelPath::detect(),
+                input,
+                out,
+                k,
+                s,
+                p,
+                rounds,
+            );
+            let row: Vec<String> = times
+                .iter()
+                .map(|(f, t)| format!("{f} {:.3} ms", t * 1e3))
+                .collect();
+            println!("conv {input:?} → {out} k{k} s{s}: {}", row.join(", "));
+        }
+    }
     if std::env::var_os("EXACT_PROFILE").is_some() {
         let mut net = model
             .compile(&shape, exact_onnx::KernelPath::detect())
@@ -47,7 +79,11 @@ fn main() {
             net.kernel_path().name()
         );
     }
+    let only = std::env::var("EXACT_PATH").ok();
     for path in exact_onnx::KernelPath::all_available() {
+        if only.as_deref().is_some_and(|o| o != path.name()) {
+            continue;
+        }
         let mut net = model.compile(&shape, path).expect("compile");
         let out = net.run(&input).expect("run");
         let start = Instant::now();

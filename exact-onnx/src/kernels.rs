@@ -190,6 +190,15 @@ impl PackedA {
         }
     }
 
+    /// Writes row `i` (one value per column) from `row`, at least `k` values.
+    pub fn set_row(&mut self, i: usize, row: &[f32]) {
+        let (panel, lane) = (i / MR, i % MR);
+        let base = panel * MR * self.k;
+        for (kk, v) in row[..self.k].iter().enumerate() {
+            self.data[base + kk * MR + lane] = *v;
+        }
+    }
+
     /// Rows.
     pub fn rows(&self) -> usize {
         self.m
@@ -351,28 +360,43 @@ fn gemm_avx512<F: Fn(f32) -> f32 + Copy>(
             // SAFETY: this function runs only where AVX-512F is; `ap` holds k·MR values and
             // each B panel k·16.
             let acc = unsafe { x86::block_avx512(ap, bp0, bp1, k) };
-            for (lane, sums) in acc.iter().enumerate() {
-                let row = panel * MR + lane;
-                if row >= a.m {
-                    break;
+            store(&acc, c, ldc, (panel, a.m), (col, width), bias, then);
+        }
+        col += 2 * COLUMN_ALIGN;
+    }
+}
+
+/// Stores a block: `then(sum + bias)`.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn store<const NR: usize, F: Fn(f32) -> f32 + Copy>(
+    acc: &[[f32; NR]; MR],
+    c: &mut [f32],
+    ldc: usize,
+    (panel, m): (usize, usize),
+    (col, width): (usize, usize),
+    bias: Option<&[f32]>,
+    then: F,
+) {
+    for (lane, sums) in acc.iter().enumerate() {
+        let row = panel * MR + lane;
+        if row >= m {
+            break;
+        }
+        let out = &mut c[row * ldc + col..row * ldc + col + width];
+        match bias {
+            Some(bias) => {
+                let add = bias[row];
+                for (o, s) in out.iter_mut().zip(sums) {
+                    *o = then(*s + add);
                 }
-                let out = &mut c[row * ldc + col..row * ldc + col + width];
-                match bias {
-                    Some(bias) => {
-                        let add = bias[row];
-                        for (o, s) in out.iter_mut().zip(sums) {
-                            *o = then(*s + add);
-                        }
-                    }
-                    None => {
-                        for (o, s) in out.iter_mut().zip(sums) {
-                            *o = then(*s);
-                        }
-                    }
+            }
+            None => {
+                for (o, s) in out.iter_mut().zip(sums) {
+                    *o = then(*s);
                 }
             }
         }
-        col += 2 * COLUMN_ALIGN;
     }
 }
 
@@ -399,29 +423,143 @@ fn gemm_blocked<const NR: usize, F: Fn(f32) -> f32 + Copy>(
         for panel in 0..panels {
             let ap = &a.data[panel * MR * k..(panel + 1) * MR * k];
             let acc = block(ap, bp, k);
-            for (lane, sums) in acc.iter().enumerate() {
-                let row = panel * MR + lane;
-                if row >= a.m {
-                    break;
-                }
-                let out = &mut c[row * ldc + col..row * ldc + col + width];
-                match bias {
-                    Some(bias) => {
-                        let add = bias[row];
-                        for (o, s) in out.iter_mut().zip(sums) {
-                            *o = then(*s + add);
-                        }
-                    }
-                    None => {
-                        for (o, s) in out.iter_mut().zip(sums) {
-                            *o = then(*s);
-                        }
-                    }
-                }
-            }
+            store(&acc, c, ldc, (panel, a.m), (col, width), bias, then);
         }
         col += NR;
     }
+}
+
+/// A convolution computed directly from its input, without unfolding it: the product of `a`
+/// (`m × k`) and the matrix whose row `kk` is `x[taps[kk] ..]` — output pixel `q` of tap `kk`
+/// reads `x[q + taps[kk]]`, the input laid out so that this holds — so `c[i·ldc + q] =
+/// then(Σ_{kk in order} a[i][kk] · x[q + taps[kk]] + bias[i])` for `q < n`: the very sums the
+/// unfolded product computes, with nothing unfolded.
+#[allow(clippy::too_many_arguments)]
+pub fn conv_direct<F: Fn(f32) -> f32 + Copy>(
+    path: KernelPath,
+    a: &PackedA,
+    x: &[f32],
+    taps: &[u32],
+    n: usize,
+    bias: Option<&[f32]>,
+    c: &mut [f32],
+    ldc: usize,
+    then: F,
+) {
+    assert!(taps.len() == a.k && bias.is_none_or(|b| b.len() >= a.m));
+    assert!(a.m == 0 || n == 0 || c.len() >= (a.m - 1) * ldc + n);
+    let last = taps.iter().max().map_or(0, |t| *t as usize);
+    let reach = |nr: usize| n.div_ceil(nr) * nr + last;
+    match path {
+        #[cfg(target_arch = "x86_64")]
+        KernelPath::Avx512 if KernelPath::Avx512.available() => {
+            assert!(x.len() >= reach(32));
+            // SAFETY: the CPU has AVX-512F; every read is below `reach(32)` (checked).
+            unsafe { direct_avx512(a, x, taps, n, bias, c, ldc, then) }
+        }
+        #[cfg(target_arch = "x86_64")]
+        KernelPath::Avx2 | KernelPath::Avx512 if KernelPath::Avx2.available() => {
+            assert!(x.len() >= reach(16));
+            // SAFETY: the CPU has AVX2; every read is below `reach(16)` (checked).
+            unsafe { direct_avx2(a, x, taps, n, bias, c, ldc, then) }
+        }
+        #[cfg(target_arch = "x86_64")]
+        KernelPath::Sse2 | KernelPath::Avx2 | KernelPath::Avx512 => {
+            assert!(x.len() >= reach(8));
+            direct_blocked::<8, F>(a, x, taps, n, bias, c, ldc, then, |ap, x, t| {
+                // SAFETY: SSE2 is x86-64's baseline; reads below `reach(8)` (checked).
+                unsafe { x86::direct_sse2(ap, x, t) }
+            })
+        }
+        _ => {
+            assert!(x.len() >= reach(8));
+            direct_blocked::<8, F>(a, x, taps, n, bias, c, ldc, then, direct_portable)
+        }
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+#[allow(clippy::too_many_arguments)]
+fn direct_avx512<F: Fn(f32) -> f32 + Copy>(
+    a: &PackedA,
+    x: &[f32],
+    taps: &[u32],
+    n: usize,
+    bias: Option<&[f32]>,
+    c: &mut [f32],
+    ldc: usize,
+    then: F,
+) {
+    direct_blocked::<32, F>(a, x, taps, n, bias, c, ldc, then, |ap, x, t| {
+        // SAFETY: this function runs only where AVX512-F is; the caller checked the reach.
+        unsafe { x86::direct_avx512(ap, x, t) }
+    })
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[allow(clippy::too_many_arguments)]
+fn direct_avx2<F: Fn(f32) -> f32 + Copy>(
+    a: &PackedA,
+    x: &[f32],
+    taps: &[u32],
+    n: usize,
+    bias: Option<&[f32]>,
+    c: &mut [f32],
+    ldc: usize,
+    then: F,
+) {
+    direct_blocked::<16, F>(a, x, taps, n, bias, c, ldc, then, |ap, x, t| {
+        // SAFETY: this function runs only where AVX2 is; the caller checked the reach.
+        unsafe { x86::direct_avx2(ap, x, t) }
+    })
+}
+
+/// The direct convolution in blocks of [`MR`] output channels × `NR` pixels; `block(ap, x,
+/// taps)` computes `acc[i][j] = Σ_kk ap[kk·MR + i] · x[taps[kk] + j]` in order.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn direct_blocked<const NR: usize, F: Fn(f32) -> f32 + Copy>(
+    a: &PackedA,
+    x: &[f32],
+    taps: &[u32],
+    n: usize,
+    bias: Option<&[f32]>,
+    c: &mut [f32],
+    ldc: usize,
+    then: F,
+    block: impl Fn(&[f32], &[f32], &[u32]) -> [[f32; NR]; MR],
+) {
+    let k = a.k;
+    let panels = a.m.div_ceil(MR);
+    let mut q0 = 0;
+    while q0 < n {
+        let width = NR.min(n - q0);
+        let xs = &x[q0..];
+        for panel in 0..panels {
+            let ap = &a.data[panel * MR * k..(panel + 1) * MR * k];
+            let acc = block(ap, xs, taps);
+            store(&acc, c, ldc, (panel, a.m), (q0, width), bias, then);
+        }
+        q0 += NR;
+    }
+}
+
+/// A direct block in plain Rust.
+fn direct_portable(ap: &[f32], x: &[f32], taps: &[u32]) -> [[f32; 8]; MR] {
+    let mut acc = [[0.0f32; 8]; MR];
+    for (kk, t) in taps.iter().enumerate() {
+        let xs = &x[*t as usize..*t as usize + 8];
+        let arow = &ap[kk * MR..kk * MR + MR];
+        for (sums, w) in acc.iter_mut().zip(arow) {
+            for (s, v) in sums.iter_mut().zip(xs) {
+                // The product rounded, then the sum: never fused.
+                *s += *w * *v;
+            }
+        }
+    }
+    acc
 }
 
 /// A block in plain Rust (other targets; the tests compare it with the others).
@@ -470,6 +608,105 @@ mod x86 {
             unsafe {
                 _mm256_storeu_ps(o.as_mut_ptr(), sums[0]);
                 _mm256_storeu_ps(o.as_mut_ptr().add(8), sums[1]);
+            }
+        }
+        out
+    }
+
+    /// SAFETY: the CPU has AVX-512F; `ap` holds `taps.len()·MR` values, `x` at least
+    /// `max(taps) + 32`.
+    #[target_feature(enable = "avx512f")]
+    pub unsafe fn direct_avx512(ap: &[f32], x: &[f32], taps: &[u32]) -> [[f32; 32]; MR] {
+        let mut acc = [[_mm512_setzero_ps(); 2]; MR];
+        let (a, xp) = (ap.as_ptr(), x.as_ptr());
+        for (kk, t) in taps.iter().enumerate() {
+            // SAFETY: within the lengths the caller guarantees.
+            unsafe {
+                let p = xp.add(*t as usize);
+                // The next block's values of this tap: many taps are many streams, more than
+                // the hardware prefetchers follow.
+                _mm_prefetch::<_MM_HINT_T0>(p.add(32) as *const i8);
+                _mm_prefetch::<_MM_HINT_T0>(p.add(48) as *const i8);
+                let x0 = _mm512_loadu_ps(p);
+                let x1 = _mm512_loadu_ps(p.add(16));
+                let row = a.add(kk * MR);
+                for (i, sums) in acc.iter_mut().enumerate() {
+                    let w = _mm512_set1_ps(*row.add(i));
+                    sums[0] = _mm512_add_ps(sums[0], _mm512_mul_ps(w, x0));
+                    sums[1] = _mm512_add_ps(sums[1], _mm512_mul_ps(w, x1));
+                }
+            }
+        }
+        let mut out = [[0.0f32; 32]; MR];
+        for (o, sums) in out.iter_mut().zip(&acc) {
+            // SAFETY: `o` holds 32 values.
+            unsafe {
+                _mm512_storeu_ps(o.as_mut_ptr(), sums[0]);
+                _mm512_storeu_ps(o.as_mut_ptr().add(16), sums[1]);
+            }
+        }
+        out
+    }
+
+    /// SAFETY: the CPU has AVX2; `ap` holds `taps.len()·MR` values, `x` at least
+    /// `max(taps) + 16`.
+    #[target_feature(enable = "avx2")]
+    pub unsafe fn direct_avx2(ap: &[f32], x: &[f32], taps: &[u32]) -> [[f32; 16]; MR] {
+        let mut acc = [[_mm256_setzero_ps(); 2]; MR];
+        let (a, xp) = (ap.as_ptr(), x.as_ptr());
+        for (kk, t) in taps.iter().enumerate() {
+            // SAFETY: within the lengths the caller guarantees.
+            unsafe {
+                let p = xp.add(*t as usize);
+                _mm_prefetch::<_MM_HINT_T0>(p.add(16) as *const i8);
+                let x0 = _mm256_loadu_ps(p);
+                let x1 = _mm256_loadu_ps(p.add(8));
+                let row = a.add(kk * MR);
+                for (i, sums) in acc.iter_mut().enumerate() {
+                    let w = _mm256_broadcast_ss(&*row.add(i));
+                    sums[0] = _mm256_add_ps(sums[0], _mm256_mul_ps(w, x0));
+                    sums[1] = _mm256_add_ps(sums[1], _mm256_mul_ps(w, x1));
+                }
+            }
+        }
+        let mut out = [[0.0f32; 16]; MR];
+        for (o, sums) in out.iter_mut().zip(&acc) {
+            // SAFETY: `o` holds 16 values.
+            unsafe {
+                _mm256_storeu_ps(o.as_mut_ptr(), sums[0]);
+                _mm256_storeu_ps(o.as_mut_ptr().add(8), sums[1]);
+            }
+        }
+        out
+    }
+
+    /// SAFETY: `ap` holds `taps.len()·MR` values, `x` at least `max(taps) + 8` (SSE2 is
+    /// x86-64's baseline).
+    #[inline(always)]
+    pub unsafe fn direct_sse2(ap: &[f32], x: &[f32], taps: &[u32]) -> [[f32; 8]; MR] {
+        // SAFETY: SSE2 is always there on x86-64.
+        let mut acc = [[unsafe { _mm_setzero_ps() }; 2]; MR];
+        let (a, xp) = (ap.as_ptr(), x.as_ptr());
+        for (kk, t) in taps.iter().enumerate() {
+            // SAFETY: within the lengths the caller guarantees.
+            unsafe {
+                let p = xp.add(*t as usize);
+                let x0 = _mm_loadu_ps(p);
+                let x1 = _mm_loadu_ps(p.add(4));
+                let row = a.add(kk * MR);
+                for (i, sums) in acc.iter_mut().enumerate() {
+                    let w = _mm_set1_ps(*row.add(i));
+                    sums[0] = _mm_add_ps(sums[0], _mm_mul_ps(w, x0));
+                    sums[1] = _mm_add_ps(sums[1], _mm_mul_ps(w, x1));
+                }
+            }
+        }
+        let mut out = [[0.0f32; 8]; MR];
+        for (o, sums) in out.iter_mut().zip(&acc) {
+            // SAFETY: `o` holds 8 values.
+            unsafe {
+                _mm_storeu_ps(o.as_mut_ptr(), sums[0]);
+                _mm_storeu_ps(o.as_mut_ptr().add(4), sums[1]);
             }
         }
         out

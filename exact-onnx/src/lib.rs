@@ -266,7 +266,7 @@ impl Network {
     }
 
     /// Runs the network `rounds` times on `inputs` and returns, per step in order, the kind of
-    /// its kernel (`Conv`, `IndexMap`…), its output's length and its median time in seconds:
+    /// its kernel (`Conv`, `IndexMap`…), its output's length and its least time in seconds:
     /// where the time goes (`examples/exact_run.rs`).
     #[doc(hidden)]
     pub fn profile(
@@ -310,7 +310,7 @@ impl Network {
                     .unwrap_or_default()
                     .to_string();
                 let len = self.buffers.get(step.output).map_or(0, Vec::len);
-                (kind, len, t.get(t.len() / 2).copied().unwrap_or(0.0))
+                (kind, len, t.first().copied().unwrap_or(0.0))
             })
             .collect())
     }

@@ -180,3 +180,18 @@ pub fn operator_types(model: &[u8]) -> crate::Result<Vec<String>> {
     ops.dedup();
     Ok(ops)
 }
+
+/// Times a `kernel × kernel` convolution of a `channels × height × width` input in each of the
+/// engine's forms (the same bits; speed only), interleaved, median of `rounds`.
+#[allow(clippy::too_many_arguments)]
+pub fn time_conv_forms(
+    path: crate::KernelPath,
+    input: (usize, usize, usize),
+    out_channels: usize,
+    kernel: usize,
+    stride: usize,
+    pad: usize,
+    rounds: usize,
+) -> Vec<(String, f64)> {
+    crate::ops::conv::time_forms(path, input, out_channels, kernel, stride, pad, rounds)
+}

@@ -78,6 +78,112 @@ pub(crate) enum Weights {
     /// `depth × out_per_group` on the right, the unfolded input transposed (pixels × depth) on
     /// the left: for outputs of few pixels and many channels (the product's blocks fill up).
     Columns(Vec<PackedB>),
+    /// `out_per_group × depth` on the left, the input itself on the right, laid out once so
+    /// that neighbouring output pixels read neighbouring values (`kernels::conv_direct`): no
+    /// unfolding, for outputs of wide rows.
+    Direct(Vec<PackedA>, Direct),
+}
+
+/// How a convolution's products run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum Form {
+    Rows,
+    Columns,
+    Direct,
+}
+
+/// The input of a direct convolution, per group: the zero-padded input split by row and column
+/// phase (`row mod stride`, `column mod stride`), so that output pixel `(oy, ox)` of tap
+/// `(ci, ky, kx)` reads `oy·row_len + ox + taps[(ci, ky, kx)]`: neighbouring pixels, even across
+/// output rows, read neighbouring values. The output is computed on the grid of `out_height ×
+/// row_len` pixels (the columns past `out_width` are dropped).
+#[derive(Debug, Clone, PartialEq)]
+pub(crate) struct Direct {
+    /// Row and column strides: the number of phases of each.
+    phases: [usize; 2],
+    /// Rows and values per row of each phase's plane.
+    rows: usize,
+    row_len: usize,
+    /// Where tap (ci, ky, kx) of output pixel (0, 0) reads.
+    taps: Vec<u32>,
+}
+
+/// Values read past the end of the laid-out input by the last block (the widest is 32).
+const SLACK: usize = 64;
+
+impl Direct {
+    fn new(w: &Window, in_per_group: usize) -> Option<Direct> {
+        let phases = w.stride;
+        let rows = (w.height + w.pad_begin[0] + w.pad_end[0]).div_ceil(phases[0]);
+        let row_len = (w.width + w.pad_begin[1] + w.pad_end[1]).div_ceil(phases[1]);
+        let plane = rows * row_len;
+        let mut taps = Vec::with_capacity(in_per_group * w.kernel[0] * w.kernel[1]);
+        for ci in 0..in_per_group {
+            for ky in 0..w.kernel[0] {
+                for kx in 0..w.kernel[1] {
+                    let (r, c) = (ky * w.dilation[0], kx * w.dilation[1]);
+                    let phase = (ci * phases[0] + r % phases[0]) * phases[1] + c % phases[1];
+                    let at = phase * plane + (r / phases[0]) * row_len + c / phases[1];
+                    taps.push(u32::try_from(at).ok()?);
+                }
+            }
+        }
+        let len = in_per_group * phases[0] * phases[1] * plane + SLACK;
+        (len < u32::MAX as usize).then_some(Direct {
+            phases,
+            rows,
+            row_len,
+            taps,
+        })
+    }
+
+    /// Values per input channel.
+    fn len(&self) -> usize {
+        self.phases[0] * self.phases[1] * self.rows * self.row_len
+    }
+
+    /// Pixels of the grid the output is computed on.
+    fn grid(&self, w: &Window) -> usize {
+        w.out_height * self.row_len
+    }
+
+    /// Lays out the `channels` planes of `x` (one group's input) into `out`.
+    fn lay_out(&self, w: &Window, x: &[f32], channels: usize, out: &mut Vec<f32>) {
+        let per_channel = self.len();
+        out.clear();
+        out.resize(per_channel * channels + SLACK, 0.0);
+        let (top, left) = (w.pad_begin[0], w.pad_begin[1]);
+        let [sy, sx] = self.phases;
+        let plane = self.rows * self.row_len;
+        for ci in 0..channels {
+            let src_plane = &x[ci * w.height * w.width..(ci + 1) * w.height * w.width];
+            for iy in 0..w.height {
+                // Padded row r = iy + top is row r / sy of row phase r mod sy.
+                let r = iy + top;
+                let src = &src_plane[iy * w.width..(iy + 1) * w.width];
+                for ph in 0..sx {
+                    let base = ((ci * sy + r % sy) * sx + ph) * plane + (r / sy) * self.row_len;
+                    let dst = &mut out[base..base + self.row_len];
+                    // Padded column c = j·sx + ph holds input column c − left: the j from
+                    // `first` (the first c ≥ left) on, while c − left < width.
+                    let first = left.saturating_sub(ph).div_ceil(sx);
+                    let c0 = first * sx + ph - left;
+                    if c0 >= w.width {
+                        continue;
+                    }
+                    let count = (w.width - c0).div_ceil(sx).min(self.row_len - first);
+                    let dst = &mut dst[first..first + count];
+                    if sx == 1 {
+                        dst.copy_from_slice(&src[c0..c0 + count]);
+                    } else {
+                        for (d, v) in dst.iter_mut().zip(src[c0..].iter().step_by(sx)) {
+                            *d = *v;
+                        }
+                    }
+                }
+            }
+        }
+    }
 }
 
 /// A convolution, with the activation that follows it fused when nothing else reads its
@@ -98,15 +204,52 @@ fn padded_work(m: usize, n: usize) -> usize {
 }
 
 impl Conv {
-    /// Packs per-group weights (`out_channels × depth` rows) in the form that wastes less of
-    /// the product's blocks.
+    /// Packs per-group weights (`out_channels × depth` rows) in the cheapest form for the
+    /// window: every form computes the same sums, so the choice is one of speed only (the
+    /// unfolding and the layout passes counted: an unfolded value costs about 64 multiply-adds
+    /// here, a gathered store against 16-lane arithmetic).
     pub fn pack(w: &[f32], window: &Window, groups: usize, out_channels: usize) -> Weights {
         let out_per_group = out_channels / groups;
-        let depth = window.channels / groups * window.kernel[0] * window.kernel[1];
+        let in_per_group = window.channels / groups;
+        let depth = in_per_group * window.kernel[0] * window.kernel[1];
         let pixels = window.out_pixels();
+        let unfold = 64 * depth * pixels;
+        let rows = padded_work(out_per_group, pixels) * depth + unfold;
+        let columns = padded_work(pixels, out_per_group) * depth + unfold;
+        let direct = Direct::new(window, in_per_group).map_or(usize::MAX, |d| {
+            padded_work(out_per_group, d.grid(window)) * depth + 4 * d.len() * in_per_group
+        });
+        let form = if direct <= rows.min(columns) {
+            Form::Direct
+        } else if columns < rows {
+            Form::Columns
+        } else {
+            Form::Rows
+        };
+        Conv::pack_as(form, w, window, groups, out_channels).unwrap_or_else(|| {
+            Conv::pack_as(Form::Rows, w, window, groups, out_channels)
+                .unwrap_or(Weights::Rows(Vec::new()))
+        })
+    }
+
+    /// Packs the weights in `form` (`None`: a direct layout too large to index).
+    pub fn pack_as(
+        form: Form,
+        w: &[f32],
+        window: &Window,
+        groups: usize,
+        out_channels: usize,
+    ) -> Option<Weights> {
+        let out_per_group = out_channels / groups;
+        let depth = window.channels / groups * window.kernel[0] * window.kernel[1];
         let rows = w.chunks(out_per_group * depth).take(groups);
-        if padded_work(pixels, out_per_group) < padded_work(out_per_group, pixels) {
-            Weights::Columns(
+        Some(match form {
+            Form::Direct => Weights::Direct(
+                rows.map(|g| PackedA::pack(g, out_per_group, depth, depth))
+                    .collect(),
+                Direct::new(window, window.channels / groups)?,
+            ),
+            Form::Columns => Weights::Columns(
                 rows.map(|g| {
                     let mut b = PackedB::zeroed(depth, out_per_group);
                     let mut column = vec![0.0f32; out_per_group];
@@ -119,13 +262,12 @@ impl Conv {
                     b
                 })
                 .collect(),
-            )
-        } else {
-            Weights::Rows(
+            ),
+            Form::Rows => Weights::Rows(
                 rows.map(|g| PackedA::pack(g, out_per_group, depth, depth))
                     .collect(),
-            )
-        }
+            ),
+        })
     }
 
     /// Row `(ci, ky, kx)` of the unfolded input: for each output pixel, the input value its tap
@@ -157,30 +299,121 @@ impl Conv {
         }
     }
 
+    /// One group's unfolded input transposed (pixels × taps) into `a`, row by row: for each
+    /// output pixel, the value each tap (ci, ky, kx) reads, 0 outside the input.
+    fn unfold_columns(&self, x: &[f32], a: &mut PackedA) {
+        let w = &self.window;
+        let in_per_group = w.channels / self.groups;
+        let depth = in_per_group * w.kernel[0] * w.kernel[1];
+        a.reset(w.out_pixels(), depth);
+        // Per tap: its offset within the channel planes and its row and column displacement.
+        let mut taps = Vec::with_capacity(depth);
+        for ci in 0..in_per_group {
+            for ky in 0..w.kernel[0] {
+                for kx in 0..w.kernel[1] {
+                    taps.push((
+                        ci * w.height * w.width,
+                        ky * w.dilation[0],
+                        kx * w.dilation[1],
+                    ));
+                }
+            }
+        }
+        let mut row = vec![0.0f32; depth];
+        for p in 0..w.out_pixels() {
+            let (oy, ox) = (p / w.out_width, p % w.out_width);
+            let (by, bx) = (oy * w.stride[0], ox * w.stride[1]);
+            for (v, (plane, dy, dx)) in row.iter_mut().zip(&taps) {
+                let (py, px) = (by + dy, bx + dx);
+                *v = match (
+                    py.checked_sub(w.pad_begin[0]),
+                    px.checked_sub(w.pad_begin[1]),
+                ) {
+                    (Some(iy), Some(ix)) if iy < w.height && ix < w.width => {
+                        x[plane + iy * w.width + ix]
+                    }
+                    _ => 0.0,
+                };
+            }
+            a.set_row(p, &row);
+        }
+    }
+
     /// `y` (out_channels × out pixels) from `x` (channels × height × width), using `scratch`
     /// for the unfolded input.
     pub fn run_image(&self, path: KernelPath, x: &[f32], y: &mut [f32], scratch: &mut Scratch) {
+        // The activation chosen once, so that the store loops are compiled for it.
+        match self.activation {
+            None => self.run_with(path, x, y, scratch, |v| v),
+            Some(Unary::Relu) => self.run_with(path, x, y, scratch, |v| Unary::Relu.apply(v)),
+            Some(Unary::Clip(lo, hi)) => {
+                self.run_with(path, x, y, scratch, move |v| Unary::Clip(lo, hi).apply(v))
+            }
+            Some(f) => self.run_with(path, x, y, scratch, move |v| f.apply(v)),
+        }
+    }
+
+    fn run_with<F: Fn(f32) -> f32 + Copy>(
+        &self,
+        path: KernelPath,
+        x: &[f32],
+        y: &mut [f32],
+        scratch: &mut Scratch,
+        then: F,
+    ) {
         let w = &self.window;
         let in_per_group = w.channels / self.groups;
         let out_per_group = self.out_channels / self.groups;
         let pixels = w.out_pixels();
         let taps = w.kernel[0] * w.kernel[1];
         let depth = in_per_group * taps;
-        let act = self.activation;
-        let then = move |v: f32| match act {
-            None => v,
-            Some(f) => f.apply(v),
-        };
+        if let Weights::Direct(packed, direct) = &self.weights {
+            let grid = direct.grid(w);
+            for (g, a) in packed.iter().enumerate() {
+                let plane = w.height * w.width;
+                let xs = &x[g * in_per_group * plane..][..in_per_group * plane];
+                direct.lay_out(w, xs, in_per_group, &mut scratch.out);
+                let bias = self
+                    .bias
+                    .as_ref()
+                    .map(|b| &b[g * out_per_group..(g + 1) * out_per_group]);
+                scratch.row.clear();
+                scratch.row.resize(out_per_group * grid, 0.0);
+                kernels::conv_direct(
+                    path,
+                    a,
+                    &scratch.out,
+                    &direct.taps,
+                    grid,
+                    bias,
+                    &mut scratch.row,
+                    grid,
+                    then,
+                );
+                // The grid's rows without their columns past the output's width.
+                let out = &mut y[g * out_per_group * pixels..(g + 1) * out_per_group * pixels];
+                for (o, computed) in out
+                    .chunks_exact_mut(w.out_width.max(1))
+                    .zip(scratch.row.chunks_exact(direct.row_len.max(1)))
+                {
+                    o.copy_from_slice(&computed[..w.out_width]);
+                }
+            }
+            return;
+        }
         scratch.row.clear();
         scratch.row.resize(pixels, 0.0);
         for g in 0..self.groups {
             let columns = matches!(self.weights, Weights::Columns(_));
             if columns {
-                scratch.a.reset(pixels, depth);
+                // The unfolded input transposed, pixel by pixel: few pixels, many taps.
+                let xs = &x[g * in_per_group * w.height * w.width..]
+                    [..in_per_group * w.height * w.width];
+                self.unfold_columns(xs, &mut scratch.a);
             } else {
                 scratch.b.reset(depth, pixels);
             }
-            for ci in 0..in_per_group {
+            for ci in (0..in_per_group).filter(|_| !columns) {
                 let channel =
                     &x[(g * in_per_group + ci) * w.height * w.width..][..w.height * w.width];
                 for ky in 0..w.kernel[0] {
@@ -188,11 +421,7 @@ impl Conv {
                         let row = ci * taps + ky * w.kernel[1] + kx;
                         let mut dst = std::mem::take(&mut scratch.row);
                         self.unfold_row(channel, ky, kx, &mut dst);
-                        if columns {
-                            scratch.a.set_column(row, &dst);
-                        } else {
-                            scratch.b.set_row(row, &dst);
-                        }
+                        scratch.b.set_row(row, &dst);
                         scratch.row = dst;
                     }
                 }
@@ -206,6 +435,7 @@ impl Conv {
                 Weights::Rows(packed) => {
                     kernels::gemm_then(path, &packed[g], &scratch.b, bias, out, pixels, then)
                 }
+                Weights::Direct(..) => {}
                 Weights::Columns(packed) => {
                     // pixels × out_per_group, then transposed into place with the bias and the
                     // activation (the same single rounding of `sum + bias`).
@@ -422,6 +652,85 @@ pub(crate) fn compile(c: &mut Compiler<'_>, node: Node<'_>) -> Result<Vec<Value>
     Ok(vec![c.step(node, vec![x], out_shape, conv)?])
 }
 
+/// Times one convolution in each form, interleaved (`rounds` each, median seconds), on `path`:
+/// `[(form, seconds)]`, the chosen form first. For `examples/exact_run.rs`.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn time_forms(
+    path: KernelPath,
+    (channels, height, width): (usize, usize, usize),
+    out_channels: usize,
+    kernel: usize,
+    stride: usize,
+    pad: usize,
+    rounds: usize,
+) -> Vec<(String, f64)> {
+    let out_height = (height + 2 * pad - kernel) / stride + 1;
+    let out_width = (width + 2 * pad - kernel) / stride + 1;
+    let window = Window {
+        channels,
+        height,
+        width,
+        kernel: [kernel, kernel],
+        stride: [stride, stride],
+        dilation: [1, 1],
+        pad_begin: [pad, pad],
+        pad_end: [pad, pad],
+        out_height,
+        out_width,
+    };
+    let depth = channels * kernel * kernel;
+    let w: Vec<f32> = (0..out_channels * depth)
+        .map(|i| (i % 13) as f32 * 0.01)
+        .collect();
+    let x: Vec<f32> = (0..channels * height * width)
+        .map(|i| (i % 7) as f32 * 0.1)
+        .collect();
+    let chosen = form_of(&Conv::pack(&w, &window, 1, out_channels));
+    let mut convs: Vec<(String, Conv)> = Vec::new();
+    for form in [Form::Rows, Form::Columns, Form::Direct] {
+        if let Some(weights) = Conv::pack_as(form, &w, &window, 1, out_channels) {
+            let mark = if form == chosen { " (chosen)" } else { "" };
+            convs.push((
+                format!("{form:?}{mark}"),
+                Conv {
+                    window,
+                    groups: 1,
+                    out_channels,
+                    weights,
+                    bias: None,
+                    activation: Some(Unary::Relu),
+                },
+            ));
+        }
+    }
+    let mut y = vec![0.0f32; out_channels * out_height * out_width];
+    let mut ctx = Ctx::new(path);
+    let mut times = vec![Vec::with_capacity(rounds); convs.len()];
+    for _ in 0..rounds {
+        for ((_, conv), t) in convs.iter().zip(times.iter_mut()) {
+            let start = std::time::Instant::now();
+            conv.run(&mut ctx, &[&x], &mut y);
+            t.push(start.elapsed().as_secs_f64());
+        }
+    }
+    convs
+        .into_iter()
+        .zip(times)
+        .map(|((name, _), mut t)| {
+            t.sort_by(f64::total_cmp);
+            (name, t.get(t.len() / 2).copied().unwrap_or(0.0))
+        })
+        .collect()
+}
+
+fn form_of(w: &Weights) -> Form {
+    match w {
+        Weights::Rows(_) => Form::Rows,
+        Weights::Columns(_) => Form::Columns,
+        Weights::Direct(..) => Form::Direct,
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -494,7 +803,7 @@ mod tests {
             (32, 4, 5, 64, 1, [1, 1], [1, 1], [1, 1], [0, 0, 0, 0]),
             (6, 7, 7, 6, 6, [3, 3], [1, 1], [1, 1], [1, 1, 1, 1]),
         ];
-        let mut forms = [0, 0];
+        let mut forms = [0, 0, 0];
         for (i, (ch, h, wd, out, groups, kernel, stride, dilation, pads)) in
             cases.into_iter().enumerate()
         {
@@ -517,10 +826,14 @@ mod tests {
             let w = values(out * depth, 1 + i as u64);
             let bias = values(out, 50 + i as u64);
             let x = values(ch * h * wd, 100 + i as u64);
-            for act in [None, Some(Unary::Relu), Some(Unary::HardSwish)] {
+            for (act, form) in [None, Some(Unary::Relu), Some(Unary::HardSwish)]
+                .into_iter()
+                .flat_map(|a| [Form::Rows, Form::Columns, Form::Direct].map(|f| (a, f)))
+            {
                 let want = reference(&window, groups, out, &w, Some(&bias), act, &x);
-                let weights = Conv::pack(&w, &window, groups, out);
-                forms[usize::from(matches!(weights, Weights::Columns(_)))] += 1;
+                let weights = Conv::pack_as(form, &w, &window, groups, out).unwrap();
+                forms[form as usize] += 1;
+
                 let conv = Conv {
                     window,
                     groups,
@@ -534,10 +847,10 @@ mod tests {
                     let mut ctx = Ctx::new(path);
                     conv.run(&mut ctx, &[&x], &mut y);
                     let same = y.iter().zip(&want).all(|(a, b)| a.to_bits() == b.to_bits());
-                    assert!(same, "case {i} {act:?} on {}", path.name());
+                    assert!(same, "case {i} {act:?} {form:?} on {}", path.name());
                 }
             }
         }
-        assert!(forms[0] > 0 && forms[1] > 0, "both forms tested: {forms:?}");
+        assert!(forms.iter().all(|n| *n > 0), "every form tested: {forms:?}");
     }
 }
