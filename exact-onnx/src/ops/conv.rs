@@ -161,27 +161,63 @@ impl Direct {
                 // Padded row r = iy + top is row r / sy of row phase r mod sy.
                 let r = iy + top;
                 let src = &src_plane[iy * w.width..(iy + 1) * w.width];
-                for ph in 0..sx {
-                    let base = ((ci * sy + r % sy) * sx + ph) * plane + (r / sy) * self.row_len;
-                    let dst = &mut out[base..base + self.row_len];
-                    // Padded column c = j·sx + ph holds input column c − left: the j from
-                    // `first` (the first c ≥ left) on, while c − left < width.
-                    let first = left.saturating_sub(ph).div_ceil(sx);
-                    let c0 = first * sx + ph - left;
-                    if c0 >= w.width {
-                        continue;
-                    }
-                    let count = (w.width - c0).div_ceil(sx).min(self.row_len - first);
-                    let dst = &mut dst[first..first + count];
-                    if sx == 1 {
-                        dst.copy_from_slice(&src[c0..c0 + count]);
-                    } else {
-                        for (d, v) in dst.iter_mut().zip(src[c0..].iter().step_by(sx)) {
-                            *d = *v;
+                let row =
+                    |ph: usize| ((ci * sy + r % sy) * sx + ph) * plane + (r / sy) * self.row_len;
+                if sx == 1 {
+                    let at = row(0) + left;
+                    out[at..at + w.width].copy_from_slice(src);
+                    continue;
+                }
+                // Padded column pc = c + left is value pc / sx of column phase pc mod sx: one
+                // pass over the row, in runs of sx columns (phases 0 … sx−1, the same j).
+                let head = ((sx - left % sx) % sx).min(w.width);
+                for (c, v) in src[..head].iter().enumerate() {
+                    let pc = c + left;
+                    out[row(pc % sx) + pc / sx] = *v;
+                }
+                let j = (head + left) / sx;
+                let body = &src[head..];
+                let runs = body.len() / sx;
+                let region = &mut out[row(0)..row(sx - 1) + self.row_len];
+                match sx {
+                    2 => deinterleave::<2>(region, plane, j, runs, body),
+                    4 => deinterleave::<4>(region, plane, j, runs, body),
+                    _ => {
+                        for (t, run) in body.chunks_exact(sx).enumerate() {
+                            for (ph, v) in run.iter().enumerate() {
+                                region[ph * plane + j + t] = *v;
+                            }
                         }
                     }
                 }
+                for (ph, v) in body[runs * sx..].iter().enumerate() {
+                    region[ph * plane + j + runs] = *v;
+                }
             }
+        }
+    }
+}
+
+/// `region[ph·plane + j + t] = src[t·S + ph]` for `t < runs`: one row's columns split into
+/// their `S` phases (the phases' rows are `plane` apart in `region`).
+fn deinterleave<const S: usize>(
+    region: &mut [f32],
+    plane: usize,
+    j: usize,
+    runs: usize,
+    src: &[f32],
+) {
+    let mut rows: [&mut [f32]; S] = std::array::from_fn(|_| &mut [][..]);
+    let mut rest = region;
+    for r in rows.iter_mut() {
+        let taken = std::mem::take(&mut rest);
+        let (here, after) = taken.split_at_mut(plane.min(taken.len()));
+        *r = &mut here[j..j + runs];
+        rest = after;
+    }
+    for (t, run) in src.chunks_exact(S).take(runs).enumerate() {
+        for (r, v) in rows.iter_mut().zip(run) {
+            r[t] = *v;
         }
     }
 }
@@ -802,6 +838,7 @@ mod tests {
             (64, 6, 10, 40, 1, [5, 5], [1, 1], [1, 1], [0, 0, 0, 0]),
             (32, 4, 5, 64, 1, [1, 1], [1, 1], [1, 1], [0, 0, 0, 0]),
             (6, 7, 7, 6, 6, [3, 3], [1, 1], [1, 1], [1, 1, 1, 1]),
+            (4, 13, 17, 8, 1, [3, 3], [3, 3], [1, 1], [1, 2, 1, 0]),
         ];
         let mut forms = [0, 0, 0];
         for (i, (ch, h, wd, out, groups, kernel, stride, dilation, pads)) in
