@@ -355,12 +355,25 @@ fn gemm_avx512<F: Fn(f32) -> f32 + Copy>(
         } else {
             bp0
         };
-        for panel in 0..panels {
-            let ap = &a.data[panel * MR * k..(panel + 1) * MR * k];
-            // SAFETY: this function runs only where AVX-512F is; `ap` holds k·MR values and
-            // each B panel k·16.
-            let acc = unsafe { x86::block_avx512(ap, bp0, bp1, k) };
-            store(&acc, c, ldc, (panel, a.m), (col, width), bias, then);
+        // Two panels (12 rows) per block where there are two: each value of B loaded serves
+        // twelve products.
+        let mut panel = 0;
+        while panel < panels {
+            if panel + 1 < panels {
+                let ap = &a.data[panel * MR * k..(panel + 2) * MR * k];
+                // SAFETY: this function runs only where AVX-512F is; `ap` holds two panels of
+                // k·MR values and each B panel k·16.
+                let [lo, hi] = unsafe { x86::block_avx512_twelve(ap, bp0, bp1, k) };
+                store(&lo, c, ldc, (panel, a.m), (col, width), bias, then);
+                store(&hi, c, ldc, (panel + 1, a.m), (col, width), bias, then);
+                panel += 2;
+            } else {
+                let ap = &a.data[panel * MR * k..(panel + 1) * MR * k];
+                // SAFETY: as above, one panel.
+                let acc = unsafe { x86::block_avx512(ap, bp0, bp1, k) };
+                store(&acc, c, ldc, (panel, a.m), (col, width), bias, then);
+                panel += 1;
+            }
         }
         col += 2 * COLUMN_ALIGN;
     }
@@ -491,10 +504,34 @@ fn direct_avx512<F: Fn(f32) -> f32 + Copy>(
     ldc: usize,
     then: F,
 ) {
-    direct_blocked::<32, F>(a, x, taps, n, bias, c, ldc, then, |ap, x, t| {
-        // SAFETY: this function runs only where AVX512-F is; the caller checked the reach.
-        unsafe { x86::direct_avx512(ap, x, t) }
-    })
+    // Two panels (12 output channels) per block where there are two: each value of x loaded
+    // serves twelve products.
+    let k = a.k;
+    let panels = a.m.div_ceil(MR);
+    let mut q0 = 0;
+    while q0 < n {
+        let width = 32.min(n - q0);
+        let xs = &x[q0..];
+        let mut panel = 0;
+        while panel < panels {
+            if panel + 1 < panels {
+                let ap = &a.data[panel * MR * k..(panel + 2) * MR * k];
+                // SAFETY: this function runs only where AVX-512F is; the caller checked the
+                // reach; `ap` holds two panels.
+                let [lo, hi] = unsafe { x86::direct_avx512_twelve(ap, k, xs, taps) };
+                store(&lo, c, ldc, (panel, a.m), (q0, width), bias, then);
+                store(&hi, c, ldc, (panel + 1, a.m), (q0, width), bias, then);
+                panel += 2;
+            } else {
+                let ap = &a.data[panel * MR * k..(panel + 1) * MR * k];
+                // SAFETY: as above, one panel.
+                let acc = unsafe { x86::direct_avx512(ap, xs, taps) };
+                store(&acc, c, ldc, (panel, a.m), (q0, width), bias, then);
+                panel += 1;
+            }
+        }
+        q0 += 32;
+    }
 }
 
 #[cfg(target_arch = "x86_64")]
@@ -613,6 +650,45 @@ mod x86 {
         out
     }
 
+    /// Two panels at once: `ap` holds two panels of `k·MR` values; as `direct_avx512`.
+    ///
+    /// SAFETY: the CPU has AVX-512F; `x` holds at least `max(taps) + 32` values.
+    #[target_feature(enable = "avx512f")]
+    pub unsafe fn direct_avx512_twelve(
+        ap: &[f32],
+        k: usize,
+        x: &[f32],
+        taps: &[u32],
+    ) -> [[[f32; 32]; MR]; 2] {
+        let mut acc = [[_mm512_setzero_ps(); 2]; 2 * MR];
+        let (a0, a1, xp) = (ap.as_ptr(), ap[k * MR..].as_ptr(), x.as_ptr());
+        for (kk, t) in taps.iter().enumerate() {
+            // SAFETY: within the lengths the caller guarantees.
+            unsafe {
+                let p = xp.add(*t as usize);
+                let x0 = _mm512_loadu_ps(p);
+                let x1 = _mm512_loadu_ps(p.add(16));
+                let (r0, r1) = (a0.add(kk * MR), a1.add(kk * MR));
+                for (i, sums) in acc.iter_mut().enumerate() {
+                    let w = if i < MR { *r0.add(i) } else { *r1.add(i - MR) };
+                    let w = _mm512_set1_ps(w);
+                    sums[0] = _mm512_add_ps(sums[0], _mm512_mul_ps(w, x0));
+                    sums[1] = _mm512_add_ps(sums[1], _mm512_mul_ps(w, x1));
+                }
+            }
+        }
+        let mut out = [[[0.0f32; 32]; MR]; 2];
+        for (i, sums) in acc.iter().enumerate() {
+            let o = &mut out[i / MR][i % MR];
+            // SAFETY: `o` holds 32 values.
+            unsafe {
+                _mm512_storeu_ps(o.as_mut_ptr(), sums[0]);
+                _mm512_storeu_ps(o.as_mut_ptr().add(16), sums[1]);
+            }
+        }
+        out
+    }
+
     /// SAFETY: the CPU has AVX-512F; `ap` holds `taps.len()·MR` values, `x` at least
     /// `max(taps) + 32`.
     #[target_feature(enable = "avx512f")]
@@ -707,6 +783,44 @@ mod x86 {
             unsafe {
                 _mm_storeu_ps(o.as_mut_ptr(), sums[0]);
                 _mm_storeu_ps(o.as_mut_ptr().add(4), sums[1]);
+            }
+        }
+        out
+    }
+
+    /// Two panels at once (12 rows × 32 columns): `ap` holds two panels of `k·MR` values.
+    ///
+    /// SAFETY: the CPU has AVX-512F; `b0` and `b1` hold `k·16` values each.
+    #[target_feature(enable = "avx512f")]
+    pub unsafe fn block_avx512_twelve(
+        ap: &[f32],
+        b0: &[f32],
+        b1: &[f32],
+        k: usize,
+    ) -> [[[f32; 32]; MR]; 2] {
+        let mut acc = [[_mm512_setzero_ps(); 2]; 2 * MR];
+        let (a0, a1, p0, p1) = (ap.as_ptr(), ap[k * MR..].as_ptr(), b0.as_ptr(), b1.as_ptr());
+        for kk in 0..k {
+            // SAFETY: within the lengths the caller guarantees.
+            unsafe {
+                let x0 = _mm512_loadu_ps(p0.add(kk * LDB));
+                let x1 = _mm512_loadu_ps(p1.add(kk * LDB));
+                let (r0, r1) = (a0.add(kk * MR), a1.add(kk * MR));
+                for (i, sums) in acc.iter_mut().enumerate() {
+                    let w = if i < MR { *r0.add(i) } else { *r1.add(i - MR) };
+                    let w = _mm512_set1_ps(w);
+                    sums[0] = _mm512_add_ps(sums[0], _mm512_mul_ps(w, x0));
+                    sums[1] = _mm512_add_ps(sums[1], _mm512_mul_ps(w, x1));
+                }
+            }
+        }
+        let mut out = [[[0.0f32; 32]; MR]; 2];
+        for (i, sums) in acc.iter().enumerate() {
+            let o = &mut out[i / MR][i % MR];
+            // SAFETY: `o` holds 32 values.
+            unsafe {
+                _mm512_storeu_ps(o.as_mut_ptr(), sums[0]);
+                _mm512_storeu_ps(o.as_mut_ptr().add(16), sums[1]);
             }
         }
         out

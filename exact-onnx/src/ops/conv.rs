@@ -241,19 +241,20 @@ fn padded_work(m: usize, n: usize) -> usize {
 
 impl Conv {
     /// Packs per-group weights (`out_channels × depth` rows) in the cheapest form for the
-    /// window: every form computes the same sums, so the choice is one of speed only (the
-    /// unfolding and the layout passes counted: an unfolded value costs about 64 multiply-adds
-    /// here, a gathered store against 16-lane arithmetic).
+    /// window: every form computes the same sums, so the choice is one of speed only. The cost
+    /// of each is its padded work plus its passes over memory, weighed as measured on the
+    /// sample network's layers (`exact_run` with `EXACT_FORMS=1`): an unfolded value costs
+    /// about 40 multiply-adds in rows, 200 transposed (a scattered store each), a laid-out
+    /// value 8.
     pub fn pack(w: &[f32], window: &Window, groups: usize, out_channels: usize) -> Weights {
         let out_per_group = out_channels / groups;
         let in_per_group = window.channels / groups;
         let depth = in_per_group * window.kernel[0] * window.kernel[1];
         let pixels = window.out_pixels();
-        let unfold = 64 * depth * pixels;
-        let rows = padded_work(out_per_group, pixels) * depth + unfold;
-        let columns = padded_work(pixels, out_per_group) * depth + unfold;
+        let rows = padded_work(out_per_group, pixels) * depth + 40 * depth * pixels;
+        let columns = padded_work(pixels, out_per_group) * depth + 200 * depth * pixels;
         let direct = Direct::new(window, in_per_group).map_or(usize::MAX, |d| {
-            padded_work(out_per_group, d.grid(window)) * depth + 4 * d.len() * in_per_group
+            padded_work(out_per_group, d.grid(window)) * depth + 8 * d.len() * in_per_group
         });
         let form = if direct <= rows.min(columns) {
             Form::Direct
