@@ -583,6 +583,104 @@ fn direct_blocked<const NR: usize, F: Fn(f32) -> f32 + Copy>(
     }
 }
 
+/// A depthwise convolution (one input channel per output channel) computed directly: `c[q] =
+/// then(Σ_{kk in order} w[kk] · x[q + taps[kk]] + bias)` for `q < n` — the sums of every other
+/// form, vectorized over pixels alone (no output channels to block).
+#[allow(clippy::too_many_arguments)]
+pub fn depthwise_direct<F: Fn(f32) -> f32 + Copy>(
+    path: KernelPath,
+    w: &[f32],
+    x: &[f32],
+    taps: &[u32],
+    n: usize,
+    bias: Option<f32>,
+    c: &mut [f32],
+    then: F,
+) {
+    assert!(w.len() == taps.len() && c.len() >= n);
+    let last = taps.iter().max().map_or(0, |t| *t as usize);
+    let reach = |nr: usize| n.div_ceil(nr) * nr + last;
+    match path {
+        #[cfg(target_arch = "x86_64")]
+        KernelPath::Avx512 if KernelPath::Avx512.available() => {
+            assert!(x.len() >= reach(128));
+            // SAFETY: the CPU has AVX-512F (checked just above).
+            unsafe { depthwise_avx512(w, x, taps, n, bias, c, then) }
+        }
+        #[cfg(target_arch = "x86_64")]
+        KernelPath::Avx2 | KernelPath::Avx512 if KernelPath::Avx2.available() => {
+            assert!(x.len() >= reach(64));
+            // SAFETY: the CPU has AVX2 (checked just above).
+            unsafe { depthwise_avx2(w, x, taps, n, bias, c, then) }
+        }
+        _ => {
+            assert!(x.len() >= reach(32));
+            depthwise_blocked::<32, F>(w, x, taps, n, bias, c, then)
+        }
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+fn depthwise_avx512<F: Fn(f32) -> f32 + Copy>(
+    w: &[f32],
+    x: &[f32],
+    taps: &[u32],
+    n: usize,
+    bias: Option<f32>,
+    c: &mut [f32],
+    then: F,
+) {
+    depthwise_blocked::<128, F>(w, x, taps, n, bias, c, then)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn depthwise_avx2<F: Fn(f32) -> f32 + Copy>(
+    w: &[f32],
+    x: &[f32],
+    taps: &[u32],
+    n: usize,
+    bias: Option<f32>,
+    c: &mut [f32],
+    then: F,
+) {
+    depthwise_blocked::<64, F>(w, x, taps, n, bias, c, then)
+}
+
+/// Blocks of `NR` pixels in plain Rust, vectorized by the compiler for the instruction set of
+/// the function it is inlined into: separate multiplies and adds (Rust never fuses them), each
+/// lane its own sum in tap order.
+#[inline(always)]
+fn depthwise_blocked<const NR: usize, F: Fn(f32) -> f32 + Copy>(
+    w: &[f32],
+    x: &[f32],
+    taps: &[u32],
+    n: usize,
+    bias: Option<f32>,
+    c: &mut [f32],
+    then: F,
+) {
+    let mut q0 = 0;
+    while q0 < n {
+        let width = NR.min(n - q0);
+        let mut acc = [0.0f32; NR];
+        for (wk, t) in w.iter().zip(taps) {
+            let xs: &[f32; NR] = x[q0 + *t as usize..][..NR].try_into().unwrap_or(&[0.0; NR]);
+            for (a, v) in acc.iter_mut().zip(xs) {
+                *a += *wk * *v;
+            }
+        }
+        for (o, a) in c[q0..q0 + width].iter_mut().zip(&acc) {
+            *o = then(match bias {
+                Some(b) => *a + b,
+                None => *a,
+            });
+        }
+        q0 += NR;
+    }
+}
+
 /// A direct block in plain Rust.
 fn direct_portable(ap: &[f32], x: &[f32], taps: &[u32]) -> [[f32; 8]; MR] {
     let mut acc = [[0.0f32; 8]; MR];

@@ -82,6 +82,9 @@ pub(crate) enum Weights {
     /// that neighbouring output pixels read neighbouring values (`kernels::conv_direct`): no
     /// unfolding, for outputs of wide rows.
     Direct(Vec<PackedA>, Direct),
+    /// One input channel per output channel (a depthwise convolution): each channel's taps'
+    /// weights, the input laid out as for `Direct` one channel at a time.
+    Depthwise(Vec<f32>, Direct),
 }
 
 /// How a convolution's products run.
@@ -90,6 +93,11 @@ pub(crate) enum Form {
     Rows,
     Columns,
     Direct,
+    Depthwise,
+}
+
+fn in_per_group(window: &Window, groups: usize) -> usize {
+    window.channels / groups
 }
 
 /// The input of a direct convolution, per group: the zero-padded input split by row and column
@@ -108,8 +116,8 @@ pub(crate) struct Direct {
     taps: Vec<u32>,
 }
 
-/// Values read past the end of the laid-out input by the last block (the widest is 32).
-const SLACK: usize = 64;
+/// Values read past the end of the laid-out input by the last block (the widest is 128).
+const SLACK: usize = 256;
 
 impl Direct {
     fn new(w: &Window, in_per_group: usize) -> Option<Direct> {
@@ -256,6 +264,11 @@ impl Conv {
         let direct = Direct::new(window, in_per_group).map_or(usize::MAX, |d| {
             padded_work(out_per_group, d.grid(window)) * depth + 8 * d.len() * in_per_group
         });
+        if groups == window.channels && out_per_group == 1 {
+            if let Some(weights) = Conv::pack_as(Form::Depthwise, w, window, groups, out_channels) {
+                return weights;
+            }
+        }
         let form = if direct <= rows.min(columns) {
             Form::Direct
         } else if columns < rows {
@@ -281,6 +294,10 @@ impl Conv {
         let depth = window.channels / groups * window.kernel[0] * window.kernel[1];
         let rows = w.chunks(out_per_group * depth).take(groups);
         Some(match form {
+            Form::Depthwise if in_per_group(window, groups) == 1 && out_per_group == 1 => {
+                Weights::Depthwise(w.to_vec(), Direct::new(window, 1)?)
+            }
+            Form::Depthwise => return None,
             Form::Direct => Weights::Direct(
                 rows.map(|g| PackedA::pack(g, out_per_group, depth, depth))
                     .collect(),
@@ -404,6 +421,34 @@ impl Conv {
         let pixels = w.out_pixels();
         let taps = w.kernel[0] * w.kernel[1];
         let depth = in_per_group * taps;
+        if let Weights::Depthwise(weights, direct) = &self.weights {
+            let grid = direct.grid(w);
+            let plane = w.height * w.width;
+            let taps = direct.taps.len();
+            for g in 0..self.groups {
+                direct.lay_out(w, &x[g * plane..(g + 1) * plane], 1, &mut scratch.out);
+                scratch.row.clear();
+                scratch.row.resize(grid, 0.0);
+                kernels::depthwise_direct(
+                    path,
+                    &weights[g * taps..(g + 1) * taps],
+                    &scratch.out,
+                    &direct.taps,
+                    grid,
+                    self.bias.as_ref().map(|b| b[g]),
+                    &mut scratch.row,
+                    then,
+                );
+                let out = &mut y[g * pixels..(g + 1) * pixels];
+                for (o, computed) in out
+                    .chunks_exact_mut(w.out_width.max(1))
+                    .zip(scratch.row.chunks_exact(direct.row_len.max(1)))
+                {
+                    o.copy_from_slice(&computed[..w.out_width]);
+                }
+            }
+            return;
+        }
         if let Weights::Direct(packed, direct) = &self.weights {
             let grid = direct.grid(w);
             for (g, a) in packed.iter().enumerate() {
@@ -472,7 +517,7 @@ impl Conv {
                 Weights::Rows(packed) => {
                     kernels::gemm_then(path, &packed[g], &scratch.b, bias, out, pixels, then)
                 }
-                Weights::Direct(..) => {}
+                Weights::Direct(..) | Weights::Depthwise(..) => {}
                 Weights::Columns(packed) => {
                     // pixels × out_per_group, then transposed into place with the bias and the
                     // activation (the same single rounding of `sum + bias`).
@@ -724,7 +769,7 @@ pub(crate) fn time_forms(
         .collect();
     let chosen = form_of(&Conv::pack(&w, &window, 1, out_channels));
     let mut convs: Vec<(String, Conv)> = Vec::new();
-    for form in [Form::Rows, Form::Columns, Form::Direct] {
+    for form in [Form::Rows, Form::Columns, Form::Direct, Form::Depthwise] {
         if let Some(weights) = Conv::pack_as(form, &w, &window, 1, out_channels) {
             let mark = if form == chosen { " (chosen)" } else { "" };
             convs.push((
@@ -765,6 +810,7 @@ fn form_of(w: &Weights) -> Form {
         Weights::Rows(_) => Form::Rows,
         Weights::Columns(_) => Form::Columns,
         Weights::Direct(..) => Form::Direct,
+        Weights::Depthwise(..) => Form::Depthwise,
     }
 }
 
@@ -841,7 +887,7 @@ mod tests {
             (6, 7, 7, 6, 6, [3, 3], [1, 1], [1, 1], [1, 1, 1, 1]),
             (4, 13, 17, 8, 1, [3, 3], [3, 3], [1, 1], [1, 2, 1, 0]),
         ];
-        let mut forms = [0, 0, 0];
+        let mut forms = [0, 0, 0, 0];
         for (i, (ch, h, wd, out, groups, kernel, stride, dilation, pads)) in
             cases.into_iter().enumerate()
         {
@@ -866,10 +912,15 @@ mod tests {
             let x = values(ch * h * wd, 100 + i as u64);
             for (act, form) in [None, Some(Unary::Relu), Some(Unary::HardSwish)]
                 .into_iter()
-                .flat_map(|a| [Form::Rows, Form::Columns, Form::Direct].map(|f| (a, f)))
+                .flat_map(|a| {
+                    [Form::Rows, Form::Columns, Form::Direct, Form::Depthwise].map(|f| (a, f))
+                })
             {
                 let want = reference(&window, groups, out, &w, Some(&bias), act, &x);
-                let weights = Conv::pack_as(form, &w, &window, groups, out).unwrap();
+                let Some(weights) = Conv::pack_as(form, &w, &window, groups, out) else {
+                    assert!(form == Form::Depthwise && groups < ch, "{form:?} refused");
+                    continue;
+                };
                 forms[form as usize] += 1;
 
                 let conv = Conv {

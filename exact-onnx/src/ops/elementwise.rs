@@ -88,11 +88,36 @@ impl Unary {
     }
 }
 
+/// `out[i] = f(x[i])`.
+#[inline(always)]
+fn map(x: &[f32], out: &mut [f32], f: impl Fn(f32) -> f32) {
+    for (o, v) in out.iter_mut().zip(x) {
+        *o = f(*v);
+    }
+}
+
 impl Kernel for Unary {
     fn run(&self, _: &mut Ctx, inputs: &[&[f32]], out: &mut [f32]) {
-        let f = *self;
-        for (o, v) in out.iter_mut().zip(inputs[0]) {
-            *o = f.apply(*v);
+        let x = inputs[0];
+        // One loop per function, so that each is compiled (and vectorized) for it alone.
+        match *self {
+            Unary::Relu => map(x, out, |v| Unary::Relu.apply(v)),
+            Unary::Sigmoid => map(x, out, |v| Unary::Sigmoid.apply(v)),
+            Unary::Tanh => map(x, out, |v| Unary::Tanh.apply(v)),
+            Unary::HardSwish => map(x, out, |v| Unary::HardSwish.apply(v)),
+            Unary::Erf => map(x, out, |v| Unary::Erf.apply(v)),
+            Unary::Exp => map(x, out, |v| Unary::Exp.apply(v)),
+            Unary::Abs => map(x, out, |v| Unary::Abs.apply(v)),
+            Unary::Neg => map(x, out, |v| Unary::Neg.apply(v)),
+            Unary::Sqrt => map(x, out, |v| Unary::Sqrt.apply(v)),
+            Unary::Reciprocal => map(x, out, |v| Unary::Reciprocal.apply(v)),
+            Unary::Log => map(x, out, |v| Unary::Log.apply(v)),
+            Unary::Softplus => map(x, out, |v| Unary::Softplus.apply(v)),
+            Unary::Clip(lo, hi) => map(x, out, |v| Unary::Clip(lo, hi).apply(v)),
+            Unary::LeakyRelu(a) => map(x, out, |v| Unary::LeakyRelu(a).apply(v)),
+            Unary::Elu(a) => map(x, out, |v| Unary::Elu(a).apply(v)),
+            Unary::HardSigmoid(a, b) => map(x, out, |v| Unary::HardSigmoid(a, b).apply(v)),
+            Unary::Gelu(t) => map(x, out, |v| Unary::Gelu(t).apply(v)),
         }
     }
 
@@ -237,13 +262,63 @@ impl Broadcast {
     }
 
     pub fn apply(&self, a: &[f32], b: &[f32], y: &mut [f32]) {
+        // One loop per operation, so that each is compiled (and vectorized) for it alone.
+        match self.op {
+            Binary::Add => self.each(a, b, y, |x, z| Binary::Add.apply(x, z)),
+            Binary::Sub => self.each(a, b, y, |x, z| Binary::Sub.apply(x, z)),
+            Binary::Mul => self.each(a, b, y, |x, z| Binary::Mul.apply(x, z)),
+            Binary::Div => self.each(a, b, y, |x, z| Binary::Div.apply(x, z)),
+            Binary::Pow => self.each(a, b, y, |x, z| Binary::Pow.apply(x, z)),
+            Binary::Max => self.each(a, b, y, |x, z| Binary::Max.apply(x, z)),
+            Binary::Min => self.each(a, b, y, |x, z| Binary::Min.apply(x, z)),
+        }
+    }
+
+    /// Row by row of the last dimension (each operand contiguous or one value along it), the
+    /// rows in order, odometer style.
+    #[inline(always)]
+    fn each(&self, a: &[f32], b: &[f32], y: &mut [f32], f: impl Fn(f32, f32) -> f32) {
         let rank = self.out_shape.len();
-        let mut index = vec![0usize; rank];
+        let Some(&last) = self.out_shape.last() else {
+            if let (Some(o), Some(x), Some(z)) = (y.first_mut(), a.first(), b.first()) {
+                *o = f(*x, *z);
+            }
+            return;
+        };
+        if last == 0 {
+            return;
+        }
+        let (sa, sb) = (self.a_strides[rank - 1], self.b_strides[rank - 1]);
+        let mut index = vec![0usize; rank - 1];
         let (mut ia, mut ib) = (0usize, 0usize);
-        for o in y.iter_mut() {
-            *o = self.op.apply(a[ia], b[ib]);
-            // Next index, odometer style, keeping the operands' offsets.
-            for d in (0..rank).rev() {
+        for row in y.chunks_exact_mut(last) {
+            match (sa, sb) {
+                (1, 1) => {
+                    for ((o, x), z) in row.iter_mut().zip(&a[ia..ia + last]).zip(&b[ib..ib + last])
+                    {
+                        *o = f(*x, *z);
+                    }
+                }
+                (1, 0) => {
+                    let z = b[ib];
+                    for (o, x) in row.iter_mut().zip(&a[ia..ia + last]) {
+                        *o = f(*x, z);
+                    }
+                }
+                (0, 1) => {
+                    let x = a[ia];
+                    for (o, z) in row.iter_mut().zip(&b[ib..ib + last]) {
+                        *o = f(x, *z);
+                    }
+                }
+                _ => {
+                    for (i, o) in row.iter_mut().enumerate() {
+                        *o = f(a[ia + i * sa], b[ib + i * sb]);
+                    }
+                }
+            }
+            // The next row, odometer style, keeping the operands' offsets.
+            for d in (0..rank - 1).rev() {
                 index[d] += 1;
                 ia += self.a_strides[d];
                 ib += self.b_strides[d];
