@@ -264,10 +264,11 @@ impl Conv {
         let direct = Direct::new(window, in_per_group).map_or(usize::MAX, |d| {
             padded_work(out_per_group, d.grid(window)) * depth + 8 * d.len() * in_per_group
         });
-        if groups == window.channels && out_per_group == 1 {
-            if let Some(weights) = Conv::pack_as(Form::Depthwise, w, window, groups, out_channels) {
-                return weights;
-            }
+        if groups == window.channels
+            && out_per_group == 1
+            && let Some(weights) = Conv::pack_as(Form::Depthwise, w, window, groups, out_channels)
+        {
+            return weights;
         }
         let form = if direct <= rows.min(columns) {
             Form::Direct
