@@ -8,7 +8,8 @@
 //!   fewer kernels make it CPU-independent? it still picks its SGEMM kernel by CPU feature);
 //! * the exact engine on every kernel path this CPU has (AVX2, SSE2, portable).
 //!
-//! Each row prints the median time per frame, its ratio to ONNX Runtime, and a digest (sha256,
+//! Each row prints the median time per frame (the ways timed frame by frame in turn), its ratio
+//! to ONNX Runtime, and a digest (sha256,
 //! first 16 hex digits) of every output's bits over all frames. Run the same binary under
 //! `qemu-x86_64 -cpu Nehalem` / `-cpu Haswell` to see which digests follow the CPU: the exact
 //! engine's do not (BENCHMARKS.md, "Reproducible on every CPU").
@@ -111,19 +112,23 @@ fn main() {
                 .collect();
         let mut times: Vec<Vec<f64>> = vec![Vec::new(); 2 + exact.len()];
         let mut outputs: Vec<Vec<f32>> = vec![Vec::new(); 2 + exact.len()];
+        // Frame by frame, every way in turn: a busy host slows all of them alike (timing one
+        // way's 40 frames, then the next's, let bursts of load fall on one way).
         for round in 0..rounds {
-            let mut timed = |i: usize, run: &mut dyn FnMut(&[f32]) -> f32| {
-                let t = Instant::now();
-                let out: Vec<f32> = tensors.iter().map(|x| run(x)).collect();
-                times[i].push(t.elapsed().as_secs_f64() / frames as f64);
-                if round == 0 {
-                    outputs[i] = out;
+            for x in &tensors {
+                let mut timed = |i: usize, run: &mut dyn FnMut(&[f32]) -> f32| {
+                    let t = Instant::now();
+                    let out = run(x);
+                    times[i].push(t.elapsed().as_secs_f64());
+                    if round == 0 {
+                        outputs[i].push(out);
+                    }
+                };
+                timed(0, &mut |x| ort_run(&mut ort_full, x));
+                timed(1, &mut |x| ort_run(&mut ort_plain, x));
+                for (i, (_, net)) in exact.iter_mut().enumerate() {
+                    timed(2 + i, &mut |x| net.run(x).unwrap()[0][0]);
                 }
-            };
-            timed(0, &mut |x| ort_run(&mut ort_full, x));
-            timed(1, &mut |x| ort_run(&mut ort_plain, x));
-            for (i, (_, net)) in exact.iter_mut().enumerate() {
-                timed(2 + i, &mut |x| net.run(x).unwrap()[0][0]);
             }
         }
         let base = median(times[0].clone());
