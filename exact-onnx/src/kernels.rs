@@ -681,6 +681,65 @@ fn depthwise_blocked<const NR: usize, F: Fn(f32) -> f32 + Copy>(
     }
 }
 
+/// The maximum over taps, computed directly: `c[q] = max over kk in order of x[q + taps[kk]]`
+/// for `q < n`, each step `if v > m { m = v }` from −∞ (the first of equal values kept, a NaN
+/// never taken) — a pool's rule, vectorized over pixels; padding laid out as −∞ is never taken,
+/// as if skipped.
+pub fn max_direct(path: KernelPath, x: &[f32], taps: &[u32], n: usize, c: &mut [f32]) {
+    assert!(c.len() >= n);
+    let last = taps.iter().max().map_or(0, |t| *t as usize);
+    let reach = |nr: usize| n.div_ceil(nr) * nr + last;
+    match path {
+        #[cfg(target_arch = "x86_64")]
+        KernelPath::Avx512 if KernelPath::Avx512.available() => {
+            assert!(x.len() >= reach(128));
+            // SAFETY: the CPU has AVX-512F (checked just above).
+            unsafe { max_avx512(x, taps, n, c) }
+        }
+        #[cfg(target_arch = "x86_64")]
+        KernelPath::Avx2 | KernelPath::Avx512 if KernelPath::Avx2.available() => {
+            assert!(x.len() >= reach(64));
+            // SAFETY: the CPU has AVX2 (checked just above).
+            unsafe { max_avx2(x, taps, n, c) }
+        }
+        _ => {
+            assert!(x.len() >= reach(32));
+            max_blocked::<32>(x, taps, n, c)
+        }
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+fn max_avx512(x: &[f32], taps: &[u32], n: usize, c: &mut [f32]) {
+    max_blocked::<128>(x, taps, n, c)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn max_avx2(x: &[f32], taps: &[u32], n: usize, c: &mut [f32]) {
+    max_blocked::<64>(x, taps, n, c)
+}
+
+#[inline(always)]
+fn max_blocked<const NR: usize>(x: &[f32], taps: &[u32], n: usize, c: &mut [f32]) {
+    let mut q0 = 0;
+    while q0 < n {
+        let width = NR.min(n - q0);
+        let mut acc = [f32::NEG_INFINITY; NR];
+        for t in taps {
+            let xs: &[f32; NR] = x[q0 + *t as usize..][..NR]
+                .try_into()
+                .unwrap_or(&[f32::NEG_INFINITY; NR]);
+            for (m, v) in acc.iter_mut().zip(xs) {
+                *m = if *v > *m { *v } else { *m };
+            }
+        }
+        c[q0..q0 + width].copy_from_slice(&acc[..width]);
+        q0 += NR;
+    }
+}
+
 /// A direct block in plain Rust.
 fn direct_portable(ap: &[f32], x: &[f32], taps: &[u32]) -> [[f32; 8]; MR] {
     let mut acc = [[0.0f32; 8]; MR];

@@ -111,19 +111,25 @@ pub(crate) struct Direct {
     phases: [usize; 2],
     /// Rows and values per row of each phase's plane.
     rows: usize,
-    row_len: usize,
+    pub row_len: usize,
     /// Where tap (ci, ky, kx) of output pixel (0, 0) reads.
-    taps: Vec<u32>,
+    pub taps: Vec<u32>,
 }
 
 /// Values read past the end of the laid-out input by the last block (the widest is 128).
 const SLACK: usize = 256;
 
 impl Direct {
-    fn new(w: &Window, in_per_group: usize) -> Option<Direct> {
+    pub fn new(w: &Window, in_per_group: usize) -> Option<Direct> {
         let phases = w.stride;
-        let rows = (w.height + w.pad_begin[0] + w.pad_end[0]).div_ceil(phases[0]);
-        let row_len = (w.width + w.pad_begin[1] + w.pad_end[1]).div_ceil(phases[1]);
+        // The padded input, or as far as the last window reaches (a pool's ceil mode).
+        let extent = |d: usize, size: usize, out: usize| {
+            let padded = size + w.pad_begin[d] + w.pad_end[d];
+            let reach = out.saturating_sub(1) * w.stride[d] + (w.kernel[d] - 1) * w.dilation[d] + 1;
+            padded.max(reach)
+        };
+        let rows = extent(0, w.height, w.out_height).div_ceil(phases[0]);
+        let row_len = extent(1, w.width, w.out_width).div_ceil(phases[1]);
         let plane = rows * row_len;
         let mut taps = Vec::with_capacity(in_per_group * w.kernel[0] * w.kernel[1]);
         for ci in 0..in_per_group {
@@ -146,20 +152,32 @@ impl Direct {
     }
 
     /// Values per input channel.
-    fn len(&self) -> usize {
+    pub fn len(&self) -> usize {
         self.phases[0] * self.phases[1] * self.rows * self.row_len
     }
 
     /// Pixels of the grid the output is computed on.
-    fn grid(&self, w: &Window) -> usize {
+    pub fn grid(&self, w: &Window) -> usize {
         w.out_height * self.row_len
     }
 
-    /// Lays out the `channels` planes of `x` (one group's input) into `out`.
-    fn lay_out(&self, w: &Window, x: &[f32], channels: usize, out: &mut Vec<f32>) {
+    /// Lays out the `channels` planes of `x` (one group's input) into `out`, the padding 0.
+    pub fn lay_out(&self, w: &Window, x: &[f32], channels: usize, out: &mut Vec<f32>) {
+        self.lay_out_filled(w, x, channels, 0.0, out)
+    }
+
+    /// Lays out the `channels` planes of `x` into `out`, the padding `fill`.
+    pub fn lay_out_filled(
+        &self,
+        w: &Window,
+        x: &[f32],
+        channels: usize,
+        fill: f32,
+        out: &mut Vec<f32>,
+    ) {
         let per_channel = self.len();
         out.clear();
-        out.resize(per_channel * channels + SLACK, 0.0);
+        out.resize(per_channel * channels + SLACK, fill);
         let (top, left) = (w.pad_begin[0], w.pad_begin[1]);
         let [sy, sx] = self.phases;
         let plane = self.rows * self.row_len;

@@ -4,10 +4,11 @@
 // Indices are bounded by shapes checked when the network was compiled.
 #![allow(clippy::indexing_slicing)]
 
-use super::conv::{Window, window};
-use super::{Ctx, Kernel};
+use super::conv::{Direct, Window, window};
+use super::{Ctx, Kernel, Scratch};
 use crate::Result;
 use crate::compile::{Compiler, Node, Value, count};
+use crate::kernels;
 
 /// Max or average pooling over windows.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -86,14 +87,38 @@ fn global_pool_values(max: bool, channels: usize, plane: usize, x: &[f32], y: &m
 pub(crate) struct WindowPool {
     kind: PoolKind,
     window: Window,
+    /// One plane laid out for the direct maximum (max pooling).
+    direct: Option<Direct>,
 }
 
 impl Kernel for WindowPool {
-    fn run(&self, _: &mut Ctx, inputs: &[&[f32]], out: &mut [f32]) {
+    fn run(&self, ctx: &mut Ctx, inputs: &[&[f32]], out: &mut [f32]) {
         let w = &self.window;
         let image = w.channels * w.height * w.width;
         let result = w.channels * w.out_pixels();
         if image == 0 || result == 0 {
+            return;
+        }
+        if let (PoolKind::Max, Some(direct)) = (self.kind, &self.direct) {
+            // Plane by plane, the padding −∞ (never taken: the same as skipping it).
+            let plane = w.height * w.width;
+            let grid = direct.grid(w);
+            for (x, y) in inputs[0]
+                .chunks_exact(plane)
+                .zip(out.chunks_exact_mut(w.out_pixels()))
+            {
+                let Scratch { out: laid, row, .. } = &mut ctx.scratch;
+                direct.lay_out_filled(w, x, 1, f32::NEG_INFINITY, laid);
+                row.clear();
+                row.resize(grid, 0.0);
+                kernels::max_direct(ctx.path, laid, &direct.taps, grid, row);
+                for (o, computed) in y
+                    .chunks_exact_mut(w.out_width.max(1))
+                    .zip(row.chunks_exact(direct.row_len.max(1)))
+                {
+                    o.copy_from_slice(&computed[..w.out_width]);
+                }
+            }
             return;
         }
         for (x, y) in inputs[0]
@@ -135,12 +160,19 @@ pub(crate) fn window_pool(c: &mut Compiler<'_>, node: Node<'_>) -> Result<Vec<Va
         window.out_height,
         window.out_width,
     ];
-    Ok(vec![c.step(
-        node,
-        vec![x],
-        out_shape,
-        WindowPool { kind, window },
-    )?])
+    let direct = if max {
+        let mut one = window;
+        one.channels = 1;
+        Direct::new(&one, 1)
+    } else {
+        None
+    };
+    let kernel = WindowPool {
+        kind,
+        window,
+        direct,
+    };
+    Ok(vec![c.step(node, vec![x], out_shape, kernel)?])
 }
 
 /// A global pool of `planes` planes of `plane` values.
@@ -175,4 +207,85 @@ pub(crate) fn global_pool(c: &mut Compiler<'_>, node: Node<'_>) -> Result<Vec<Va
         plane,
     };
     Ok(vec![c.step(node, vec![x], out_shape, kernel)?])
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::KernelPath;
+
+    #[test]
+    fn the_direct_maximum_on_every_path_gives_the_bits_of_the_plain_loop() {
+        // Values with ties of ±0, NaNs and infinities, so that the order of comparisons shows.
+        let special = [
+            0.0f32,
+            -0.0,
+            f32::NAN,
+            f32::INFINITY,
+            f32::NEG_INFINITY,
+            1.5,
+            -1.5,
+        ];
+        // (channels, h, w, kernel, stride, dilation, pads, ceil mode)
+        let cases = [
+            (3, 17, 23, [3, 3], [2, 2], [1, 1], [1, 1, 1, 1], false),
+            (2, 12, 41, [3, 3], [1, 1], [1, 1], [1, 1, 1, 1], false),
+            (2, 9, 14, [2, 3], [2, 3], [2, 1], [0, 1, 1, 0], true),
+            (1, 33, 70, [5, 5], [4, 4], [1, 1], [2, 2, 2, 2], true),
+        ];
+        for (i, (ch, h, wd, kernel, stride, dilation, pads, ceil)) in cases.into_iter().enumerate()
+        {
+            let extent = |d: usize| (kernel[d] - 1) * dilation[d] + 1;
+            let size = |n: usize, b: usize, e: usize, d: usize| {
+                let span = n + b + e - extent(d);
+                if ceil {
+                    let mut o = span.div_ceil(stride[d]) + 1;
+                    if (o - 1) * stride[d] >= n + b {
+                        o -= 1;
+                    }
+                    o
+                } else {
+                    span / stride[d] + 1
+                }
+            };
+            let window = Window {
+                channels: ch,
+                height: h,
+                width: wd,
+                kernel,
+                stride,
+                dilation,
+                pad_begin: [pads[0], pads[1]],
+                pad_end: [pads[2], pads[3]],
+                out_height: size(h, pads[0], pads[2], 0),
+                out_width: size(wd, pads[1], pads[3], 1),
+            };
+            let x: Vec<f32> = (0..ch * h * wd)
+                .map(|j| {
+                    let r = (j * 7919 + i * 31) % 97;
+                    if r < special.len() {
+                        special[r]
+                    } else {
+                        r as f32 * 0.37 - 17.0
+                    }
+                })
+                .collect();
+            let mut want = vec![0.0f32; ch * window.out_pixels()];
+            pool(PoolKind::Max, &window, &x, &mut want);
+            let mut one = window;
+            one.channels = 1;
+            let kernel = WindowPool {
+                kind: PoolKind::Max,
+                window,
+                direct: Direct::new(&one, 1),
+            };
+            assert!(kernel.direct.is_some());
+            for path in KernelPath::all_available() {
+                let mut y = vec![f32::NAN; want.len()];
+                kernel.run(&mut Ctx::new(path), &[&x], &mut y);
+                let same = y.iter().zip(&want).all(|(a, b)| a.to_bits() == b.to_bits());
+                assert!(same, "case {i} on {}", path.name());
+            }
+        }
+    }
 }
