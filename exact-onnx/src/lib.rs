@@ -48,6 +48,7 @@ mod ops;
 mod proto;
 #[doc(hidden)]
 pub mod testing;
+mod vmath;
 
 pub use kernels::KernelPath;
 pub use ops::SUPPORTED_OPERATORS;

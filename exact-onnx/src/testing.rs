@@ -195,3 +195,9 @@ pub fn time_conv_forms(
 ) -> Vec<(String, f64)> {
     crate::ops::conv::time_forms(path, input, out_channels, kernel, stride, pad, rounds)
 }
+
+/// `libm::expf` of every value, by the engine's vector code on `path` (for
+/// `examples/expf_exhaustive.rs`).
+pub fn exp_values(path: crate::KernelPath, x: &[f32], out: &mut [f32]) {
+    crate::vmath::exp(path, x, out)
+}

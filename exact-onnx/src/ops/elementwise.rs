@@ -97,16 +97,17 @@ fn map(x: &[f32], out: &mut [f32], f: impl Fn(f32) -> f32) {
 }
 
 impl Kernel for Unary {
-    fn run(&self, _: &mut Ctx, inputs: &[&[f32]], out: &mut [f32]) {
+    fn run(&self, ctx: &mut Ctx, inputs: &[&[f32]], out: &mut [f32]) {
         let x = inputs[0];
-        // One loop per function, so that each is compiled (and vectorized) for it alone.
+        // One loop per function, so that each is compiled (and vectorized) for it alone;
+        // `expf` many values at a time, with libm's bits (`vmath`).
         match *self {
             Unary::Relu => map(x, out, |v| Unary::Relu.apply(v)),
-            Unary::Sigmoid => map(x, out, |v| Unary::Sigmoid.apply(v)),
+            Unary::Sigmoid => crate::vmath::sigmoid(ctx.path, x, out),
             Unary::Tanh => map(x, out, |v| Unary::Tanh.apply(v)),
             Unary::HardSwish => map(x, out, |v| Unary::HardSwish.apply(v)),
             Unary::Erf => map(x, out, |v| Unary::Erf.apply(v)),
-            Unary::Exp => map(x, out, |v| Unary::Exp.apply(v)),
+            Unary::Exp => crate::vmath::exp(ctx.path, x, out),
             Unary::Abs => map(x, out, |v| Unary::Abs.apply(v)),
             Unary::Neg => map(x, out, |v| Unary::Neg.apply(v)),
             Unary::Sqrt => map(x, out, |v| Unary::Sqrt.apply(v)),

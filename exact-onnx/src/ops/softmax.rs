@@ -18,9 +18,43 @@ pub(crate) struct Softmax {
 }
 
 impl Kernel for Softmax {
-    fn run(&self, _: &mut Ctx, inputs: &[&[f32]], out: &mut [f32]) {
+    fn run(&self, ctx: &mut Ctx, inputs: &[&[f32]], out: &mut [f32]) {
         let x = inputs[0];
         let (dim, inner) = (self.dim, self.inner);
+        if inner == 1 {
+            // Rows of contiguous values: the exponentials of a row at once (`vmath`, libm's
+            // bits), the same operations as below.
+            let mut shifted = std::mem::take(&mut ctx.scratch.row);
+            shifted.resize(dim, 0.0);
+            for (xs, ys) in x
+                .chunks_exact(dim.max(1))
+                .zip(out.chunks_exact_mut(dim.max(1)))
+            {
+                let mut max = f32::NEG_INFINITY;
+                for v in xs {
+                    if *v > max || v.is_nan() {
+                        max = *v;
+                    }
+                }
+                for (d, v) in shifted.iter_mut().zip(xs) {
+                    *d = *v - max;
+                }
+                crate::vmath::exp(ctx.path, &shifted, ys);
+                let sum = ys.iter().fold(0.0f64, |s, e| s + f64::from(*e));
+                if self.log {
+                    let ln = libm::log(sum);
+                    for (y, d) in ys.iter_mut().zip(&shifted) {
+                        *y = (f64::from(*d) - ln) as f32;
+                    }
+                } else {
+                    for y in ys.iter_mut() {
+                        *y = (f64::from(*y) / sum) as f32;
+                    }
+                }
+            }
+            ctx.scratch.row = shifted;
+            return;
+        }
         for o in 0..self.outer {
             for i in 0..inner {
                 let at = |j: usize| o * dim * inner + j * inner + i;
