@@ -16,7 +16,7 @@ run_case() { printf '\n== %s\n$ %s\n' "$1" "${*:2}"; "${@:2}"; }
 if ((quick)); then
   render=200 rec=(600 3) pilot=(60 3) engines=(8 2) replay=(10 3) analysis=(2 1 50) rerun=(20 2) study=(2 1) liveview=(4 1) mirror=(1) read=3000 wire=60 live=5 batch=(100 1000) cores=(2 1) process=(5 1)
 else
-  render=2000 rec=(3000 9) pilot=(200 7) engines=(40 5) replay=(20 7) analysis=(60 3 1000) rerun=(60 5) study=(4 3) liveview=(30 5) mirror=(5) read=36000 wire=300 live=30 batch=(1000 10000) cores=(8 3) process=(40 5)
+  render=2000 rec=(3000 9) pilot=(200 7) engines=(40 11) replay=(20 7) analysis=(60 3 1000) rerun=(60 5) study=(4 3) liveview=(30 5) mirror=(5) read=36000 wire=300 live=30 batch=(1000 10000) cores=(8 3) process=(40 5)
 fi
 run_case "simulator: render fps, and render + JPEG" "$examples/render_bench" "$render"
 run_case "recorder: enqueue µs per frame, writer vs bare mcap (with and without fsync)" \
@@ -24,6 +24,10 @@ run_case "recorder: enqueue µs per frame, writer vs bare mcap (with and without
 run_case "pilot: Pilot::step and Model::run vs bare ort (bench CNN)" "$examples/pilot_bench" "${pilot[@]}"
 run_case "inference engines: ONNX Runtime (two ways) and the exact engine on each kernel path, time and output bits" \
   "$examples/engine_bench" "${engines[@]}"
+if grep -q avx512f /proc/cpuinfo 2> /dev/null; then
+  run_case "the exact engine's register block: a multiply and an add against a fused multiply-add (AVX-512)" \
+    "$examples/fma_bench"
+fi
 run_case "replay vs real time and vs bare ort; the exact engine's replay vs its bare inference; controller-only decisions/s" \
   "$examples/replay_bench" "${replay[@]}"
 run_case "analysis of a long flight vs a bare read; a fleet" "$examples/analysis_bench" "${analysis[@]}"
