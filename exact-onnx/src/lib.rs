@@ -237,6 +237,25 @@ fn data<'a>(consts: &'a [Vec<f32>], buffers: &'a [Vec<f32>], slot: Slot) -> &'a 
     .map_or(&[], Vec::as_slice)
 }
 
+/// Runs one step: its output buffer from its inputs.
+fn execute(step: &ops::Step, ctx: &mut ops::Ctx, consts: &[Vec<f32>], buffers: &mut [Vec<f32>]) {
+    let Some(out) = buffers.get_mut(step.output) else {
+        return;
+    };
+    let mut out = std::mem::take(out);
+    {
+        let ins: Vec<&[f32]> = step
+            .inputs
+            .iter()
+            .map(|s| data(consts, buffers, *s))
+            .collect();
+        step.kernel.run(ctx, &ins, &mut out);
+    }
+    if let Some(slot) = buffers.get_mut(step.output) {
+        *slot = out;
+    }
+}
+
 impl Network {
     /// The kernel path it runs on.
     pub fn kernel_path(&self) -> KernelPath {
@@ -279,23 +298,9 @@ impl Network {
         let mut times = vec![Vec::with_capacity(rounds); self.steps.len()];
         for _ in 0..rounds {
             for (step, t) in self.steps.iter().zip(times.iter_mut()) {
-                let Some(out) = self.buffers.get_mut(step.output) else {
-                    continue;
-                };
-                let mut out = std::mem::take(out);
                 let start = std::time::Instant::now();
-                {
-                    let ins: Vec<&[f32]> = step
-                        .inputs
-                        .iter()
-                        .map(|s| data(&self.consts, &self.buffers, *s))
-                        .collect();
-                    step.kernel.run(&mut self.ctx, &ins, &mut out);
-                }
+                execute(step, &mut self.ctx, &self.consts, &mut self.buffers);
                 t.push(start.elapsed().as_secs_f64());
-                if let Some(slot) = self.buffers.get_mut(step.output) {
-                    *slot = out;
-                }
             }
         }
         Ok(self
@@ -339,21 +344,7 @@ impl Network {
             }
         }
         for step in &self.steps {
-            let Some(out) = self.buffers.get_mut(step.output) else {
-                continue;
-            };
-            let mut out = std::mem::take(out);
-            {
-                let ins: Vec<&[f32]> = step
-                    .inputs
-                    .iter()
-                    .map(|s| data(&self.consts, &self.buffers, *s))
-                    .collect();
-                step.kernel.run(&mut self.ctx, &ins, &mut out);
-            }
-            if let Some(slot) = self.buffers.get_mut(step.output) {
-                *slot = out;
-            }
+            execute(step, &mut self.ctx, &self.consts, &mut self.buffers);
         }
         Ok(self
             .outputs

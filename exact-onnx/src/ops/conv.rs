@@ -151,6 +151,17 @@ impl Direct {
         })
     }
 
+    /// The output from values computed on the grid (rows of `row_len`, as many planes as
+    /// `out` holds): each row without its columns past the output's width.
+    pub fn compact(&self, w: &Window, grid: &[f32], out: &mut [f32]) {
+        for (o, computed) in out
+            .chunks_exact_mut(w.out_width.max(1))
+            .zip(grid.chunks_exact(self.row_len.max(1)))
+        {
+            o.copy_from_slice(&computed[..w.out_width]);
+        }
+    }
+
     /// Values per input channel.
     pub fn len(&self) -> usize {
         self.phases[0] * self.phases[1] * self.rows * self.row_len
@@ -458,13 +469,7 @@ impl Conv {
                     &mut scratch.row,
                     then,
                 );
-                let out = &mut y[g * pixels..(g + 1) * pixels];
-                for (o, computed) in out
-                    .chunks_exact_mut(w.out_width.max(1))
-                    .zip(scratch.row.chunks_exact(direct.row_len.max(1)))
-                {
-                    o.copy_from_slice(&computed[..w.out_width]);
-                }
+                direct.compact(w, &scratch.row, &mut y[g * pixels..(g + 1) * pixels]);
             }
             return;
         }
@@ -493,12 +498,7 @@ impl Conv {
                 );
                 // The grid's rows without their columns past the output's width.
                 let out = &mut y[g * out_per_group * pixels..(g + 1) * out_per_group * pixels];
-                for (o, computed) in out
-                    .chunks_exact_mut(w.out_width.max(1))
-                    .zip(scratch.row.chunks_exact(direct.row_len.max(1)))
-                {
-                    o.copy_from_slice(&computed[..w.out_width]);
-                }
+                direct.compact(w, &scratch.row, out);
             }
             return;
         }
@@ -882,17 +882,7 @@ mod tests {
         y
     }
 
-    fn values(n: usize, seed: u64) -> Vec<f32> {
-        let mut s = seed;
-        (0..n)
-            .map(|_| {
-                s = s
-                    .wrapping_mul(6364136223846793005)
-                    .wrapping_add(1442695040888963407);
-                ((s >> 40) as f32 / (1u64 << 24) as f32) * 4.0 - 2.0
-            })
-            .collect()
-    }
+    use crate::ops::test_values as values;
 
     #[test]
     fn both_forms_on_every_path_give_the_bits_of_the_plain_loop() {

@@ -346,17 +346,7 @@ fn dense(c: &mut Compiler<'_>, node: Node<'_>) -> Result<Vec<Value>> {
 mod tests {
     use super::*;
 
-    fn values(n: usize, seed: u64) -> Vec<f32> {
-        let mut s = seed;
-        (0..n)
-            .map(|_| {
-                s = s
-                    .wrapping_mul(6364136223846793005)
-                    .wrapping_add(1442695040888963407);
-                ((s >> 40) as f32 / (1u64 << 24) as f32) * 4.0 - 2.0
-            })
-            .collect()
-    }
+    use crate::ops::test_values as values;
 
     #[test]
     fn batched_matmul_on_every_path_gives_the_bits_of_the_plain_loop() {

@@ -166,3 +166,18 @@ registry! {
     "Where" => logic::select,
     "Xor" => logic::compare,
 }
+
+/// Deterministic values with many significant bits (any change of order or of operation would
+/// show in their sums), for the kernels' tests.
+#[cfg(test)]
+pub(crate) fn test_values(n: usize, seed: u64) -> Vec<f32> {
+    let mut s = seed;
+    (0..n)
+        .map(|_| {
+            s = s
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            ((s >> 40) as f32 / (1u64 << 24) as f32) * 4.0 - 2.0
+        })
+        .collect()
+}

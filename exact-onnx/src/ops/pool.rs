@@ -112,12 +112,7 @@ impl Kernel for WindowPool {
                 row.clear();
                 row.resize(grid, 0.0);
                 kernels::max_direct(ctx.path, laid, &direct.taps, grid, row);
-                for (o, computed) in y
-                    .chunks_exact_mut(w.out_width.max(1))
-                    .zip(row.chunks_exact(direct.row_len.max(1)))
-                {
-                    o.copy_from_slice(&computed[..w.out_width]);
-                }
+                direct.compact(w, row, y);
             }
             return;
         }
