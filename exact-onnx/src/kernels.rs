@@ -355,15 +355,6 @@ fn gemm_avx512<F: Fn(f32) -> f32 + Copy>(
         } else {
             bp0
         };
-        let (p0, p1) = (bp0.as_ptr(), bp1.as_ptr());
-        // SAFETY: each B panel holds k·16 values and kk < k.
-        let gemm_row = |kk: usize| unsafe {
-            use std::arch::x86_64::_mm512_loadu_ps;
-            [
-                _mm512_loadu_ps(p0.add(kk * COLUMN_ALIGN)),
-                _mm512_loadu_ps(p1.add(kk * COLUMN_ALIGN)),
-            ]
-        };
         // Two panels (12 rows) per block where there are two: each value of B loaded serves
         // twelve products.
         let mut panel = 0;
@@ -372,14 +363,14 @@ fn gemm_avx512<F: Fn(f32) -> f32 + Copy>(
                 let ap = &a.data[panel * MR * k..(panel + 2) * MR * k];
                 // SAFETY: this function runs only where AVX-512F is; `ap` holds two panels of
                 // k·MR values and each B panel k·16.
-                let [lo, hi] = unsafe { x86::panels_avx512::<2>(ap, MR * k, k, gemm_row) };
+                let [lo, hi] = unsafe { x86::block_avx512_twelve(ap, bp0, bp1, k) };
                 store(&lo, c, ldc, (panel, a.m), (col, width), bias, then);
                 store(&hi, c, ldc, (panel + 1, a.m), (col, width), bias, then);
                 panel += 2;
             } else {
                 let ap = &a.data[panel * MR * k..(panel + 1) * MR * k];
                 // SAFETY: as above, one panel.
-                let [acc] = unsafe { x86::panels_avx512::<1>(ap, MR * k, k, gemm_row) };
+                let acc = unsafe { x86::block_avx512(ap, bp0, bp1, k) };
                 store(&acc, c, ldc, (panel, a.m), (col, width), bias, then);
                 panel += 1;
             }
@@ -520,27 +511,21 @@ fn direct_avx512<F: Fn(f32) -> f32 + Copy>(
     let mut q0 = 0;
     while q0 < n {
         let width = 32.min(n - q0);
-        let xp = x[q0..].as_ptr();
-        // SAFETY: `conv_direct` checked that every tap's 32 values are within `x`.
-        let tap_row = |kk: usize| unsafe {
-            use std::arch::x86_64::_mm512_loadu_ps;
-            let p = xp.add(taps[kk] as usize);
-            [_mm512_loadu_ps(p), _mm512_loadu_ps(p.add(16))]
-        };
+        let xs = &x[q0..];
         let mut panel = 0;
         while panel < panels {
             if panel + 1 < panels {
                 let ap = &a.data[panel * MR * k..(panel + 2) * MR * k];
                 // SAFETY: this function runs only where AVX-512F is; the caller checked the
                 // reach; `ap` holds two panels.
-                let [lo, hi] = unsafe { x86::panels_avx512::<2>(ap, MR * k, k, tap_row) };
+                let [lo, hi] = unsafe { x86::direct_avx512_twelve(ap, k, xs, taps) };
                 store(&lo, c, ldc, (panel, a.m), (q0, width), bias, then);
                 store(&hi, c, ldc, (panel + 1, a.m), (q0, width), bias, then);
                 panel += 2;
             } else {
                 let ap = &a.data[panel * MR * k..(panel + 1) * MR * k];
                 // SAFETY: as above, one panel.
-                let [acc] = unsafe { x86::panels_avx512::<1>(ap, MR * k, k, tap_row) };
+                let acc = unsafe { x86::direct_avx512(ap, xs, taps) };
                 store(&acc, c, ldc, (panel, a.m), (q0, width), bias, then);
                 panel += 1;
             }
@@ -806,44 +791,75 @@ mod x86 {
         unsafe { rows_avx2(ap, k, row) }
     }
 
-    /// `P` panels of [`MR`] rows × 32 columns (two 16-lane vectors):
-    /// `acc[p][i][j] = Σ_{kk < depth, in order} ap[p·stride + kk·MR + i] · load(kk)[j]`, a
-    /// multiply then an add, never fused. `load(kk)` gives row `kk` of the right-hand side: two
-    /// consecutive panels' rows (the product) or the values at a tap (the direct convolution).
-    /// Two panels make each loaded value serve twelve products.
+    /// Two panels at once: `ap` holds two panels of `k·MR` values; as `direct_avx512`.
     ///
-    /// SAFETY: the CPU has AVX-512F; `ap` holds `(P − 1)·stride + depth·MR` values; `load` reads
-    /// only what its caller guarantees.
+    /// SAFETY: the CPU has AVX-512F; `x` holds at least `max(taps) + 32` values.
     #[target_feature(enable = "avx512f")]
-    #[inline]
-    pub unsafe fn panels_avx512<const P: usize>(
+    pub unsafe fn direct_avx512_twelve(
         ap: &[f32],
-        stride: usize,
-        depth: usize,
-        load: impl Fn(usize) -> [__m512; 2],
-    ) -> [[[f32; 32]; MR]; P] {
-        let mut acc = [[[_mm512_setzero_ps(); 2]; MR]; P];
-        assert!(ap.len() >= (P - 1) * stride + depth * MR);
-        let a = ap.as_ptr();
-        for kk in 0..depth {
-            let [x0, x1] = load(kk);
-            for (p, panel) in acc.iter_mut().enumerate() {
-                // SAFETY: within `ap` (asserted above).
-                let row = unsafe { a.add(p * stride + kk * MR) };
-                for (i, sums) in panel.iter_mut().enumerate() {
-                    // SAFETY: as above.
-                    let w = _mm512_set1_ps(unsafe { *row.add(i) });
+        k: usize,
+        x: &[f32],
+        taps: &[u32],
+    ) -> [[[f32; 32]; MR]; 2] {
+        let mut acc = [[_mm512_setzero_ps(); 2]; 2 * MR];
+        let (a0, a1, xp) = (ap.as_ptr(), ap[k * MR..].as_ptr(), x.as_ptr());
+        for (kk, t) in taps.iter().enumerate() {
+            // SAFETY: within the lengths the caller guarantees.
+            unsafe {
+                let p = xp.add(*t as usize);
+                let x0 = _mm512_loadu_ps(p);
+                let x1 = _mm512_loadu_ps(p.add(16));
+                let (r0, r1) = (a0.add(kk * MR), a1.add(kk * MR));
+                for (i, sums) in acc.iter_mut().enumerate() {
+                    let w = if i < MR { *r0.add(i) } else { *r1.add(i - MR) };
+                    let w = _mm512_set1_ps(w);
                     sums[0] = _mm512_add_ps(sums[0], _mm512_mul_ps(w, x0));
                     sums[1] = _mm512_add_ps(sums[1], _mm512_mul_ps(w, x1));
                 }
             }
         }
-        let mut out = [[[0.0f32; 32]; MR]; P];
-        for (o, a) in out.iter_mut().flatten().zip(acc.iter().flatten()) {
+        let mut out = [[[0.0f32; 32]; MR]; 2];
+        for (i, sums) in acc.iter().enumerate() {
+            let o = &mut out[i / MR][i % MR];
             // SAFETY: `o` holds 32 values.
             unsafe {
-                _mm512_storeu_ps(o.as_mut_ptr(), a[0]);
-                _mm512_storeu_ps(o.as_mut_ptr().add(16), a[1]);
+                _mm512_storeu_ps(o.as_mut_ptr(), sums[0]);
+                _mm512_storeu_ps(o.as_mut_ptr().add(16), sums[1]);
+            }
+        }
+        out
+    }
+
+    /// SAFETY: the CPU has AVX-512F; `ap` holds `taps.len()·MR` values, `x` at least
+    /// `max(taps) + 32`.
+    #[target_feature(enable = "avx512f")]
+    pub unsafe fn direct_avx512(ap: &[f32], x: &[f32], taps: &[u32]) -> [[f32; 32]; MR] {
+        let mut acc = [[_mm512_setzero_ps(); 2]; MR];
+        let (a, xp) = (ap.as_ptr(), x.as_ptr());
+        for (kk, t) in taps.iter().enumerate() {
+            // SAFETY: within the lengths the caller guarantees.
+            unsafe {
+                let p = xp.add(*t as usize);
+                // The next block's values of this tap: many taps are many streams, more than
+                // the hardware prefetchers follow.
+                _mm_prefetch::<_MM_HINT_T0>(p.add(32) as *const i8);
+                _mm_prefetch::<_MM_HINT_T0>(p.add(48) as *const i8);
+                let x0 = _mm512_loadu_ps(p);
+                let x1 = _mm512_loadu_ps(p.add(16));
+                let row = a.add(kk * MR);
+                for (i, sums) in acc.iter_mut().enumerate() {
+                    let w = _mm512_set1_ps(*row.add(i));
+                    sums[0] = _mm512_add_ps(sums[0], _mm512_mul_ps(w, x0));
+                    sums[1] = _mm512_add_ps(sums[1], _mm512_mul_ps(w, x1));
+                }
+            }
+        }
+        let mut out = [[0.0f32; 32]; MR];
+        for (o, sums) in out.iter_mut().zip(&acc) {
+            // SAFETY: `o` holds 32 values.
+            unsafe {
+                _mm512_storeu_ps(o.as_mut_ptr(), sums[0]);
+                _mm512_storeu_ps(o.as_mut_ptr().add(16), sums[1]);
             }
         }
         out
@@ -944,6 +960,74 @@ mod x86 {
             unsafe {
                 _mm_storeu_ps(o.as_mut_ptr(), sums[0]);
                 _mm_storeu_ps(o.as_mut_ptr().add(4), sums[1]);
+            }
+        }
+        out
+    }
+
+    /// Two panels at once (12 rows × 32 columns): `ap` holds two panels of `k·MR` values.
+    ///
+    /// SAFETY: the CPU has AVX-512F; `b0` and `b1` hold `k·16` values each.
+    #[target_feature(enable = "avx512f")]
+    pub unsafe fn block_avx512_twelve(
+        ap: &[f32],
+        b0: &[f32],
+        b1: &[f32],
+        k: usize,
+    ) -> [[[f32; 32]; MR]; 2] {
+        let mut acc = [[_mm512_setzero_ps(); 2]; 2 * MR];
+        let (a0, a1, p0, p1) = (ap.as_ptr(), ap[k * MR..].as_ptr(), b0.as_ptr(), b1.as_ptr());
+        for kk in 0..k {
+            // SAFETY: within the lengths the caller guarantees.
+            unsafe {
+                let x0 = _mm512_loadu_ps(p0.add(kk * LDB));
+                let x1 = _mm512_loadu_ps(p1.add(kk * LDB));
+                let (r0, r1) = (a0.add(kk * MR), a1.add(kk * MR));
+                for (i, sums) in acc.iter_mut().enumerate() {
+                    let w = if i < MR { *r0.add(i) } else { *r1.add(i - MR) };
+                    let w = _mm512_set1_ps(w);
+                    sums[0] = _mm512_add_ps(sums[0], _mm512_mul_ps(w, x0));
+                    sums[1] = _mm512_add_ps(sums[1], _mm512_mul_ps(w, x1));
+                }
+            }
+        }
+        let mut out = [[[0.0f32; 32]; MR]; 2];
+        for (i, sums) in acc.iter().enumerate() {
+            let o = &mut out[i / MR][i % MR];
+            // SAFETY: `o` holds 32 values.
+            unsafe {
+                _mm512_storeu_ps(o.as_mut_ptr(), sums[0]);
+                _mm512_storeu_ps(o.as_mut_ptr().add(16), sums[1]);
+            }
+        }
+        out
+    }
+
+    /// SAFETY: the CPU has AVX-512F; `ap` holds `k·MR` values, `b0` and `b1` `k·16` each.
+    #[target_feature(enable = "avx512f")]
+    pub unsafe fn block_avx512(ap: &[f32], b0: &[f32], b1: &[f32], k: usize) -> [[f32; 32]; MR] {
+        let mut acc = [[_mm512_setzero_ps(); 2]; MR];
+        let (a, p0, p1) = (ap.as_ptr(), b0.as_ptr(), b1.as_ptr());
+        for kk in 0..k {
+            // SAFETY: within the lengths the caller guarantees.
+            unsafe {
+                let x0 = _mm512_loadu_ps(p0.add(kk * LDB));
+                let x1 = _mm512_loadu_ps(p1.add(kk * LDB));
+                let row = a.add(kk * MR);
+                for (i, sums) in acc.iter_mut().enumerate() {
+                    let x = _mm512_set1_ps(*row.add(i));
+                    // The product rounded, then the sum: never fused.
+                    sums[0] = _mm512_add_ps(sums[0], _mm512_mul_ps(x, x0));
+                    sums[1] = _mm512_add_ps(sums[1], _mm512_mul_ps(x, x1));
+                }
+            }
+        }
+        let mut out = [[0.0f32; 32]; MR];
+        for (o, sums) in out.iter_mut().zip(&acc) {
+            // SAFETY: `o` holds 32 values.
+            unsafe {
+                _mm512_storeu_ps(o.as_mut_ptr(), sums[0]);
+                _mm512_storeu_ps(o.as_mut_ptr().add(16), sums[1]);
             }
         }
         out
