@@ -515,9 +515,8 @@ impl<'m> Compiler<'m> {
             .ok_or_else(|| node.invalid(format!("input {} missing", i + 1)))
     }
 
-    /// The `i`th input as a float tensor: its shape and slot. An integer constant is turned
-    /// into a float constant (exactly, for the integers a shape holds).
-    pub fn float_input(&mut self, node: Node<'_>, i: usize) -> Result<(Vec<usize>, Slot)> {
+    /// The `i`th input as a float tensor: its shape and slot (an integer tensor is refused).
+    pub fn float_input(&self, node: Node<'_>, i: usize) -> Result<(Vec<usize>, Slot)> {
         let v = self.required(node, i)?;
         match v.data {
             Data::Float(slot) => Ok((v.shape, slot)),

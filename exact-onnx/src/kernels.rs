@@ -169,7 +169,7 @@ impl PackedA {
         PackedA { m, k, data }
     }
 
-    /// Makes it an `m × k` matrix to be filled column by column ([`PackedA::set_column`]),
+    /// Makes it an `m × k` matrix to be filled row by row ([`PackedA::set_row`]),
     /// reusing its memory.
     pub fn reset(&mut self, m: usize, k: usize) {
         self.m = m;
@@ -177,16 +177,6 @@ impl PackedA {
         let len = m.div_ceil(MR) * MR * k;
         if self.data.len != len {
             self.data.reset(len);
-        }
-    }
-
-    /// Writes column `kk` (one value per row) from `column`, at least `m` values; the rows of
-    /// the last panel past `m` are left as they are (their products are never stored).
-    pub fn set_column(&mut self, kk: usize, column: &[f32]) {
-        let k = self.k;
-        for (panel, chunk) in column[..self.m].chunks(MR).enumerate() {
-            let at = panel * MR * k + kk * MR;
-            self.data[at..at + chunk.len()].copy_from_slice(chunk);
         }
     }
 

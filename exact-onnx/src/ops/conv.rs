@@ -96,10 +96,6 @@ pub(crate) enum Form {
     Depthwise,
 }
 
-fn in_per_group(window: &Window, groups: usize) -> usize {
-    window.channels / groups
-}
-
 /// The input of a direct convolution, per group: the zero-padded input split by row and column
 /// phase (`row mod stride`, `column mod stride`), so that output pixel `(oy, ox)` of tap
 /// `(ci, ky, kx)` reads `oy·row_len + ox + taps[(ci, ky, kx)]`: neighbouring pixels, even across
@@ -324,7 +320,7 @@ impl Conv {
         let depth = window.channels / groups * window.kernel[0] * window.kernel[1];
         let rows = w.chunks(out_per_group * depth).take(groups);
         Some(match form {
-            Form::Depthwise if in_per_group(window, groups) == 1 && out_per_group == 1 => {
+            Form::Depthwise if window.channels == groups && out_per_group == 1 => {
                 Weights::Depthwise(w.to_vec(), Direct::new(window, 1)?)
             }
             Form::Depthwise => return None,

@@ -359,6 +359,9 @@ pub(crate) fn pad(c: &mut Compiler<'_>, node: Node<'_>) -> Result<Vec<Value>> {
         return Err(node.invalid(format!("{} pads for {} axes", pads.len(), axes.len())));
     }
     let mode = node.string("mode").unwrap_or_else(|| "constant".into());
+    if !matches!(mode.as_str(), "constant" | "edge" | "wrap" | "reflect") {
+        return Err(node.invalid(format!("mode {mode:?}")));
+    }
     // Negative pads crop first; the rest pads the cropped input (as ONNX's reference does).
     let mut pad_begin = vec![0i64; rank];
     let mut crop_begin = vec![0i64; rank];
@@ -403,9 +406,6 @@ pub(crate) fn pad(c: &mut Compiler<'_>, node: Node<'_>) -> Result<Vec<Value>> {
         }
         Some(at)
     })?;
-    if !matches!(mode.as_str(), "constant" | "edge" | "wrap" | "reflect") {
-        return Err(node.invalid(format!("mode {mode:?}")));
-    }
     Ok(vec![relayout(c, node, &v, out_shape, map, fill)?])
 }
 
